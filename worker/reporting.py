@@ -1,0 +1,144 @@
+"""The seam between the training loop and whoever watches it.
+
+``worker.train.train`` calls a :class:`Reporter` after every training episode,
+evaluation epoch, uncertainty grid and checkpoint. The terminal CLI writes
+JSON lines into a run folder (:class:`RunFolderReporter`); the service's worker
+runner streams the same records to the API over HTTP. The records are plain
+JSON-able dicts so both sides agree on one schema without sharing classes.
+
+Record schemas (keys every producer writes):
+
+- episode: ``episode`` (0-based index), ``env_steps`` (after the episode),
+  ``success`` (0/1 at the last step), ``return``, ``collisions`` (steps in
+  contact with the obstacle), ``initial_pos`` [x, y, z], ``goal`` [x, y, z],
+  ``score_mean``, ``score_std``, ``score_min``, ``score_max``, ``score_chosen``
+  (candidate scores = predictive std, ``None`` for the nn critic),
+  ``critic_loss``, ``actor_loss``, ``q_mean``, ``sigma_mean`` (``None`` when no
+  update ran yet), ``dropout_rates`` (list, concrete_dropout only, else
+  ``None``), ``wall_time`` (seconds since the run started).
+- evaluation: ``epoch`` (0-based), ``episode`` (training episodes so far),
+  ``env_steps``, ``test_success``, ``safe_success`` (obstacle tasks, else
+  ``None``), ``test_return``.
+- grid: ``episode``, ``shape`` [rows, cols], ``extent`` [x0, x1, y0, y1],
+  ``height`` (z of the plane), ``values`` (row-major float32 sigma, rows along
+  y), ``initial_pos`` [x, y], ``goal`` [x, y] or ``None``, ``obstacle``
+  [x0, x1, y0, y1] or ``None``.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+Record = dict[str, Any]
+
+
+class Reporter(Protocol):
+    """What the training loop tells the outside world."""
+
+    def episode(self, row: Record) -> None: ...
+
+    def evaluation(self, row: Record) -> None: ...
+
+    def grid(self, grid: Record) -> None: ...
+
+    def checkpoint(self, path: Path, episode: int) -> None:
+        """A resumable checkpoint covering episodes ``< episode`` was written to ``path``."""
+
+    def should_stop(self) -> bool:
+        """Polled once per episode; True stops training cleanly (cancellation)."""
+
+
+class NullReporter:
+    """Discards everything (benchmarks, tests)."""
+
+    def episode(self, row: Record) -> None:
+        pass
+
+    def evaluation(self, row: Record) -> None:
+        pass
+
+    def grid(self, grid: Record) -> None:
+        pass
+
+    def checkpoint(self, path: Path, episode: int) -> None:
+        pass
+
+    def should_stop(self) -> bool:
+        return False
+
+
+def encode_grid_values(values: np.ndarray) -> str:
+    """Row-major float32 little-endian bytes as base64 (compact over HTTP)."""
+    return base64.b64encode(np.ascontiguousarray(values, dtype="<f4").tobytes()).decode("ascii")
+
+
+def decode_grid_values(data: str, shape: tuple[int, int]) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(data), dtype="<f4").reshape(shape)
+
+
+class RunFolderReporter:
+    """Writes a run folder: ``episodes.jsonl``, ``evaluations.jsonl``, ``grids.jsonl``.
+
+    Lines are flushed as they are written so a crash loses at most the line
+    being written; on resume, rows at or after the resume point are dropped
+    first so every index appears once.
+    """
+
+    def __init__(self, out: Path, resume_episode: int | None = None) -> None:
+        self.out = out
+        out.mkdir(parents=True, exist_ok=True)
+        names = ("episodes", "evaluations", "grids")
+        if resume_episode is not None:
+            for name in names:
+                _truncate_jsonl(out / f"{name}.jsonl", resume_episode)
+        self._files = {n: (out / f"{n}.jsonl").open("a", encoding="utf-8") for n in names}
+        self.last_checkpoint: Path | None = None
+
+    def _write(self, name: str, row: Record) -> None:
+        f = self._files[name]
+        f.write(json.dumps(row, allow_nan=False) + "\n")
+        f.flush()
+
+    def episode(self, row: Record) -> None:
+        self._write("episodes", row)
+
+    def evaluation(self, row: Record) -> None:
+        self._write("evaluations", row)
+
+    def grid(self, grid: Record) -> None:
+        self._write("grids", grid)
+
+    def checkpoint(self, path: Path, episode: int) -> None:
+        self.last_checkpoint = path
+
+    def should_stop(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+
+
+def _truncate_jsonl(path: Path, resume_episode: int) -> None:
+    """Keep only rows recorded before ``resume_episode`` training episodes."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            break  # a torn last line from a crash
+        # Evaluation rows carry the training episodes done when they ran.
+        if row.get("episode", 0) < resume_episode or (
+            "epoch" in row and row["episode"] == resume_episode
+        ):
+            kept.append(line)
+    path.write_text("".join(k + "\n" for k in kept), encoding="utf-8")
