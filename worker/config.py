@@ -99,7 +99,8 @@ class TrainConfig(BaseModel):
     noise_eps: float = Field(0.2, ge=0, le=1, description="Std of the Gaussian action noise (fraction of max action).")
     random_eps: float = Field(0.3, ge=0, le=1, description="Probability of a uniformly random action.")
     her_k: int = Field(4, ge=0, le=16, description="HER 'future' strategy: relabelled goals per real one.")
-    clip_obs: float = Field(200.0, gt=0, description="Normalised observations are clipped to +-clip_obs.")
+    clip_obs: float = Field(200.0, gt=0, le=1e6, description="Raw observations are clipped to +-clip_obs.")
+    norm_clip: float = Field(5.0, gt=0, le=1e3, description="Normalised observations and goals are clipped to +-norm_clip.")
     episodes_per_cycle: int = Field(2, ge=1, le=100, description="Episodes collected before each update burst.")
     updates_per_cycle: int = Field(40, ge=0, le=10_000, description="Gradient steps after each cycle.")
 
@@ -127,6 +128,11 @@ class TrainConfig(BaseModel):
     )
 
     torch_threads: int = Field(1, ge=1, le=64, description="Threads torch may use for the learner.")
+    pipeline: bool = Field(
+        True,
+        description="Collect the next episodes while the learner updates (both cores); the rollouts then "
+        "use the policy from before the current update burst. Deterministic either way.",
+    )
 
     @model_validator(mode="after")
     def _check_combinations(self) -> TrainConfig:

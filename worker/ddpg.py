@@ -1,0 +1,250 @@
+"""DDPG (Lillicrap et al. 2015) with a Bayesian critic, as in paper Sections II-A and IV.
+
+Which TD error each critic is trained with:
+
+- ``nn``: eq. 3, ``r + gamma * Q'(s', pi'(s')) - Q(s, a)``; the max over
+  a_{t+1} is DDPG's target actor.
+- ``mc_dropout`` / ``concrete_dropout``: eq. 7, the target is the MC mean of
+  the target critic, ``E_q[Q'(s', pi'(s'))]``, estimated with
+  ``target_samples`` stochastic passes (one pass is already an unbiased
+  estimate of that mean, so the default is 1); the prediction is one
+  stochastic pass (the MC Dropout training objective). With ``ucb_rho > 0``
+  the prediction becomes ``E_q[Q(s, a)] + rho * sigma_q(Q(s, a))`` (eq. 11),
+  which needs sigma, so ``mc_samples`` passes are run for it.
+- ``ensemble``: every member m is trained with eq. 3 against its own target
+  network on its own independently sampled batch; the members' losses are
+  summed so each member's gradient is exactly its own loss's gradient.
+
+Targets are clipped to ``[-r_max / (1 - gamma), 0]``, the range of the
+discounted return of the task's non-positive rewards.
+
+The actor maximises the critic's predictive mean (eqs. 5, 8): one stochastic
+pass for dropout critics (an unbiased estimate of the mean and its gradient),
+the mean over members for the ensemble.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from worker.config import TrainConfig
+from worker.critics import Critic, make_actor, make_critic, predictive
+from worker.normalizer import Normalizer
+from worker.replay import HERBuffer
+
+
+@dataclass
+class Dims:
+    obs: int
+    goal: int
+    act: int
+
+
+class Policy:
+    """Actor + critic + normalisers: everything an episode's rollout needs.
+
+    The trainer keeps one live ``Policy`` for learning and copies it into a
+    snapshot that the collector uses while the learner updates, so rollouts
+    never read weights that are being written.
+    """
+
+    def __init__(self, cfg: TrainConfig, dims: Dims) -> None:
+        self.cfg = cfg
+        self.dims = dims
+        self.actor: nn.Module = make_actor(cfg, dims.obs + dims.goal, dims.act)
+        self.critic: Critic = make_critic(cfg, dims.obs + dims.goal + dims.act)
+        self.o_norm = Normalizer(dims.obs, clip=cfg.norm_clip)
+        self.g_norm = Normalizer(dims.goal, clip=cfg.norm_clip)
+
+    # --- inputs -------------------------------------------------------------
+    def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
+        """Normalised, clipped actor input ``[o_n, g_n]`` as float32."""
+        o = np.clip(o, -self.cfg.clip_obs, self.cfg.clip_obs)
+        g = np.clip(g, -self.cfg.clip_obs, self.cfg.clip_obs)
+        return torch.from_numpy(np.concatenate([self.o_norm(o), self.g_norm(g)], axis=-1))
+
+    # --- acting ----------------------------------------------------------------
+    @torch.inference_mode()
+    def act(self, o: np.ndarray, g: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """Deterministic action, or DDPG+HER exploration when ``rng`` is given:
+        Gaussian noise (``noise_eps``) and, with probability ``random_eps``, a
+        uniformly random action."""
+        u = self.actor(self.inputs(o[None], g[None]))[0].numpy()
+        if rng is None:
+            return u
+        u = np.clip(u + self.cfg.noise_eps * rng.standard_normal(u.shape), -1.0, 1.0)
+        if rng.random() < self.cfg.random_eps:
+            u = rng.uniform(-1.0, 1.0, u.shape)
+        return u.astype(np.float32)
+
+    @torch.inference_mode()
+    def goal_uncertainty(
+        self, o: np.ndarray, goals: np.ndarray, generator: torch.Generator
+    ) -> np.ndarray:
+        """sigma(Q | s_0, g_i, pi(s_0, g_i)) for every goal (paper IV-A), one batched pass."""
+        x = self.inputs(np.broadcast_to(o, (len(goals), o.shape[-1])), goals)
+        a = self.actor(x)
+        q = self.critic(torch.cat([x, a], -1), samples=self.cfg.mc_samples, generator=generator)
+        _, var = predictive(q)
+        return var.sqrt().numpy()
+
+    def copy_from(self, other: Policy) -> None:
+        """Copy weights and normaliser statistics in place (no allocation)."""
+        with torch.no_grad():
+            for mine, theirs in ((self.actor, other.actor), (self.critic, other.critic)):
+                for p, q in zip(mine.parameters(), theirs.parameters(), strict=True):
+                    p.copy_(q)
+                for b, c in zip(mine.buffers(), theirs.buffers(), strict=True):
+                    b.copy_(c)
+        self.o_norm.load_state_dict(other.o_norm.state_dict())
+        self.g_norm.load_state_dict(other.g_norm.state_dict())
+
+
+class DDPG:
+    """The learner: online and target networks, optimisers and the update rule."""
+
+    def __init__(self, cfg: TrainConfig, dims: Dims, reward_max: float, seed: int) -> None:
+        self.cfg = cfg
+        self.policy = Policy(cfg, dims)
+        self.actor_targ = copy.deepcopy(self.policy.actor).requires_grad_(False)
+        self.critic_targ = copy.deepcopy(self.policy.critic).requires_grad_(False)
+        self.opt_actor = torch.optim.Adam(self.policy.actor.parameters(), lr=cfg.lr_actor)
+        self.opt_critic = torch.optim.Adam(self.policy.critic.parameters(), lr=cfg.lr_critic)
+        self.clip_low = -reward_max / (1.0 - cfg.gamma)
+        self.ensemble = cfg.critic == "ensemble"
+        self.rng = np.random.default_rng(seed)
+        self.generator = torch.Generator().manual_seed(seed)
+        # The UCB term needs sigma of the online critic inside the loss (eq. 11).
+        self.online_samples = cfg.mc_samples if cfg.ucb_rho > 0 else 1
+
+    @property
+    def actor(self) -> nn.Module:
+        return self.policy.actor
+
+    @property
+    def critic(self) -> Critic:
+        return self.policy.critic
+
+    # --- one gradient step -------------------------------------------------------
+    def _batch(self, buffer: HERBuffer) -> dict[str, torch.Tensor]:
+        """A normalised batch; for the ensemble one independent batch per member."""
+        p = self.policy
+        n = self.cfg.ensemble_size if self.ensemble else 1
+        raw = [buffer.sample(self.cfg.batch_size, self.rng) for _ in range(n)]
+        cat = {k: np.stack([b[k] for b in raw]) for k in raw[0]}  # [n, B, ...]
+        return {
+            "x": p.inputs(cat["o"], cat["g"]),
+            "x2": p.inputs(cat["o2"], cat["g"]),
+            "u": torch.from_numpy(cat["u"]),
+            "r": torch.from_numpy(cat["r"]),
+        }
+
+    def td_target(self, r: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+        """``y = clip(r + gamma * E[Q'(s', pi'(s'))])`` (eqs. 3 and 7), shape like ``r``."""
+        with torch.no_grad():
+            a2 = self.actor_targ(x2)
+            xa2 = torch.cat([x2, a2], -1)
+            if self.ensemble:
+                q2 = self.critic_targ(xa2)  # [M, B]: member m's target on its batch
+            else:
+                q2 = self.critic_targ(
+                    xa2[0], samples=self.cfg.target_samples, generator=self.generator
+                ).mean(0, keepdim=True)  # [1, B] MC mean of eq. 7
+            return torch.clamp(r + self.cfg.gamma * q2, self.clip_low, 0.0)
+
+    def critic_prediction(self, xa: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The term subtracted in the TD error and sigma if it was computed.
+
+        ``E[Q] + rho * sigma`` (eq. 11) for dropout critics with ``ucb_rho > 0``;
+        one pass otherwise; ``[M, B]`` member predictions for the ensemble.
+        """
+        if self.ensemble:
+            return self.critic(xa), None
+        q = self.critic(xa[0], samples=self.online_samples, generator=self.generator)
+        if self.online_samples == 1:
+            return q, None
+        mean, var = predictive(q)
+        sigma = torch.sqrt(var + 1e-12)  # eps keeps d sigma / d var finite at 0
+        return (mean + self.cfg.ucb_rho * sigma)[None], sigma
+
+    def update(self, buffer: HERBuffer) -> dict[str, float]:
+        b = self._batch(buffer)
+        y = self.td_target(b["r"], b["x2"])
+        pred, _ = self.critic_prediction(torch.cat([b["x"], b["u"]], -1))
+        per_member = (pred - y).pow(2).mean(-1)  # [M] or [1]
+        critic_loss = per_member.sum() + self.critic.regularisation()
+        self.opt_critic.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.opt_critic.step()
+
+        # Actor: maximise the predictive mean on the first batch; the critic is
+        # frozen so its weight gradients are not computed for nothing.
+        x = b["x"][0]
+        self.critic.requires_grad_(False)
+        a = self.actor(x)
+        q = self.critic(torch.cat([x, a], -1), samples=1, generator=self.generator)
+        actor_loss = -q.mean() + self.cfg.action_l2 * a.pow(2).mean()
+        self.opt_actor.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.opt_actor.step()
+        self.critic.requires_grad_(True)
+        return {
+            "critic_loss": float(per_member.mean()),
+            "actor_loss": float(actor_loss),
+            "q_mean": float(pred.mean()),
+        }
+
+    @torch.no_grad()
+    def update_targets(self) -> None:
+        """Polyak averaging ``theta' <- (1 - tau) theta' + tau theta``."""
+        tau = self.cfg.tau
+        for targ, src in ((self.actor_targ, self.actor), (self.critic_targ, self.critic)):
+            for pt, p in zip(targ.parameters(), src.parameters(), strict=True):
+                pt.lerp_(p, tau)
+
+    @torch.no_grad()
+    def batch_sigma(self, buffer: HERBuffer) -> float | None:
+        """Mean predictive sigma on a fresh replay batch (a per-cycle metric)."""
+        if self.cfg.critic == "nn":
+            return None
+        s = buffer.sample(self.cfg.batch_size, self.rng)
+        x = self.policy.inputs(s["o"], s["g"])
+        q = self.critic(
+            torch.cat([x, torch.from_numpy(s["u"])], -1),
+            samples=self.cfg.mc_samples,
+            generator=self.generator,
+        )
+        return float(predictive(q)[1].sqrt().mean())
+
+    # --- checkpointing ---------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_targ": self.actor_targ.state_dict(),
+            "critic_targ": self.critic_targ.state_dict(),
+            "opt_actor": self.opt_actor.state_dict(),
+            "opt_critic": self.opt_critic.state_dict(),
+            "o_norm": self.policy.o_norm.state_dict(),
+            "g_norm": self.policy.g_norm.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_targ.load_state_dict(state["actor_targ"])
+        self.critic_targ.load_state_dict(state["critic_targ"])
+        self.opt_actor.load_state_dict(state["opt_actor"])
+        self.opt_critic.load_state_dict(state["opt_critic"])
+        self.policy.o_norm.load_state_dict(state["o_norm"])
+        self.policy.g_norm.load_state_dict(state["g_norm"])
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
