@@ -1,0 +1,1 @@
+"""HTTP layer: dependencies (``deps``), the router tree (``main``) and thin routes."""

@@ -1,0 +1,53 @@
+"""Typed dependency aliases shared by the routes (as in full-stack-fastapi-template)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlalchemy.orm import Session
+
+from backend.db import Database
+from backend.events import Broadcaster
+from backend.settings import Settings
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_db(request: Request) -> Database:
+    return request.app.state.db
+
+
+def get_broadcaster(request: Request) -> Broadcaster:
+    return request.app.state.broadcaster
+
+
+def get_code_version(request: Request) -> str:
+    return request.app.state.code_version
+
+
+def get_write_session(request: Request) -> Iterator[Session]:
+    """A write session; its first statement takes SQLite's write lock (BEGIN IMMEDIATE).
+
+    Use only where the route writes: the lock is held until the service
+    function commits.
+    """
+    with get_db(request).write() as session:
+        yield session
+
+
+def get_read_session(request: Request) -> Iterator[Session]:
+    """A read-only session on a WAL snapshot: never waits for writers."""
+    with get_db(request).read() as session:
+        yield session
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+DatabaseDep = Annotated[Database, Depends(get_db)]
+BroadcasterDep = Annotated[Broadcaster, Depends(get_broadcaster)]
+CodeVersionDep = Annotated[str, Depends(get_code_version)]
+SessionDep = Annotated[Session, Depends(get_write_session)]
+ReadSessionDep = Annotated[Session, Depends(get_read_session)]

@@ -1,0 +1,15 @@
+"""The ``/api`` router tree."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from backend.api.routes import compare, events, runs, schema, sweeps, worker
+
+api_router = APIRouter()
+api_router.include_router(schema.router)
+api_router.include_router(runs.router)
+api_router.include_router(sweeps.router)
+api_router.include_router(compare.router)
+api_router.include_router(events.router)
+api_router.include_router(worker.router)

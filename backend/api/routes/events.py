@@ -1,0 +1,49 @@
+"""``GET /api/events``: server-sent events of run changes."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+import anyio
+from fastapi import APIRouter, Header
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+
+from backend.api.deps import BroadcasterDep
+
+router = APIRouter(tags=["events"])
+
+#: Browsers reconnect after this many milliseconds when the stream drops.
+RETRY_MS = 2000
+
+
+@router.get("/events", response_class=EventSourceResponse)
+async def events(
+    broadcaster: BroadcasterDep,
+    last_event_id: Annotated[str | None, Header()] = None,
+) -> AsyncIterator[ServerSentEvent]:
+    """``event: run`` (data: the run object, id: its change counter) whenever a run changes;
+    ``event: run_deleted`` (data: ``{"id": n}``) when one is deleted.
+
+    With ``Last-Event-ID`` (sent by a reconnecting browser) every run changed
+    since that id comes first.
+    """
+    sub = broadcaster.subscribe()
+    try:
+        yield ServerSentEvent(comment="connected", retry=RETRY_MS)
+        seen = 0
+        if last_event_id and last_event_id.isdigit():
+            seen = int(last_event_id)
+            while batch := await anyio.to_thread.run_sync(broadcaster.changes_since, seen):
+                for ev in batch:
+                    seen = max(seen, ev.rev or 0)
+                    yield ServerSentEvent(raw_data=ev.data, event=ev.event, id=str(ev.rev))
+        while not sub.overflowed:
+            ev = await sub.queue.get()
+            if ev.rev is not None and ev.rev <= seen:
+                continue  # already sent by the catch-up above
+            yield ServerSentEvent(
+                raw_data=ev.data, event=ev.event, id=None if ev.rev is None else str(ev.rev)
+            )
+    finally:
+        broadcaster.unsubscribe(sub)

@@ -1,0 +1,115 @@
+"""``/api/worker``: the protocol of ``worker/runner.py`` (claim, heartbeat, results,
+checkpoints, finish). Every call here needs the token when one is configured."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Annotated, Any
+
+import anyio
+from fastapi import APIRouter, Query, Request, Response
+from fastapi.responses import FileResponse
+
+from backend import crud
+from backend.api.deps import DatabaseDep, ReadSessionDep, SessionDep, SettingsDep
+from backend.errors import Invalid, NotFound
+from backend.schemas import ClaimIn, FinishIn, HeartbeatIn, ResultsIn, WorkerName, run_out
+
+router = APIRouter(prefix="/worker", tags=["worker"])
+
+
+@router.post("/claim", responses={204: {"description": "Nothing is queued."}})
+def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep) -> Any:
+    """Atomically take the oldest queued run.
+
+    ``{"run": run, "checkpoint": {"episode": E} | null}``, or 204 if nothing is queued.
+    """
+    run = crud.claim(session, body.worker, settings, body.code_version)
+    if run is None:
+        return Response(status_code=204)
+    checkpoint = None if run.checkpoint_episode is None else {"episode": run.checkpoint_episode}
+    return {"run": run_out(run), "checkpoint": checkpoint}
+
+
+@router.post("/runs/{run_id}/heartbeat")
+def heartbeat(
+    run_id: int, body: HeartbeatIn, session: SessionDep, settings: SettingsDep
+) -> dict[str, Any]:
+    """Extend the lease.
+
+    ``cancelled``: stop and finish as cancelled; ``lost``: stop, don't finish.
+    """
+    return crud.heartbeat(session, run_id, body.worker, settings, body.env_steps, body.episodes)
+
+
+@router.post("/runs/{run_id}/results")
+def results(
+    run_id: int, body: ResultsIn, session: SessionDep, settings: SettingsDep
+) -> dict[str, int]:
+    """Idempotent upserts of episode, evaluation and grid records."""
+    return crud.upload_results(
+        session, run_id, body.worker, settings, body.episodes, body.evaluations, body.grids
+    )
+
+
+@router.put("/runs/{run_id}/checkpoint")
+async def put_checkpoint(
+    run_id: int,
+    request: Request,
+    db: DatabaseDep,
+    settings: SettingsDep,
+    episode: Annotated[int, Query(ge=0, description="The checkpoint covers episodes < episode.")],
+    worker: Annotated[
+        WorkerName | None, Query(description="Checked against the lease holder.")
+    ] = None,
+) -> dict[str, Any]:
+    """Store the raw body as the run's latest checkpoint (streamed to disk, size-limited)."""
+
+    def check() -> None:
+        with db.write() as s:
+            crud.check_checkpoint_upload(s, run_id, worker, episode)
+
+    # Refuse before reading a large body for a run that cannot take it.
+    await anyio.to_thread.run_sync(check)
+    folder = crud.run_dir(settings.data_dir, run_id)
+    await anyio.to_thread.run_sync(lambda: folder.mkdir(parents=True, exist_ok=True))
+    tmp = folder / f".upload-{uuid.uuid4().hex}.tmp"
+    try:
+        size = 0
+        with tmp.open("wb") as f:
+            async for chunk in request.stream():
+                size += len(chunk)
+                f.write(chunk)
+        if size == 0:
+            raise Invalid.at(["body"], "empty checkpoint")
+
+        def store() -> dict[str, Any]:
+            with db.write() as s:
+                return crud.store_checkpoint(s, settings.data_dir, run_id, worker, episode, tmp)
+
+        return await anyio.to_thread.run_sync(store)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+@router.get("/runs/{run_id}/checkpoint", response_class=FileResponse)
+def get_checkpoint(run_id: int, session: ReadSessionDep, settings: SettingsDep) -> FileResponse:
+    """The latest checkpoint's bytes with ``X-Checkpoint-Episode``; 404 if there is none."""
+    run = crud.get_run(session, run_id)
+    if run.checkpoint_path is None or run.checkpoint_episode is None:
+        raise NotFound(f"run {run_id} has no checkpoint")
+    path = crud.safe_path(settings.data_dir, run.checkpoint_path)
+    if path is None or not path.is_file():
+        raise NotFound(f"run {run_id}: checkpoint file is missing")
+    return FileResponse(
+        path,
+        media_type="application/octet-stream",
+        headers={"X-Checkpoint-Episode": str(run.checkpoint_episode)},
+    )
+
+
+@router.post("/runs/{run_id}/finish")
+def finish(run_id: int, body: FinishIn, session: SessionDep) -> dict[str, Any]:
+    """Record the outcome of a held run (a repeated identical finish is a no-op)."""
+    run = crud.finish(session, run_id, body.worker, body.status, body.error, body.traceback)
+    return run_out(run)

@@ -1,0 +1,191 @@
+"""``create_app(settings) -> FastAPI``: the API, the SSE stream and the static UI.
+
+Request pipeline (outermost first): bearer-token check -> body-size limit ->
+FastAPI routing. Auth comes first so an unauthorised client learns nothing
+(not even whether its body was too large) and nothing is read or changed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import importlib.metadata
+import logging
+import re
+import subprocess
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+import anyio
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
+from starlette.middleware.body_limit import RequestBodyLimitMiddleware
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from backend import crud
+from backend.api.main import api_router
+from backend.db import Database
+from backend.errors import ServiceError
+from backend.events import Broadcaster
+from backend.settings import REPO_ROOT, Settings
+from backend.ui import mount_ui
+from backend.validation import clean_errors
+
+log = logging.getLogger("ugarl.backend")
+
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+#: Uploads that may use ``max_checkpoint_bytes`` instead of ``max_json_bytes``.
+LARGE_BODY = re.compile(r"^/api/worker/runs/\d+/checkpoint$")
+
+
+class TokenAuthMiddleware:
+    """With a token: mutating ``/api`` calls and all ``/api/worker`` calls need the bearer."""
+
+    def __init__(self, app: ASGIApp, token: str | None) -> None:
+        self.app = app
+        self.expected = None if token is None else f"Bearer {token}".encode()
+
+    def _needs_token(self, scope: Scope) -> bool:
+        path: str = scope.get("path", "")
+        if not path.startswith("/api/"):
+            return False
+        return scope.get("method", "GET") not in SAFE_METHODS or path.startswith("/api/worker/")
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if self.expected is None or scope["type"] != "http" or not self._needs_token(scope):
+            await self.app(scope, receive, send)
+            return
+        given = dict(scope.get("headers") or ()).get(b"authorization", b"")
+        # Constant-time comparison: response time does not reveal a prefix match.
+        if hmac.compare_digest(given, self.expected):
+            await self.app(scope, receive, send)
+            return
+        detail = "missing bearer token" if not given else "invalid bearer token"
+        response = JSONResponse(
+            {"detail": detail}, status_code=401, headers={"WWW-Authenticate": "Bearer"}
+        )
+        await response(scope, receive, send)
+
+
+class BodyLimitMiddleware:
+    """413 for bodies over the limit: checkpoint uploads get the large one, JSON the small."""
+
+    def __init__(self, app: ASGIApp, json_bytes: int, checkpoint_bytes: int) -> None:
+        self.small = RequestBodyLimitMiddleware(app, json_bytes)
+        self.large = RequestBodyLimitMiddleware(app, checkpoint_bytes)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if (
+            scope["type"] == "http"
+            and scope.get("method") == "PUT"
+            and LARGE_BODY.match(scope.get("path", ""))
+        ):
+            await self.large(scope, receive, send)
+        else:
+            await self.small(scope, receive, send)
+
+
+def code_version() -> str:
+    """The git sha of the source tree (``-dirty`` if modified), else the package version."""
+    try:
+        sha = subprocess.run(
+            ["git", "-C", str(REPO_ROOT), "describe", "--always", "--dirty", "--abbrev=12"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+        if sha:
+            return sha
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        return importlib.metadata.version("ugarl")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the application; the schema is migrated and interrupted runs requeued at startup."""
+    settings = settings or Settings.load()
+    db = Database.open(settings.database_url)
+    broadcaster = Broadcaster(db, settings.events_poll_seconds)
+
+    async def lease_loop() -> None:
+        # Claims check leases too; this catches expiries while nobody claims.
+        while True:
+            await asyncio.sleep(settings.lease_check_seconds)
+            try:
+                await anyio.to_thread.run_sync(_expire_leases)
+            except Exception:
+                log.exception("lease check failed")
+
+    def _expire_leases() -> None:
+        with db.write() as s:
+            crud.expire_leases(s, settings)
+            s.commit()
+
+    def _startup() -> None:
+        db.migrate()
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        with db.write() as s:
+            n = crud.recover_interrupted(s)
+        if n:
+            log.warning("requeued %d runs left running by the previous server", n)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await anyio.to_thread.run_sync(_startup)
+        await broadcaster.start()
+        lease_task = asyncio.create_task(lease_loop(), name="ugarl-leases")
+        try:
+            yield
+        finally:
+            lease_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await lease_task
+            await broadcaster.stop()
+            db.dispose()
+
+    version = code_version()
+    app = FastAPI(
+        title="ugarl",
+        summary="Uncertainty-guided active RL: experiment API",
+        version=version,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.db = db
+    app.state.broadcaster = broadcaster
+    app.state.code_version = version
+
+    @app.exception_handler(ServiceError)
+    async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse({"detail": clean_errors(exc.errors())}, status_code=422)
+
+    @app.exception_handler(OperationalError)
+    async def _db_busy(request: Request, exc: OperationalError) -> JSONResponse:
+        # busy_timeout makes this rare; a 503 tells clients to retry rather than give up.
+        log.error("database error: %s", exc)
+        return JSONResponse(
+            {"detail": "database temporarily unavailable; retry"},
+            status_code=503,
+            headers={"Retry-After": "1"},
+        )
+
+    app.include_router(api_router, prefix="/api")
+    mount_ui(app, settings.frontend_dir)
+    app.add_middleware(
+        BodyLimitMiddleware,
+        json_bytes=settings.max_json_bytes,
+        checkpoint_bytes=settings.max_checkpoint_bytes,
+    )
+    app.add_middleware(TokenAuthMiddleware, token=settings.token)
+    return app

@@ -1,0 +1,272 @@
+"""Learning curves across seeds: alignment on env steps, mean, std, bootstrap CI.
+
+Everything is vectorised numpy over one SQL query, so 20 runs x 1000 episodes
+answer in a few tens of milliseconds. The maths (``docs/api.md``):
+
+1. per run: points (env_steps, value) with null values dropped, sorted by
+   env steps; optionally a trailing moving average over the last ``smooth``
+   points (fewer at the start);
+2. per group: x = the union of its runs' env-step points; a run's value at x
+   is its value at its last point <= x, defined from its first to its last
+   point (a shorter or unfinished run does not extend past its data); ``n`` is
+   how many runs are defined at x;
+3. ``mean``; ``std`` the sample standard deviation (ddof = 1; 0 when n = 1);
+   ``ci_low``/``ci_high`` the 2.5/97.5 percentiles (numpy's linear
+   interpolation) of 1000 bootstrap means. The bootstrap is seeded per group
+   (``numpy.random.default_rng(0)``): for each distinct set of contributing
+   runs (in ``numpy.unique`` order of the validity pattern) with k members it
+   draws ``counts = rng.multinomial(k, [1/k] * k, size=1000)`` -- k draws with
+   replacement -- and the resampled means are ``counts @ values / k``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from backend.errors import Invalid, NotFound
+from backend.validation import CONFIG_FIELDS
+
+#: metric -> (table, SQL expression). Real columns where they exist, else the stored JSON.
+EPISODE_METRICS: dict[str, str] = {
+    "success": "success",
+    "return": '"return"',
+    "critic_loss": "critic_loss",
+    "q_mean": "q_mean",
+    "sigma_mean": "sigma_mean",
+    "collisions": "collisions",
+    **{
+        key: f"json_extract(data, '$.{key}')"
+        for key in (
+            "actor_loss",
+            "score_mean",
+            "score_std",
+            "score_min",
+            "score_max",
+            "score_chosen",
+            "wall_time",
+        )
+    },
+}
+EVAL_METRICS: dict[str, str] = {
+    "test_success": "test_success",
+    "safe_success": "safe_success",
+    "test_return": "test_return",
+}
+METRICS: tuple[str, ...] = (*EVAL_METRICS, *EPISODE_METRICS)
+
+N_BOOT = 1000
+BOOT_SEED = 0
+MAX_COMPARE_RUNS = 500
+
+
+@dataclass
+class Series:
+    run: int
+    seed: int
+    name: str
+    x: np.ndarray
+    y: np.ndarray
+
+
+def load_points(
+    session: Session, run_ids: Sequence[int], metric: str
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """(env_steps, values) per run for ``metric``, from one query."""
+    if metric in EVAL_METRICS:
+        table, expr, order = "eval_metrics", EVAL_METRICS[metric], "epoch"
+    elif metric in EPISODE_METRICS:
+        table, expr, order = "episode_metrics", EPISODE_METRICS[metric], "episode"
+    else:
+        raise Invalid.at(
+            ["query", "metric"], f"unknown metric {metric!r}; one of {', '.join(METRICS)}"
+        )
+    marks = ",".join("?" * len(run_ids))
+    # `expr` comes from the fixed tables above, never from the request.
+    sql = (
+        f"SELECT run_id, env_steps, {expr} AS v FROM {table} "
+        f"WHERE run_id IN ({marks}) AND {expr} IS NOT NULL ORDER BY run_id, {order}"
+    )
+    rows = session.connection().exec_driver_sql(sql, tuple(run_ids)).fetchall()
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {
+        rid: (np.empty(0), np.empty(0)) for rid in run_ids
+    }
+    if not rows:
+        return out
+    arr = np.array(rows, dtype=np.float64)
+    ids = arr[:, 0].astype(np.int64)
+    bounds = np.flatnonzero(np.diff(ids)) + 1
+    for chunk in np.split(arr, bounds):
+        rid = int(chunk[0, 0])
+        x, y = chunk[:, 1], chunk[:, 2]
+        order = np.argsort(x, kind="stable")
+        out[rid] = (x[order], y[order])
+    return out
+
+
+def trailing_mean(y: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last ``window`` points at every point (fewer at the start)."""
+    if window <= 1 or y.size == 0:
+        return y
+    c = np.concatenate(([0.0], np.cumsum(y)))
+    i = np.arange(1, y.size + 1)
+    lo = np.maximum(i - window, 0)
+    return (c[i] - c[lo]) / (i - lo)
+
+
+def align(series: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Union of x points and a [runs, points] value matrix (NaN where a run is undefined)."""
+    xs_list = [x for x, _ in series if x.size]
+    xs = np.unique(np.concatenate(xs_list)) if xs_list else np.empty(0)
+    values = np.full((len(series), xs.size), np.nan)
+    for i, (x, y) in enumerate(series):
+        if not x.size:
+            continue
+        idx = np.searchsorted(x, xs, side="right") - 1
+        ok = (idx >= 0) & (xs <= x[-1])
+        values[i, ok] = y[idx[ok]]
+    return xs, values
+
+
+def aggregate(
+    values: np.ndarray, n_boot: int = N_BOOT, seed: int = BOOT_SEED
+) -> dict[str, np.ndarray]:
+    """mean, std (ddof 1), bootstrap 95% CI and n over axis 0 of a NaN-padded matrix."""
+    valid = ~np.isnan(values)
+    n = valid.sum(axis=0)
+    filled = np.where(valid, values, 0.0)
+    safe_n = np.maximum(n, 1)
+    mean = filled.sum(axis=0) / safe_n
+    dev = np.where(valid, values - mean, 0.0)
+    std = np.sqrt((dev**2).sum(axis=0) / np.maximum(n - 1, 1))
+    std[n <= 1] = 0.0
+    mean[n == 0] = np.nan
+    lo = np.full(values.shape[1], np.nan)
+    hi = np.full(values.shape[1], np.nan)
+    rng = np.random.default_rng(seed)
+    if values.shape[1]:
+        patterns, inverse = np.unique(valid.T, axis=0, return_inverse=True)
+        inverse = np.asarray(inverse).ravel()
+        for p, pattern in enumerate(patterns):
+            members = np.flatnonzero(pattern)
+            k = members.size
+            if k == 0:
+                continue
+            cols = np.flatnonzero(inverse == p)
+            counts = rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot)
+            boot = counts @ values[np.ix_(members, cols)] / k
+            lo[cols], hi[cols] = np.percentile(boot, [2.5, 97.5], axis=0)
+    return {"mean": mean, "std": std, "ci_low": lo, "ci_high": hi, "n": n}
+
+
+def _key_json(value: Any) -> str:
+    return json.dumps(value, sort_keys=True)
+
+
+def _label(key: dict[str, Any], task: str | None, critic: str | None) -> str:
+    if key:
+        return ", ".join(f"{k}={v}" for k, v in key.items())
+    return "/".join(x for x in (task, critic) if x) or "all runs"
+
+
+def _tolist(a: np.ndarray) -> list[float | None]:
+    return [None if v != v else v for v in a.tolist()]  # v != v: NaN
+
+
+def compare(
+    session: Session,
+    run_ids: Sequence[int],
+    metric: str,
+    group_by: Sequence[str] | None,
+    smooth: int,
+    band: str,
+) -> dict[str, Any]:
+    """The ``GET /api/compare`` response."""
+    if not run_ids:
+        raise Invalid.at(["query", "runs"], "give runs=1,2,3 or sweep_id")
+    if len(run_ids) > MAX_COMPARE_RUNS:
+        raise Invalid.at(["query", "runs"], f"at most {MAX_COMPARE_RUNS} runs")
+    for field in group_by or ():
+        if field not in CONFIG_FIELDS:
+            raise Invalid.at(["query", "group_by"], f"unknown config field {field!r}")
+    run_ids = list(dict.fromkeys(run_ids))
+    marks = ",".join("?" * len(run_ids))
+    meta = (
+        session.connection()
+        .exec_driver_sql(
+            f"SELECT id, name, config FROM runs WHERE id IN ({marks}) ORDER BY id", tuple(run_ids)
+        )
+        .fetchall()
+    )
+    found = {row[0] for row in meta}
+    missing = [r for r in run_ids if r not in found]
+    if missing:
+        raise NotFound(f"runs not found: {', '.join(map(str, missing))}")
+    configs = {rid: json.loads(cfg) for rid, _, cfg in meta}
+    names = {rid: name for rid, name, _ in meta}
+
+    if group_by is None:
+        # Default: the config fields that differ between the runs, except the seed.
+        fields = sorted({k for c in configs.values() for k in c} - {"seed"})
+        group_by = [f for f in fields if len({_key_json(c.get(f)) for c in configs.values()}) > 1]
+
+    points = load_points(session, run_ids, metric)
+    groups: dict[str, list[int]] = {}
+    for rid in sorted(found):
+        key = {f: configs[rid].get(f) for f in group_by}
+        groups.setdefault(_key_json(key), []).append(rid)
+
+    out_groups = []
+    for key_json, rids in groups.items():
+        key = json.loads(key_json)
+        key = {f: key[f] for f in group_by}
+        series = []
+        for rid in rids:
+            x, y = points[rid]
+            series.append(
+                Series(
+                    rid, int(configs[rid].get("seed", 0)), names[rid], x, trailing_mean(y, smooth)
+                )
+            )
+        xs, values = align([(s.x, s.y) for s in series])
+        agg = aggregate(values)
+        tasks = {configs[r].get("task") for r in rids}
+        critics = {configs[r].get("critic") for r in rids}
+        task = next(iter(tasks)) if len(tasks) == 1 else None
+        critic = next(iter(critics)) if len(critics) == 1 else None
+        out_groups.append(
+            {
+                "key": key,
+                "label": _label(key, task, critic),
+                "task": task,
+                "runs": rids,
+                "env_steps": xs.astype(np.int64).tolist(),
+                "mean": _tolist(agg["mean"]),
+                "std": _tolist(agg["std"]),
+                "ci_low": _tolist(agg["ci_low"]),
+                "ci_high": _tolist(agg["ci_high"]),
+                "n": agg["n"].astype(np.int64).tolist(),
+                "seeds": [
+                    {
+                        "run": s.run,
+                        "seed": s.seed,
+                        "name": s.name,
+                        "env_steps": s.x.astype(np.int64).tolist(),
+                        "values": _tolist(s.y),
+                    }
+                    for s in series
+                ],
+            }
+        )
+    return {
+        "metric": metric,
+        "group_by": list(group_by),
+        "smooth": smooth,
+        "band": band,
+        "groups": out_groups,
+    }

@@ -1,0 +1,141 @@
+"""Engines and sessions for the experiment database.
+
+SQLite is the store: one file, one server process. Two engines share the file:
+
+- the *write* engine starts every transaction with ``BEGIN IMMEDIATE`` so a
+  writer takes SQLite's write lock up front. A deferred transaction that reads
+  and then writes can fail with "database is locked" when another writer got
+  there first (the busy handler cannot help a lock *upgrade*); taking the lock
+  at BEGIN makes writers queue on ``busy_timeout`` instead.
+- the *read* engine uses a plain (deferred) ``BEGIN`` and ``query_only``, so the
+  many polling readers of the dashboard get a consistent WAL snapshot and never
+  touch the write lock.
+
+Both follow SQLAlchemy's documented pysqlite recipe ("Serializable isolation /
+Savepoints / Transactional DDL"): the connect event sets
+``isolation_level = None`` so the sqlite3 driver stops emitting its own BEGIN,
+and the begin event emits ours.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from alembic import command
+from alembic.config import Config
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.orm import Session, sessionmaker
+
+MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+
+#: How long a writer waits for the lock before SQLite gives up (ms).
+BUSY_TIMEOUT_MS = 30_000
+
+
+def _make_engine(url: str, *, readonly: bool) -> Engine:
+    if not url.startswith("sqlite"):
+        raise ValueError(
+            f"unsupported DATABASE_URL {url!r}: the service stores experiments in SQLite "
+            "(sqlite:///path/to/experiments.db)"
+        )
+    path = url.split("///", 1)[-1].split("?", 1)[0]
+    if path and path != ":memory:":
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+    engine = create_engine(
+        url,
+        connect_args={"check_same_thread": False, "timeout": BUSY_TIMEOUT_MS / 1000},
+        # Route handlers run in a thread pool of 40; readers should never wait
+        # on the pool, writers queue on SQLite's lock anyway.
+        pool_size=10 if readonly else 5,
+        max_overflow=40 if readonly else 20,
+        pool_timeout=60,
+    )
+    begin = "BEGIN" if readonly else "BEGIN IMMEDIATE"
+
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_connection: sqlite3.Connection, _record: Any) -> None:
+        # Hand transaction control to SQLAlchemy (see module docstring).
+        dbapi_connection.isolation_level = None
+        cur = dbapi_connection.cursor()
+        cur.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+        cur.execute("PRAGMA foreign_keys = ON")
+        if readonly:
+            cur.execute("PRAGMA query_only = ON")
+        else:
+            # WAL lets readers run while one writer commits; persistent in the file.
+            cur.execute("PRAGMA journal_mode = WAL")
+        # NORMAL is durable across application crashes in WAL mode; only a power
+        # loss can lose the last transactions, which a retrying worker re-sends.
+        cur.execute("PRAGMA synchronous = NORMAL")
+        cur.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Any) -> None:
+        conn.exec_driver_sql(begin)
+
+    return engine
+
+
+@dataclass
+class Database:
+    """The write and read engines of one database plus their session factories."""
+
+    url: str
+    write_engine: Engine
+    read_engine: Engine
+    write_factory: sessionmaker[Session]
+    read_factory: sessionmaker[Session]
+
+    @classmethod
+    def open(cls, url: str) -> Database:
+        write = _make_engine(url, readonly=False)
+        read = _make_engine(url, readonly=True)
+        return cls(
+            url=url,
+            write_engine=write,
+            read_engine=read,
+            write_factory=sessionmaker(bind=write, expire_on_commit=False),
+            read_factory=sessionmaker(bind=read, expire_on_commit=False),
+        )
+
+    @contextmanager
+    def write(self) -> Iterator[Session]:
+        """A session whose transaction holds the write lock from its first statement."""
+        with self.write_factory() as session:
+            yield session
+
+    @contextmanager
+    def read(self) -> Iterator[Session]:
+        """A read-only session on a consistent snapshot."""
+        with self.read_factory() as session:
+            yield session
+
+    def migrate(self) -> None:
+        """Bring the schema to the newest revision (``alembic upgrade head``)."""
+        with self.write_engine.connect() as connection:
+            upgrade(connection)
+
+    def dispose(self) -> None:
+        self.write_engine.dispose()
+        self.read_engine.dispose()
+
+
+def alembic_config(url: str | None = None) -> Config:
+    """An Alembic config pointing at ``backend/migrations`` (no ini file needed)."""
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
+    if url is not None:
+        cfg.set_main_option("sqlalchemy.url", url.replace("%", "%%"))
+    return cfg
+
+
+def upgrade(connection: Any, revision: str = "head") -> None:
+    """Run migrations on an open connection (its BEGIN IMMEDIATE serialises them)."""
+    cfg = alembic_config()
+    cfg.attributes["connection"] = connection
+    command.upgrade(cfg, revision)

@@ -1,0 +1,198 @@
+"""SQLAlchemy 2 models of the experiment store.
+
+``Sweep`` 1-n ``Run`` 1-n ``EpisodeMetric`` / ``EvalMetric`` / ``Grid``. The metric
+tables key on (run, index) so uploads are idempotent upserts, keep the columns
+that filters and the compare maths read as real columns, and the full record as
+JSON text (``data``) so ``GET /metrics`` can concatenate stored rows instead of
+rebuilding dicts.
+
+Keep ``migrations/versions`` in step with this file; ``tests/backend`` checks
+that the migrated schema matches these models.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    TypeDecorator,
+)
+from sqlalchemy.engine import Dialect
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+RUN_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
+FINISHED_STATUSES = ("succeeded", "failed", "cancelled")
+
+
+def utcnow() -> datetime:
+    """The current time, timezone-aware UTC (the only clock the service uses)."""
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Stores naive UTC in SQLite, returns aware UTC datetimes.
+
+    SQLite has no time zones; storing one fixed format keeps string comparison
+    (lease expiry) equal to time comparison.
+    """
+
+    impl = DateTime
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError("naive datetime given to a UTC column")
+        return value.astimezone(UTC).replace(tzinfo=None)
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        return None if value is None else value.replace(tzinfo=UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {  # noqa: RUF012 - SQLAlchemy reads this class attribute
+        datetime: UTCDateTime(),
+        dict[str, Any]: JSON(),
+        list[Any]: JSON(),
+    }
+
+
+class ChangeCounter(Base):
+    """One row: a counter that never goes down; every run change takes the next value.
+
+    The SSE broadcaster polls ``runs.rev > last_seen``. Values are drawn inside
+    write transactions (serialised by BEGIN IMMEDIATE), so commit order equals
+    rev order and a poller never skips a change; a separate table (rather than
+    ``max(runs.rev)``) keeps the counter monotonic across deletions.
+    """
+
+    __tablename__ = "change_counter"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    value: Mapped[int] = mapped_column(Integer, default=0)
+
+
+class Sweep(Base):
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str | None] = mapped_column(String(200))
+    tags: Mapped[list[Any]] = mapped_column(default=list)
+    base: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    grid: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+
+    runs: Mapped[list[Run]] = relationship(back_populates="sweep", passive_deletes=True)
+
+
+class Run(Base):
+    __tablename__ = "runs"
+    __table_args__ = (
+        CheckConstraint(
+            "status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')",
+            name="ck_runs_status",
+        ),
+        # Claims pick the oldest queued run; lease checks scan running runs by expiry.
+        Index("ix_runs_status_id", "status", "id"),
+        Index("ix_runs_status_lease", "status", "lease_expires_at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    sweep_id: Mapped[int | None] = mapped_column(
+        ForeignKey("sweeps.id", ondelete="CASCADE"), index=True
+    )
+    name: Mapped[str] = mapped_column(String(300))
+    tags: Mapped[list[Any]] = mapped_column(default=list)
+    config: Mapped[dict[str, Any]] = mapped_column()
+    # Copies of config fields the run list filters on, so filters use indexes.
+    task: Mapped[str] = mapped_column(String(40), index=True)
+    critic: Mapped[str] = mapped_column(String(40), index=True)
+    seed: Mapped[int] = mapped_column(Integer)
+
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    worker: Mapped[str | None] = mapped_column(String(200))
+    lease_expires_at: Mapped[datetime | None] = mapped_column()
+    cancel_requested: Mapped[bool] = mapped_column(default=False)
+
+    env_steps: Mapped[int] = mapped_column(Integer, default=0)
+    total_steps: Mapped[int] = mapped_column(Integer)
+    episodes: Mapped[int] = mapped_column(Integer, default=0)
+    latest_test_success: Mapped[float | None] = mapped_column(Float)
+
+    error: Mapped[str | None] = mapped_column(Text)
+    traceback: Mapped[str | None] = mapped_column(Text)
+    code_version: Mapped[str | None] = mapped_column(String(100))
+
+    checkpoint_episode: Mapped[int | None] = mapped_column(Integer)
+    #: Relative to the data dir and generated by the server, never from user input.
+    checkpoint_path: Mapped[str | None] = mapped_column(String(300))
+
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column()
+    finished_at: Mapped[datetime | None] = mapped_column()
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+    rev: Mapped[int] = mapped_column(Integer, default=0, index=True)
+
+    sweep: Mapped[Sweep | None] = relationship(back_populates="runs")
+
+
+class EpisodeMetric(Base):
+    """One training episode's record (schema in ``worker/reporting.py``)."""
+
+    __tablename__ = "episode_metrics"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    episode: Mapped[int] = mapped_column(Integer, primary_key=True)
+    env_steps: Mapped[int] = mapped_column(Integer)
+    success: Mapped[float | None] = mapped_column(Float)
+    return_: Mapped[float | None] = mapped_column("return", Float)
+    critic_loss: Mapped[float | None] = mapped_column(Float)
+    q_mean: Mapped[float | None] = mapped_column(Float)
+    sigma_mean: Mapped[float | None] = mapped_column(Float)
+    collisions: Mapped[int | None] = mapped_column(Integer)
+    #: The full record as JSON text, returned verbatim by GET /metrics.
+    data: Mapped[str] = mapped_column(Text)
+
+
+class EvalMetric(Base):
+    """One evaluation epoch's record."""
+
+    __tablename__ = "eval_metrics"
+    __table_args__ = (Index("ix_eval_metrics_run_episode", "run_id", "episode"),)
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    epoch: Mapped[int] = mapped_column(Integer, primary_key=True)
+    episode: Mapped[int] = mapped_column(Integer)
+    env_steps: Mapped[int] = mapped_column(Integer)
+    test_success: Mapped[float | None] = mapped_column(Float)
+    safe_success: Mapped[float | None] = mapped_column(Float)
+    test_return: Mapped[float | None] = mapped_column(Float)
+    data: Mapped[str] = mapped_column(Text)
+
+
+class Grid(Base):
+    """An uncertainty grid: sigma of Q over a plane of goals, float32 row-major."""
+
+    __tablename__ = "grids"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    episode: Mapped[int] = mapped_column(Integer, primary_key=True)
+    rows: Mapped[int] = mapped_column(Integer)
+    cols: Mapped[int] = mapped_column(Integer)
+    extent: Mapped[list[Any]] = mapped_column()
+    values: Mapped[bytes] = mapped_column(LargeBinary)
+    #: height, initial_pos, goal, obstacle and any further keys of the record.
+    markers: Mapped[dict[str, Any]] = mapped_column(default=dict)

@@ -1,0 +1,305 @@
+"""``ugarl serve``: the API + UI under uvicorn, plus N local worker subprocesses.
+
+Start-up: settings (flags > env > defaults) -> refuse an open non-loopback bind
+-> migrate -> bind the socket -> spawn workers -> serve. The socket is bound
+before the workers start so their first requests wait in the listen backlog
+instead of racing the server's start.
+
+Stop (Ctrl-C or SIGTERM): workers get SIGTERM first and up to
+``WORKER_GRACE_SECONDS`` to stop while the API still answers them, then the
+server shuts down. A second Ctrl-C kills the workers and exits at once. Runs a
+killed worker leaves ``running`` are requeued at the next start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import importlib.util
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from types import FrameType
+
+import uvicorn
+
+from backend.db import Database
+from backend.settings import REPO_ROOT, Settings, SettingsError
+
+log = logging.getLogger("ugarl.serve")
+
+WORKER_GRACE_SECONDS = 20.0
+#: A worker that dies sooner than this after its start is restarted with back-off.
+RESTART_BACKOFF_SECONDS = (1, 2, 5, 10, 30, 60)
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``ugarl serve``."""
+    p = subparsers.add_parser(
+        "serve",
+        help="run the experiment API, the dashboard and local workers",
+        description="Serve the REST API and UI; start local workers that train queued runs.",
+    )
+    p.add_argument("--host", help="address to bind (default 127.0.0.1, env UGARL_HOST)")
+    p.add_argument("--port", type=int, help="port (default 8000, env UGARL_PORT)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="local worker processes (default: CPU count, env UGARL_WORKERS; 0 = API and UI only)",
+    )
+    p.add_argument("--token", help="bearer token for mutating and worker calls (env UGARL_TOKEN)")
+    p.add_argument("--database-url", help="SQLAlchemy URL (env DATABASE_URL)")
+    p.add_argument("--data-dir", help="checkpoint folder (env UGARL_DATA_DIR)")
+    p.add_argument("--lease-seconds", type=float, help="run lease (env UGARL_LEASE_SECONDS)")
+    p.add_argument("--access-log", action="store_true", help="log every request")
+    p.set_defaults(func=main)
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    return Settings.load(
+        {
+            "host": args.host,
+            "port": args.port,
+            "workers": args.workers,
+            "token": args.token,
+            "database_url": args.database_url,
+            "data_dir": args.data_dir,
+            "lease_seconds": args.lease_seconds,
+        }
+    )
+
+
+def _api_url(host: str, port: int) -> str:
+    """The URL local workers use: a wildcard bind is reached over loopback."""
+    if host in ("0.0.0.0", ""):
+        host = "127.0.0.1"
+    elif host == "::":
+        host = "::1"
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{port}"
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(2048)
+    sock.set_inheritable(False)
+    return sock
+
+
+def _die_with_parent() -> None:
+    """In the child (Linux): SIGTERM when the server process dies, so workers never orphan."""
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class WorkerPool:
+    """N ``python -m worker.runner`` subprocesses, restarted if they crash."""
+
+    def __init__(self, n: int, api_url: str, token: str | None) -> None:
+        self.n = n
+        self.api_url = api_url
+        self.token = token
+        self.procs: list[subprocess.Popen[bytes] | None] = [None] * n
+        self.started_at = [0.0] * n
+        self.failures = [0] * n
+        self.stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def command(self) -> list[str]:
+        cmd = [sys.executable, "-m", "worker.runner", "--api", self.api_url]
+        if self.token:
+            cmd += ["--token", self.token]
+        return cmd
+
+    def _spawn(self, i: int) -> None:
+        env = dict(os.environ)
+        if self.token:
+            env["UGARL_TOKEN"] = self.token
+        # Make `worker` importable even without an editable install.
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
+        self.procs[i] = subprocess.Popen(
+            self.command(),
+            env=env,
+            cwd=REPO_ROOT,
+            # Own session: a terminal Ctrl-C reaches only the server, which
+            # then stops the workers in order.
+            start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform == "linux" else None,
+        )
+        self.started_at[i] = time.monotonic()
+        log.info("worker %d started (pid %d)", i, self.procs[i].pid)  # type: ignore[union-attr]
+
+    def start(self) -> None:
+        """Spawn and supervise from one long-lived thread.
+
+        PR_SET_PDEATHSIG fires when the *thread* that forked the child exits,
+        so all spawns happen in this thread, which lives until the pool stops.
+        """
+        ready = threading.Event()
+
+        def supervise() -> None:
+            for i in range(self.n):
+                self._spawn(i)
+            ready.set()
+            restart_at = [0.0] * self.n
+            while not self.stopping.wait(1.0):
+                for i, proc in enumerate(self.procs):
+                    if proc is None or proc.poll() is None:
+                        continue
+                    now = time.monotonic()
+                    if restart_at[i] == 0.0:
+                        lived = now - self.started_at[i]
+                        self.failures[i] = self.failures[i] + 1 if lived < 60 else 1
+                        delay = RESTART_BACKOFF_SECONDS[
+                            min(self.failures[i] - 1, len(RESTART_BACKOFF_SECONDS) - 1)
+                        ]
+                        log.warning(
+                            "worker %d exited with %s; restarting in %ss", i, proc.returncode, delay
+                        )
+                        restart_at[i] = now + delay
+                    elif now >= restart_at[i]:
+                        restart_at[i] = 0.0
+                        self._spawn(i)
+            self._terminate()
+
+        self._thread = threading.Thread(target=supervise, name="ugarl-workers", daemon=True)
+        self._thread.start()
+        ready.wait(30)
+
+    def _terminate(self) -> None:
+        alive = [p for p in self.procs if p is not None and p.poll() is None]
+        for p in alive:
+            with contextlib.suppress(ProcessLookupError):
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + WORKER_GRACE_SECONDS
+        for p in alive:
+            try:
+                p.wait(max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                log.warning("worker pid %d did not stop in time; killing it", p.pid)
+                p.kill()
+                p.wait()
+
+    def stop(self, wait: bool = True) -> None:
+        self.stopping.set()
+        if wait and self._thread is not None:
+            self._thread.join(WORKER_GRACE_SECONDS + 10)
+
+    def kill(self) -> None:
+        self.stopping.set()
+        for p in self.procs:
+            if p is not None and p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.kill()
+
+
+class Server(uvicorn.Server):
+    """uvicorn that stops the workers before it stops serving them."""
+
+    def __init__(self, config: uvicorn.Config, pool: WorkerPool | None) -> None:
+        super().__init__(config)
+        self.pool = pool
+        self._stopping = False
+
+    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+        if self.pool is None or not any(self.pool.procs):
+            super().handle_exit(sig, frame)
+            return
+        if self._stopping:  # second signal: no more waiting
+            self.pool.kill()
+            self.force_exit = True
+            super().handle_exit(sig, frame)
+            return
+        self._stopping = True
+        log.info("stopping workers (Ctrl-C again to force)")
+
+        def stop_then_exit() -> None:
+            assert self.pool is not None
+            self.pool.stop(wait=True)
+            self.should_exit = True
+
+        threading.Thread(target=stop_then_exit, name="ugarl-stop", daemon=True).start()
+
+
+def serve(settings: Settings, access_log: bool = False) -> int:
+    """Run until stopped; returns the exit code."""
+    try:
+        settings.check_bind()
+    except SettingsError as exc:
+        print(f"ugarl serve: {exc}", file=sys.stderr)
+        return 2
+    # Fail early (before binding) on a broken or too-new database.
+    db = Database.open(settings.database_url)
+    try:
+        db.migrate()
+    finally:
+        db.dispose()
+
+    from backend.app import create_app
+
+    try:
+        sock = _bind(settings.host, settings.port)
+    except OSError as exc:
+        print(f"ugarl serve: cannot bind {settings.host}:{settings.port}: {exc}", file=sys.stderr)
+        return 2
+    port = sock.getsockname()[1]
+    url = _api_url(settings.host, port)
+
+    pool = None
+    n = settings.worker_count
+    if n > 0:
+        if importlib.util.find_spec("worker.runner") is None:
+            log.warning("worker.runner is not available; serving the API and UI without workers")
+        else:
+            pool = WorkerPool(n, url, settings.token)
+
+    config = uvicorn.Config(
+        create_app(settings),
+        log_level="info",
+        access_log=access_log,
+        timeout_graceful_shutdown=5,
+    )
+    server = Server(config, pool)
+    print(f"ugarl: serving on {url} with {n if pool else 0} workers", file=sys.stderr, flush=True)
+    # uvicorn re-raises the signal that stopped it once it is done; keep
+    # handlers installed that ignore that echo so the exit is clean.
+    previous = {s: signal.signal(s, lambda *_: None) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if pool is not None:
+            pool.start()
+        server.run(sockets=[sock])
+    finally:
+        if pool is not None:
+            pool.stop(wait=True)
+        sock.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return 0
+
+
+def main(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        settings = settings_from_args(args)
+    except ValueError as exc:
+        print(f"ugarl serve: invalid setting: {exc}", file=sys.stderr)
+        return 2
+    return serve(settings, access_log=args.access_log)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m backend.serve")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    ns = parser.parse_args(["serve", *sys.argv[1:]])
+    raise SystemExit(ns.func(ns))

@@ -1,0 +1,136 @@
+"""The one settings object of the service, read from environment variables and CLI flags.
+
+Precedence: explicit overrides (CLI flags) > environment variables > defaults.
+Every knob lives here so routes, the database layer and ``ugarl serve`` agree on
+one value; nothing else reads ``os.environ``.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+#: The repository (or source tree) root: ``backend/`` lives directly under it.
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+MiB = 1024 * 1024
+
+#: Environment variable for each settings field that can be set from the environment.
+ENV_VARS: dict[str, str] = {
+    "database_url": "DATABASE_URL",
+    "token": "UGARL_TOKEN",
+    "host": "UGARL_HOST",
+    "port": "UGARL_PORT",
+    "workers": "UGARL_WORKERS",
+    "data_dir": "UGARL_DATA_DIR",
+    "frontend_dir": "UGARL_FRONTEND_DIR",
+    "lease_seconds": "UGARL_LEASE_SECONDS",
+    "lease_check_seconds": "UGARL_LEASE_CHECK_SECONDS",
+    "max_attempts": "UGARL_MAX_ATTEMPTS",
+    "max_sweep_runs": "UGARL_MAX_SWEEP_RUNS",
+    "max_json_bytes": "UGARL_MAX_JSON_BYTES",
+    "max_checkpoint_bytes": "UGARL_MAX_CHECKPOINT_BYTES",
+    "events_poll_seconds": "UGARL_EVENTS_POLL_SECONDS",
+}
+
+
+class SettingsError(ValueError):
+    """A setting combination the service refuses to start with."""
+
+
+class Settings(BaseModel):
+    """Typed, validated settings of the API server."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    database_url: str = Field(
+        f"sqlite:///{REPO_ROOT / 'experiments.db'}",
+        description="SQLAlchemy URL of the experiment database (SQLite).",
+    )
+    token: str | None = Field(
+        None, description="Bearer token required by mutating and worker calls; None = open."
+    )
+    host: str = Field("127.0.0.1", description="Address to bind.")
+    port: int = Field(8000, ge=0, le=65535, description="Port to bind (0 = any free port).")
+    workers: int | None = Field(
+        None, ge=0, le=256, description="Local worker subprocesses; None = os.cpu_count()."
+    )
+    data_dir: Path = Field(
+        REPO_ROOT / "runs" / "checkpoints", description="Folder for uploaded checkpoints."
+    )
+    frontend_dir: Path = Field(REPO_ROOT / "frontend", description="Static UI folder.")
+    lease_seconds: float = Field(
+        60.0, gt=0, le=86_400, description="A claimed run's lease; heartbeats extend it."
+    )
+    lease_check_seconds: float = Field(
+        5.0, gt=0, le=3600, description="Period of the background lease-expiry check."
+    )
+    max_attempts: int = Field(
+        3, ge=1, le=100, description="Claims per run before an expired lease fails it."
+    )
+    max_sweep_runs: int = Field(
+        1000, ge=1, le=100_000, description="Most runs one request may create."
+    )
+    max_json_bytes: int = Field(8 * MiB, ge=1024, description="Largest JSON request body.")
+    max_checkpoint_bytes: int = Field(64 * MiB, ge=1024, description="Largest checkpoint upload.")
+    events_poll_seconds: float = Field(
+        0.5, gt=0, le=60, description="How often the SSE broadcaster polls for run changes."
+    )
+
+    @classmethod
+    def load(
+        cls, overrides: Mapping[str, Any] | None = None, env: Mapping[str, str] | None = None
+    ) -> Settings:
+        """Build settings from ``env`` (default ``os.environ``) and non-None ``overrides``."""
+        env = os.environ if env is None else env
+        values: dict[str, Any] = {}
+        for field, var in ENV_VARS.items():
+            raw = env.get(var)
+            # An empty variable means "unset", so `UGARL_TOKEN= ugarl serve` is open.
+            if raw is not None and raw != "":
+                values[field] = raw
+        for key, value in (overrides or {}).items():
+            if value is not None:
+                values[key] = value
+        return cls.model_validate(values)
+
+    @property
+    def is_loopback(self) -> bool:
+        """True when ``host`` only accepts connections from this machine."""
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False
+
+    def check_bind(self) -> None:
+        """Refuse to expose an open (token-less) API beyond this machine."""
+        if not self.is_loopback and not self.token:
+            raise SettingsError(
+                f"refusing to bind {self.host!r} without a token: anyone who can reach this "
+                "address could start, cancel and delete runs. Set UGARL_TOKEN or pass --token, "
+                "or bind 127.0.0.1."
+            )
+
+    @property
+    def worker_count(self) -> int:
+        """Local worker subprocesses ``ugarl serve`` starts."""
+        if self.workers is None:
+            return os.cpu_count() or 1
+        return self.workers
+
+    @property
+    def sqlite_path(self) -> Path | None:
+        """The database file for a ``sqlite:///`` URL, else None."""
+        prefix = "sqlite:///"
+        if self.database_url.startswith(prefix):
+            path = self.database_url[len(prefix) :].split("?", 1)[0]
+            if path and path != ":memory:":
+                return Path(path)
+        return None
