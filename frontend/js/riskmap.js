@@ -23,7 +23,14 @@ function median(values) {
  * (0 = any collision). Unvisited cells count as low risk (`visited` false).
  * Returns {codes, visits, collided, rates, median, counts, visitedCells, episodesUsed}.
  */
-export function computeRiskMap(grid, episodes, { threshold = 0 } = {}) {
+/** Smallest block side (1, 2, 4, 8) giving ~`target` goals per block on average. */
+export function autoBlock(shape, nEpisodes, target = 2) {
+  const cells = shape[0] * shape[1];
+  for (const b of [1, 2, 4, 8]) if (nEpisodes / Math.ceil(cells / (b * b)) >= target) return b;
+  return Math.max(1, Math.min(8, Math.floor(Math.min(shape[0], shape[1]) / 2)));
+}
+
+export function computeRiskMap(grid, episodes, { threshold = 0, block = 1 } = {}) {
   const [rows, cols] = grid.shape;
   const [x0, x1, y0, y1] = grid.extent;
   const visits = Array.from({ length: rows }, () => new Array(cols).fill(0));
@@ -45,6 +52,16 @@ export function computeRiskMap(grid, episodes, { threshold = 0 } = {}) {
     visits[r][c]++;
     if ((ep.collisions || 0) > 0) collided[r][c]++;
     used++;
+  }
+  if (block > 1) {
+    // risk is estimated over block x block squares of cells (sparse goals)
+    for (let br = 0; br < rows; br += block) {
+      for (let bc = 0; bc < cols; bc += block) {
+        let n = 0, k = 0;
+        for (let r = br; r < Math.min(rows, br + block); r++) for (let c = bc; c < Math.min(cols, bc + block); c++) { n += visits[r][c]; k += collided[r][c]; }
+        for (let r = br; r < Math.min(rows, br + block); r++) for (let c = bc; c < Math.min(cols, bc + block); c++) { visits[r][c] = n; collided[r][c] = k; }
+      }
+    }
   }
   const med = median(grid.z.flat());
   const codes = [], rates = [];
@@ -68,5 +85,5 @@ export function computeRiskMap(grid, episodes, { threshold = 0 } = {}) {
     codes.push(rowCodes);
     rates.push(rowRates);
   }
-  return { codes, visits, collided, rates, median: med, counts, visitedCells, episodesUsed: used };
+  return { codes, visits, collided, rates, median: med, counts, visitedCells, episodesUsed: used, block };
 }

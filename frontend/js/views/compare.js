@@ -290,8 +290,14 @@ export async function mount(el, ctx) {
     return () => {};
   }
   if (state.groupBy === null) {
-    const vary = varyingFields().filter((f) => f !== "seed" && f !== "task");
-    state.groupBy = vary.length ? vary : ["critic"];
+    // fields that vary, minus those that only restate an earlier one (e.g. goal_selection follows critic for nn)
+    const cfgs = [...state.runs.values()].map((r) => r.config || {});
+    const distinct = (fs) => new Set(cfgs.map((c) => fs.map((f) => JSON.stringify(c[f])).join("|"))).size;
+    const chosen = [];
+    for (const f of varyingFields().filter((x) => x !== "seed" && x !== "task")) {
+      if (distinct([...chosen, f]) > distinct(chosen)) chosen.push(f);
+    }
+    state.groupBy = chosen.length ? chosen : ["critic"];
   }
   renderGroupBy();
   renderRuns();

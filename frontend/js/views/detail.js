@@ -8,7 +8,7 @@ import {
   toast, errorBox, emptyState, movingAverage, PLOT_CONFIG, baseLayout, throttle, OBSTACLE_TASKS, plotlyReady,
 } from "../util.js";
 import { loadGrids, updateGrids, frameAtEpisode } from "../grids.js";
-import { computeRiskMap, QUADRANTS } from "../riskmap.js";
+import { computeRiskMap, autoBlock, QUADRANTS } from "../riskmap.js";
 
 export const timings = { lastFrameMs: null, frames: [] };
 
@@ -36,6 +36,7 @@ export async function mount(el, ctx) {
     defaults: {},
     disposed: false,
     riskThreshold: 0,
+    riskBlock: 0, // 0 = auto
   };
   const disposers = [];
 
@@ -464,7 +465,8 @@ export async function mount(el, ctx) {
       return;
     }
     const g = set.grids[set.grids.length - 1];
-    const rm = computeRiskMap(g, eps, { threshold: S.riskThreshold });
+    const block = S.riskBlock || autoBlock(g.shape, eps.length);
+    const rm = computeRiskMap(g, eps, { threshold: S.riskThreshold, block });
     const codes = rm.codes.map((row, r) => row.map((c, k) => (c === null ? null : rm.visits[r][k] ? c : c + 4)));
     const light = ["#bbf7d0", "#fde68a", "#bfdbfe", "#fecaca"];
     const cs = [];
@@ -484,18 +486,21 @@ export async function mount(el, ctx) {
           <p class="small muted" style="margin-top:10px">Uncertainty: σ of the latest grid (episode <span id="risk-ep"></span>) above / below its median. Risk: share of training episodes whose chosen goal fell in the cell and that touched the obstacle.</p>
           <label class="small">High risk when the collision rate is
             <select id="risk-threshold"><option value="0">&gt; 0 (any collision)</option><option value="0.25">&gt; 25%</option><option value="0.5">&gt; 50%</option></select></label>
+          <label class="small" style="display:block;margin-top:6px">Risk estimated over
+            <select id="risk-block"><option value="0">auto blocks</option><option value="1">single cells</option><option value="2">2×2 cells</option><option value="4">4×4 cells</option><option value="8">8×8 cells</option></select></label>
           <p class="small muted" id="risk-summary"></p>
         </div></div>`;
       riskEl = $("#risk-plot");
       $("#risk-threshold").value = String(S.riskThreshold);
       $("#risk-threshold").addEventListener("change", (e) => { S.riskThreshold = Number(e.target.value); drawRisk(); });
+      $("#risk-block").addEventListener("change", (e) => { S.riskBlock = Number(e.target.value); drawRisk(); });
     }
     const total = rm.counts.reduce((a, b) => a + b, 0) || 1;
     $("#risk-legend").innerHTML = `<div></div><div class="hdr">Low risk</div><div class="hdr">High risk</div>
       <div class="hdr">Low uncertainty</div><div class="q" style="background:${QUADRANTS[0].color}">${QUADRANTS[0].label}<small>${fmtPct(rm.counts[0] / total)} of cells</small></div><div class="q" style="background:${QUADRANTS[1].color}">${QUADRANTS[1].label}<small>${fmtPct(rm.counts[1] / total)} of cells</small></div>
       <div class="hdr">High uncertainty</div><div class="q" style="background:${QUADRANTS[2].color}">${QUADRANTS[2].label}<small>${fmtPct(rm.counts[2] / total)} of cells</small></div><div class="q" style="background:${QUADRANTS[3].color}">${QUADRANTS[3].label}<small>${fmtPct(rm.counts[3] / total)} of cells</small></div>`;
     $("#risk-ep").textContent = String(g.episode);
-    $("#risk-summary").innerHTML = `${rm.episodesUsed} episodes placed on the grid; ${rm.visitedCells} of ${g.shape[0] * g.shape[1]} cells chosen at least once. Cells no episode chose are drawn lighter and count as low risk.${isObstacle ? "" : " This task has no obstacle, so no cell is risky."}`;
+    $("#risk-summary").innerHTML = `${rm.episodesUsed} episodes placed on the grid; risk estimated over ${rm.block}×${rm.block}-cell blocks; ${rm.visitedCells} of ${g.shape[0] * g.shape[1]} cells lie in a block some episode chose. Cells in blocks no episode chose are drawn lighter and count as low risk.${isObstacle ? "" : " This task has no obstacle, so no cell is risky."}`;
     const trace = { type: "heatmap", x: g.xs, y: g.ys, z: codes, zmin: 0, zmax: 8, colorscale: cs, showscale: false, text, hovertemplate: "%{text}<extra></extra>", xgap: 0.5, ygap: 0.5 };
     const lay = heatLayout(set, g, `Latest grid · episode ${g.episode}`);
     lay.showlegend = true;
