@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 Task = Literal[
     "reach",
@@ -47,22 +47,32 @@ class TrainConfig(BaseModel):
 
     # --- what to train -------------------------------------------------
     task: Task = Field("reach", description="Environment: Fetch*-v4 tasks or the paper's variants.")
-    critic: Critic = Field("nn", description="Critic network: plain MLP or a Bayesian approximation.")
+    critic: Critic = Field(
+        "nn", description="Critic network: plain MLP or a Bayesian approximation."
+    )
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of every random generator.")
     steps: int = Field(10_000, gt=0, le=50_000_000, description="Training budget in env steps.")
 
     # --- networks ----------------------------------------------------------
-    hidden: int = Field(256, ge=8, le=2048, description="Units per hidden layer (actor and critic).")
+    hidden: int = Field(
+        256, ge=8, le=2048, description="Units per hidden layer (actor and critic)."
+    )
     layers: int = Field(3, ge=1, le=8, description="Hidden layers (actor and critic).")
     lr_actor: float = Field(1e-3, gt=0, le=1.0, description="Adam learning rate of the actor.")
     lr_critic: float = Field(1e-3, gt=0, le=1.0, description="Adam learning rate of the critic.")
 
     # --- Bayesian critics --------------------------------------------------
     dropout: float = Field(
-        0.1, gt=0, lt=1, description="MC Dropout rate p (paper sweeps 0.05-0.5); initial rate for concrete_dropout."
+        0.1,
+        gt=0,
+        lt=1,
+        description="MC Dropout rate p (paper sweeps 0.05-0.5); initial rate for concrete_dropout.",
     )
     mc_samples: int = Field(
-        10, ge=2, le=100, description="N stochastic passes for the predictive mean/variance (eqs. 5, 6)."
+        10,
+        ge=2,
+        le=100,
+        description="N stochastic passes for the predictive mean/variance (eqs. 5, 6).",
     )
     target_samples: int = Field(
         1,
@@ -71,7 +81,9 @@ class TrainConfig(BaseModel):
         description="Passes of the target critic averaged for the TD target's MC mean (eq. 7); "
         "one pass is an unbiased estimate of that mean.",
     )
-    ensemble_size: int = Field(5, ge=2, le=32, description="M members of the Deep Ensemble (eqs. 8, 9).")
+    ensemble_size: int = Field(
+        5, ge=2, le=32, description="M members of the Deep Ensemble (eqs. 8, 9)."
+    )
     concrete_weight_reg: float = Field(
         1e-6, ge=0, le=1.0, description="Concrete Dropout weight regulariser (l^2 / tau N)."
     )
@@ -79,76 +91,129 @@ class TrainConfig(BaseModel):
         1e-5, ge=0, le=1.0, description="Concrete Dropout entropy regulariser (2 / tau N)."
     )
     ucb_rho: float = Field(
-        0.0, ge=0, le=100.0, description="rho of eq. 11: adds rho * sigma to the critic's estimate in the TD error."
+        0.0,
+        ge=0,
+        le=100.0,
+        description="rho of eq. 11: adds rho * sigma to the critic's estimate in the TD error.",
     )
 
     # --- uncertainty-based sampling (paper IV-A) ---------------------------
     goal_selection: GoalSelection = Field(
-        "argmax",
-        description="How the exploration goal is picked from the candidates: highest variance (paper), "
-        "in proportion to sigma, or uniform. Defaults to uniform for the nn critic.",
+        None,  # type: ignore[assignment]  # resolved by _resolve_goal_selection
+        validate_default=True,
+        description="How the exploration goal is picked from the candidates: highest variance "
+        "(paper), in proportion to sigma, or uniform. Default: argmax, uniform for the nn critic.",
     )
-    n_candidates: int = Field(1000, ge=1, le=100_000, description="Candidate goals scored at each episode's reset.")
+    n_candidates: int = Field(
+        1000, ge=1, le=100_000, description="Candidate goals scored at each episode's reset."
+    )
 
     # --- DDPG + HER ----------------------------------------------------------
     batch_size: int = Field(256, ge=1, le=8192, description="Transitions per gradient step.")
-    buffer_size: int = Field(1_000_000, ge=1000, le=10_000_000, description="Replay capacity in transitions.")
+    buffer_size: int = Field(
+        1_000_000, ge=1000, le=10_000_000, description="Replay capacity in transitions."
+    )
     gamma: float = Field(0.98, gt=0, lt=1, description="Discount (1 - 1/T for T = 50).")
     tau: float = Field(0.05, gt=0, le=1, description="Polyak rate of the target networks.")
-    action_l2: float = Field(1.0, ge=0, le=100, description="L2 penalty on the actor's pre-scaled actions.")
-    noise_eps: float = Field(0.2, ge=0, le=1, description="Std of the Gaussian action noise (fraction of max action).")
-    random_eps: float = Field(0.3, ge=0, le=1, description="Probability of a uniformly random action.")
-    her_k: int = Field(4, ge=0, le=16, description="HER 'future' strategy: relabelled goals per real one.")
-    clip_obs: float = Field(200.0, gt=0, le=1e6, description="Raw observations are clipped to +-clip_obs.")
-    norm_clip: float = Field(5.0, gt=0, le=1e3, description="Normalised observations and goals are clipped to +-norm_clip.")
-    episodes_per_cycle: int = Field(2, ge=1, le=100, description="Episodes collected before each update burst.")
-    updates_per_cycle: int = Field(40, ge=0, le=10_000, description="Gradient steps after each cycle.")
+    action_l2: float = Field(
+        1.0, ge=0, le=100, description="L2 penalty on the actor's pre-scaled actions."
+    )
+    noise_eps: float = Field(
+        0.2, ge=0, le=1, description="Std of the Gaussian action noise (fraction of max action)."
+    )
+    random_eps: float = Field(
+        0.3, ge=0, le=1, description="Probability of a uniformly random action."
+    )
+    her_k: int = Field(
+        4, ge=0, le=16, description="HER 'future' strategy: relabelled goals per real one."
+    )
+    clip_obs: float = Field(
+        200.0, gt=0, le=1e6, description="Raw observations are clipped to +-clip_obs."
+    )
+    norm_clip: float = Field(
+        5.0,
+        gt=0,
+        le=1e3,
+        description="Normalised observations and goals are clipped to +-norm_clip.",
+    )
+    episodes_per_cycle: int = Field(
+        2, ge=1, le=100, description="Episodes collected before each update burst."
+    )
+    updates_per_cycle: int = Field(
+        40, ge=0, le=10_000, description="Gradient steps after each cycle."
+    )
 
     # --- evaluation, grids, checkpoints -------------------------------------
-    eval_every: int = Field(10, ge=1, le=100_000, description="Training episodes between evaluation epochs.")
-    eval_episodes: int = Field(10, ge=1, le=1000, description="Test episodes per evaluation epoch (uniform goals).")
-    grid_size: int = Field(32, ge=2, le=MAX_GRID, description="Cells per side of the uncertainty grid.")
-    grid_every: int = Field(
-        10, ge=0, le=100_000, description="Episodes between grids on 3-D tasks (2-D tasks: every episode); 0 = never."
+    eval_every: int = Field(
+        10, ge=1, le=100_000, description="Training episodes between evaluation epochs."
     )
-    checkpoint_every: int = Field(50, ge=1, le=1_000_000, description="Episodes between resumable checkpoints.")
+    eval_episodes: int = Field(
+        10, ge=1, le=1000, description="Test episodes per evaluation epoch (uniform goals)."
+    )
+    grid_size: int = Field(
+        32, ge=2, le=MAX_GRID, description="Cells per side of the uncertainty grid."
+    )
+    grid_every: int = Field(
+        10,
+        ge=0,
+        le=100_000,
+        description="Episodes between grids on 3-D tasks (2-D tasks: every episode); 0 = never.",
+    )
+    checkpoint_every: int = Field(
+        50, ge=1, le=1_000_000, description="Episodes between resumable checkpoints."
+    )
 
     # --- safety (paper IV-B, eq. 10) ---------------------------------------
-    alpha1: float = Field(1.0, ge=0, le=100, description="Penalty for being farther than delta from the target.")
-    alpha2: float = Field(1.0, ge=0, le=100, description="Penalty for any contact force with the obstacle.")
+    alpha1: float = Field(
+        1.0, ge=0, le=100, description="Penalty for being farther than delta from the target."
+    )
+    alpha2: float = Field(
+        1.0, ge=0, le=100, description="Penalty for any contact force with the obstacle."
+    )
     delta: float = Field(0.05, gt=0, le=1, description="Success distance threshold in metres.")
     obstacle_pos: tuple[float, float, float] = Field(
-        (1.30, 0.90, 0.50), description="Obstacle centre in world coordinates (metres)."
+        (1.30, 0.82, 0.48), description="Obstacle centre in world coordinates (metres)."
     )
     obstacle_size: tuple[float, float, float] = Field(
-        (0.03, 0.03, 0.10), description="Obstacle half-extents (metres)."
+        (0.03, 0.03, 0.08), description="Obstacle half-extents (metres)."
     )
     planar_height: float | None = Field(
-        None, ge=0.3, le=1.0, description="z of the plane for 2-D tasks; default the initial gripper height."
+        None,
+        ge=0.3,
+        le=1.0,
+        description="z of the plane for 2-D tasks; default the initial gripper height.",
     )
 
     torch_threads: int = Field(1, ge=1, le=64, description="Threads torch may use for the learner.")
     pipeline: bool = Field(
         True,
-        description="Collect the next episodes while the learner updates (both cores); the rollouts then "
-        "use the policy from before the current update burst. Deterministic either way.",
+        description="Collect the next episodes while the learner updates (both cores); the "
+        "rollouts then use the policy from before the current update burst. Deterministic "
+        "either way.",
     )
 
-    @model_validator(mode="after")
-    def _check_combinations(self) -> TrainConfig:
-        if self.ucb_rho > 0 and self.critic not in UCB_CRITICS:
+    @field_validator("ucb_rho")
+    @classmethod
+    def _ucb_needs_dropout(cls, rho: float, info: ValidationInfo) -> float:
+        critic = info.data.get("critic")
+        if rho > 0 and critic is not None and critic not in UCB_CRITICS:
             raise ValueError(
-                f"ucb_rho: eq. 11 applies to mc_dropout and concrete_dropout only, not to critic '{self.critic}'"
+                f"eq. 11 applies to mc_dropout and concrete_dropout only, not to critic '{critic}'"
             )
-        if self.critic not in UNCERTAIN_CRITICS and self.goal_selection != "uniform":
-            if "goal_selection" in self.model_fields_set:
-                raise ValueError(
-                    f"goal_selection: '{self.goal_selection}' needs a predictive variance; "
-                    f"critic '{self.critic}' supports only 'uniform'"
-                )
+        return rho
+
+    @field_validator("goal_selection", mode="before")
+    @classmethod
+    def _resolve_goal_selection(cls, rule: str | None, info: ValidationInfo) -> str:
+        critic = info.data.get("critic")
+        if rule is None:
             # The nn critic has no variance, so its natural default is uniform.
-            object.__setattr__(self, "goal_selection", "uniform")
-        return self
+            return "uniform" if critic not in UNCERTAIN_CRITICS else "argmax"
+        if critic is not None and critic not in UNCERTAIN_CRITICS and rule != "uniform":
+            raise ValueError(
+                f"'{rule}' needs a predictive variance; critic '{critic}' supports only 'uniform'"
+            )
+        return rule
 
     @property
     def planar(self) -> bool:

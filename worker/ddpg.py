@@ -33,8 +33,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from worker.actor import make_actor
 from worker.config import TrainConfig
-from worker.critics import Critic, make_actor, make_critic, predictive
+from worker.critics import Critic, make_critic, predictive
 from worker.normalizer import Normalizer
 from worker.replay import HERBuffer
 
@@ -195,9 +196,9 @@ class DDPG:
         self.opt_actor.step()
         self.critic.requires_grad_(True)
         return {
-            "critic_loss": float(per_member.mean()),
-            "actor_loss": float(actor_loss),
-            "q_mean": float(pred.mean()),
+            "critic_loss": per_member.detach().mean().item(),
+            "actor_loss": actor_loss.detach().item(),
+            "q_mean": pred.detach().mean().item(),
         }
 
     @torch.no_grad()

@@ -112,7 +112,9 @@ class Trainer:
         return self.elapsed_before + time.perf_counter() - self.t0
 
     # --- rollouts (collector thread) -------------------------------------------------
-    def _rollout(self, task: Task, obs: dict[str, np.ndarray], explore: bool) -> tuple[Episode, dict]:
+    def _rollout(
+        self, task: Task, obs: dict[str, np.ndarray], explore: bool
+    ) -> tuple[Episode, dict]:
         T, d = task.max_steps, self.dims
         o = np.empty((T + 1, d.obs), np.float32)
         ag = np.empty((T + 1, d.goal), np.float32)
@@ -129,7 +131,9 @@ class Trainer:
             o[t + 1], ag[t + 1] = obs["observation"], obs["achieved_goal"]
             collision[t] = bool(info.get("collision", False))
             ret += float(r)
-        ep = Episode(obs=o, ag=ag, g=np.broadcast_to(g, (T, d.goal)).copy(), u=u, collision=collision)
+        ep = Episode(
+            obs=o, ag=ag, g=np.broadcast_to(g, (T, d.goal)).copy(), u=u, collision=collision
+        )
         summary = {
             "success": float(info.get("is_success", 0.0)),
             "safe_success": float(info["is_safe_success"]) if "is_safe_success" in info else None,
@@ -156,7 +160,9 @@ class Trainer:
         goal = obs["desired_goal"].astype(np.float64)
         if self.uncertain and self._grid_due(index):
             out.grids.append(
-                uncertainty_grid(self.snapshot, task, cfg, o0, initial, goal, index, self.collect_gen)
+                uncertainty_grid(
+                    self.snapshot, task, cfg, o0, initial, goal, index, self.collect_gen
+                )
             )
         ep, summary = self._rollout(task, obs, explore=True)
         record: Record = {
@@ -313,7 +319,9 @@ class Trainer:
                     done = stopped or self.env_steps >= cfg.steps
                     if self.episodes >= next_ckpt or done:
                         self.checkpoint()
-                        next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                        next_ckpt = (
+                            self.episodes // cfg.checkpoint_every + 1
+                        ) * cfg.checkpoint_every
                     if done:
                         break
                 if cfg.pipeline:

@@ -84,7 +84,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 def format_validation_error(err: ValidationError) -> str:
     lines = []
     for e in err.errors():
-        field = ".".join(str(p) for p in e["loc"]) or e["msg"].split(":")[0].removeprefix("Value error, ")
+        field = ".".join(str(p) for p in e["loc"]) or e["msg"].split(":")[0].removeprefix(
+            "Value error, "
+        )
         lines.append(f"  {field}: {e['msg'].removeprefix('Value error, ')}")
     return "invalid training config:\n" + "\n".join(lines)
 
@@ -147,7 +149,8 @@ def run_train(args: argparse.Namespace) -> int:
     finally:
         reporter.close()
     print(
-        f"{out}: {result.episodes} episodes, {result.env_steps} env steps in {result.wall_time:.1f} s; "
+        f"{out}: {result.episodes} episodes, {result.env_steps} env steps "
+        f"in {result.wall_time:.1f} s; "
         f"final test success {result.final_test_success}"
     )
     return 0

@@ -30,11 +30,13 @@ from worker.config import TrainConfig
 def test_bad_values_name_their_field(kwargs: dict, field: str) -> None:
     with pytest.raises(ValidationError) as info:
         TrainConfig(**kwargs)
-    assert field in str(info.value)
+    assert [e["loc"] for e in info.value.errors()] == [(field,)]
 
 
 def test_rho_with_wrong_critic_says_why() -> None:
-    with pytest.raises(ValidationError, match="eq. 11 applies to mc_dropout and concrete_dropout"):
+    with pytest.raises(
+        ValidationError, match=r"eq\. 11 applies to mc_dropout and concrete_dropout"
+    ):
         TrainConfig(critic="ensemble", ucb_rho=1.0)
 
 

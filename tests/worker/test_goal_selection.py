@@ -45,5 +45,10 @@ def test_unknown_rule_is_an_error() -> None:
 
 def test_score_summary() -> None:
     s = score_summary(np.array([1.0, 3.0, 2.0]), 1)
-    assert s == {"score_mean": 2.0, "score_std": pytest.approx(np.std([1, 3, 2])),
-                 "score_min": 1.0, "score_max": 3.0, "score_chosen": 3.0}
+    assert s == {
+        "score_mean": 2.0,
+        "score_std": pytest.approx(np.std([1, 3, 2])),
+        "score_min": 1.0,
+        "score_max": 3.0,
+        "score_chosen": 3.0,
+    }

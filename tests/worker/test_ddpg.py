@@ -1,0 +1,121 @@
+"""TD targets and predictions follow eqs. 3, 7 and 11 (reference computations)."""
+
+import numpy as np
+import torch
+
+from worker.config import TrainConfig
+from worker.ddpg import DDPG, Dims
+
+DIMS = Dims(obs=10, goal=3, act=4)
+B = 32
+
+
+def agent(**kw: object) -> DDPG:
+    torch.manual_seed(0)
+    cfg = TrainConfig(hidden=32, layers=2, **kw)
+    return DDPG(cfg, DIMS, reward_max=1.0, seed=0)
+
+
+def inputs(n: int = 1, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(n, B, DIMS.obs + DIMS.goal, generator=g)
+    u = torch.rand(n, B, DIMS.act, generator=g) * 2 - 1
+    r = -torch.randint(0, 2, (n, B), generator=g).float()
+    return x, u, r
+
+
+def test_eq3_target_for_nn_critic() -> None:
+    a = agent(critic="nn")
+    x, _, r = inputs()
+    y = a.td_target(r, x)
+    with torch.no_grad():
+        q2 = a.critic_targ(torch.cat([x[0], a.actor_targ(x[0])], -1))[0]
+    ref = torch.clamp(r[0] + a.cfg.gamma * q2, -1 / (1 - a.cfg.gamma), 0.0)
+    assert torch.allclose(y[0], ref)
+
+
+def test_eq7_target_is_the_mc_mean_of_the_target_critic() -> None:
+    a = agent(critic="mc_dropout", dropout=0.3, target_samples=8)
+    x, _, r = inputs()
+    state = a.generator.get_state()
+    y = a.td_target(r, x)
+    # Reference: replay the same masks in an explicit loop of 8 single passes.
+    a.generator.set_state(state)
+    with torch.no_grad():
+        xa2 = torch.cat([x[0], a.actor_targ(x[0])], -1)
+        masks = a.critic_targ.sample_noise(8, B, a.generator)
+        passes = [a.critic_targ(xa2, 1, noise=[m[n : n + 1] for m in masks])[0] for n in range(8)]
+    mc_mean = torch.stack(passes).mean(0)
+    ref = torch.clamp(r[0] + a.cfg.gamma * mc_mean, -1 / (1 - a.cfg.gamma), 0.0)
+    assert torch.allclose(y[0], ref, atol=1e-6)
+
+
+def test_targets_are_clipped_to_the_return_range() -> None:
+    a = agent(critic="nn")
+    x, _, _ = inputs()
+    y_high = a.td_target(torch.full((1, B), 50.0), x)
+    y_low = a.td_target(torch.full((1, B), -500.0), x)
+    assert torch.all(y_high == 0.0)
+    assert torch.allclose(y_low, torch.full_like(y_low, -1 / (1 - a.cfg.gamma)))
+
+
+def test_obstacle_targets_clip_at_both_penalties() -> None:
+    cfg = TrainConfig(task="reach_obstacle", hidden=32, layers=2, alpha1=1.0, alpha2=2.0)
+    a = DDPG(cfg, DIMS, reward_max=cfg.alpha1 + cfg.alpha2, seed=0)
+    x, _, _ = inputs()
+    y = a.td_target(torch.full((1, B), -1e4), x)
+    assert torch.allclose(y, torch.full_like(y, -3.0 / (1 - cfg.gamma)))
+
+
+def test_eq11_prediction_adds_rho_sigma() -> None:
+    a = agent(critic="mc_dropout", dropout=0.2, ucb_rho=0.7, mc_samples=6)
+    x, u, _ = inputs()
+    xa = torch.cat([x, u], -1)
+    state = a.generator.get_state()
+    pred, sigma = a.critic_prediction(xa)
+    a.generator.set_state(state)
+    with torch.no_grad():
+        masks = a.critic.sample_noise(6, B, a.generator)
+        q = np.stack(
+            [a.critic(xa[0], 1, noise=[m[n : n + 1] for m in masks])[0].numpy() for n in range(6)]
+        )
+    mean = q.mean(0)
+    std = np.sqrt((q**2).mean(0) - mean**2)  # eq. 6
+    assert sigma is not None
+    assert np.allclose(sigma.detach().numpy(), std, atol=1e-5)
+    assert np.allclose(pred[0].detach().numpy(), mean + 0.7 * std, atol=1e-5)
+    # The UCB term is differentiable: it pulls on sigma (paper IV-B).
+    pred.sum().backward()
+    assert all(p.grad is not None for p in a.critic.parameters())
+
+
+def test_without_rho_dropout_prediction_is_one_pass() -> None:
+    a = agent(critic="mc_dropout", dropout=0.2)
+    x, u, _ = inputs()
+    pred, sigma = a.critic_prediction(torch.cat([x, u], -1))
+    assert pred.shape == (1, B) and sigma is None
+
+
+def test_ensemble_members_use_their_own_targets_and_batches() -> None:
+    a = agent(critic="ensemble", ensemble_size=3)
+    x, u, r = inputs(n=3)
+    y = a.td_target(r, x)
+    with torch.no_grad():
+        for m in range(3):
+            member = a.critic_targ.member(m)
+            q2 = member(torch.cat([x[m], a.actor_targ(x[m])], -1))[:, 0]
+            ref = torch.clamp(r[m] + a.cfg.gamma * q2, -1 / (1 - a.cfg.gamma), 0.0)
+            assert torch.allclose(y[m], ref, atol=1e-6)
+    pred, _ = a.critic_prediction(torch.cat([x, u], -1))
+    assert pred.shape == (3, B)
+
+
+def test_polyak_update() -> None:
+    a = agent(critic="nn", tau=0.25)
+    before = [p.clone() for p in a.critic_targ.parameters()]
+    with torch.no_grad():
+        for p in a.critic.parameters():
+            p.add_(1.0)
+    a.update_targets()
+    for b, t, s in zip(before, a.critic_targ.parameters(), a.critic.parameters(), strict=True):
+        assert torch.allclose(t, 0.75 * b + 0.25 * s)

@@ -1,0 +1,189 @@
+"""The training loop end to end on the real MuJoCo tasks (small budgets)."""
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from worker.checkpoint import load_checkpoint
+from worker.config import TrainConfig
+from worker.reporting import NullReporter, RunFolderReporter, decode_grid_values
+from worker.train import Trainer, TrainingDiverged, train
+
+SMALL = {
+    "task": "reach_2d",
+    "hidden": 64,
+    "layers": 2,
+    "batch_size": 64,
+    "n_candidates": 64,
+    "grid_size": 8,
+    "eval_every": 2,
+    "eval_episodes": 2,
+    "updates_per_cycle": 10,
+    "steps": 400,
+}
+
+
+class Recorder(NullReporter):
+    def __init__(self, keep_checkpoint_at: int | None = None, dest: Path | None = None) -> None:
+        self.episodes: list[dict[str, Any]] = []
+        self.evaluations: list[dict[str, Any]] = []
+        self.grids: list[dict[str, Any]] = []
+        self.checkpoints: list[int] = []
+        self.keep_at, self.dest = keep_checkpoint_at, dest
+
+    def episode(self, row: dict[str, Any]) -> None:
+        self.episodes.append(row)
+
+    def evaluation(self, row: dict[str, Any]) -> None:
+        self.evaluations.append(row)
+
+    def grid(self, grid: dict[str, Any]) -> None:
+        self.grids.append(grid)
+
+    def checkpoint(self, path: Path, episode: int) -> None:
+        self.checkpoints.append(episode)
+        if episode == self.keep_at and self.dest is not None:
+            shutil.copy(path, self.dest)
+
+
+def strip_time(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+
+def test_records_cover_every_episode_with_the_documented_fields(tmp_path: Path) -> None:
+    cfg = TrainConfig(critic="mc_dropout", dropout=0.2, **SMALL)
+    rec = Recorder()
+    result = train(cfg, tmp_path, rec)
+    assert result.env_steps == 400 and result.episodes == 8
+    assert [r["episode"] for r in rec.episodes] == list(range(8))
+    assert [r["env_steps"] for r in rec.episodes] == [50 * (i + 1) for i in range(8)]
+    first, last = rec.episodes[0], rec.episodes[-1]
+    assert first["critic_loss"] is None  # nothing learned before the first cycle
+    for key in ("critic_loss", "actor_loss", "q_mean", "sigma_mean"):
+        assert np.isfinite(last[key])
+    assert last["score_max"] >= last["score_chosen"] >= last["score_min"] >= 0
+    assert last["score_chosen"] == last["score_max"]  # argmax (paper IV-A)
+    # reach_2d: goals and the initial gripper lie on one plane.
+    assert all(abs(r["goal"][2] - r["initial_pos"][2]) < 1e-4 for r in rec.episodes)
+    assert [e["epoch"] for e in rec.evaluations] == [0, 1, 2, 3]
+    assert all(0.0 <= e["test_success"] <= 1.0 for e in rec.evaluations)
+    # 2-D task: a grid at every episode, finite, non-negative, with its markers.
+    assert [g["episode"] for g in rec.grids] == list(range(8))
+    for g in rec.grids:
+        v = decode_grid_values(g["values_b64"], tuple(g["shape"]))
+        assert v.shape == (8, 8) and np.all(np.isfinite(v)) and np.all(v >= 0)
+        assert g["goal"] == rec.episodes[g["episode"]]["goal"][:2]
+    assert np.ptp(decode_grid_values(rec.grids[-1]["values_b64"], (8, 8))) > 0
+    assert (tmp_path / "checkpoint.pt").exists()
+    assert json.loads((tmp_path / "config.json").read_text()) == cfg.model_dump(mode="json")
+
+
+@pytest.mark.parametrize("critic", ["mc_dropout", "ensemble", "concrete_dropout"])
+def test_same_seed_same_metrics(tmp_path: Path, critic: str) -> None:
+    cfg = TrainConfig(critic=critic, **{**SMALL, "steps": 300})
+    a, b = Recorder(), Recorder()
+    train(cfg, tmp_path / "a", a)
+    train(cfg, tmp_path / "b", b)
+    assert strip_time(a.episodes) == strip_time(b.episodes)
+    assert a.evaluations == b.evaluations
+    assert [g["values_b64"] for g in a.grids] == [g["values_b64"] for g in b.grids]
+    other = Recorder()
+    train(cfg.model_copy(update={"seed": 1}), tmp_path / "c", other)
+    assert strip_time(other.episodes) != strip_time(a.episodes)
+
+
+def test_pipelined_and_sequential_loops_are_both_deterministic(tmp_path: Path) -> None:
+    cfg = TrainConfig(critic="nn", pipeline=False, **{**SMALL, "steps": 200})
+    a, b = Recorder(), Recorder()
+    train(cfg, tmp_path / "a", a)
+    train(cfg, tmp_path / "b", b)
+    assert strip_time(a.episodes) == strip_time(b.episodes)
+
+
+def test_resume_equals_uninterrupted_training(tmp_path: Path) -> None:
+    cfg = TrainConfig(critic="mc_dropout", checkpoint_every=4, **{**SMALL, "steps": 500})
+    full = Recorder(keep_checkpoint_at=4, dest=tmp_path / "at4.pt")
+    train(cfg, tmp_path / "full", full)
+    assert full.checkpoints[:2] == [4, 8]
+    resumed = Recorder()
+    result = train(cfg, tmp_path / "resumed", resumed, resume=tmp_path / "at4.pt")
+    assert result.episodes == 10
+    assert [r["episode"] for r in resumed.episodes] == list(range(4, 10))
+    assert strip_time(resumed.episodes) == strip_time(full.episodes[4:])
+    assert resumed.evaluations == [e for e in full.evaluations if e["episode"] > 4]
+    assert [g["values_b64"] for g in resumed.grids] == [g["values_b64"] for g in full.grids[4:]]
+
+
+def test_resume_rejects_a_checkpoint_of_another_config(tmp_path: Path) -> None:
+    cfg = TrainConfig(critic="nn", **{**SMALL, "steps": 100})
+    train(cfg, tmp_path, NullReporter())
+    with pytest.raises(ValueError, match="different config"):
+        train(cfg.model_copy(update={"seed": 3}), tmp_path / "x", resume=tmp_path / "checkpoint.pt")
+
+
+def test_cancellation_stops_within_one_episode(tmp_path: Path) -> None:
+    class StopAfter(Recorder):
+        def should_stop(self) -> bool:
+            return len(self.episodes) >= 3
+
+    cfg = TrainConfig(critic="nn", **{**SMALL, "steps": 5000})
+    rec = StopAfter()
+    result = train(cfg, tmp_path, rec)
+    assert result.stopped
+    # Polled before every episode; one cycle may already be in flight when it flips.
+    assert 3 <= len(rec.episodes) <= 3 + cfg.episodes_per_cycle
+    assert rec.checkpoints[-1] == len(rec.episodes)
+
+
+def test_divergence_stops_with_a_clear_error_and_keeps_the_checkpoint(tmp_path: Path) -> None:
+    class CorruptAfterFirstCheckpoint(Recorder):
+        """Turns the critic's weights to inf once a good checkpoint exists (a blow-up)."""
+
+        trainer: Trainer
+
+        def checkpoint(self, path: Path, episode: int) -> None:
+            super().checkpoint(path, episode)
+            with torch.no_grad():
+                next(self.trainer.agent.critic.parameters()).fill_(float("inf"))
+
+    cfg = TrainConfig(critic="nn", checkpoint_every=2, **{**SMALL, "steps": 1000})
+    rec = CorruptAfterFirstCheckpoint()
+    trainer = Trainer(cfg, tmp_path, rec)
+    rec.trainer = trainer
+    with pytest.raises(TrainingDiverged, match="critic_loss became nan after 2 episodes"):
+        trainer.run()
+    trainer.close()
+    good = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert good["episodes"] == 2
+    assert all(torch.isfinite(v).all() for v in good["agent"]["critic"].values())
+
+
+def test_run_folder_reporter_writes_json_lines(tmp_path: Path) -> None:
+    cfg = TrainConfig(critic="mc_dropout", **{**SMALL, "steps": 200})
+    rep = RunFolderReporter(tmp_path)
+    train(cfg, tmp_path, rep)
+    rep.close()
+    episodes = [json.loads(x) for x in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert [e["episode"] for e in episodes] == [0, 1, 2, 3]
+    assert (tmp_path / "grids.jsonl").read_text().count("\n") == 4
+
+
+@pytest.mark.slow
+def test_nn_learns_reach_2d(tmp_path: Path) -> None:
+    """A working agent solves the planar Reach in a few thousand steps; a broken one cannot."""
+    cfg = TrainConfig(
+        task="reach_2d",
+        critic="nn",
+        hidden=128,
+        steps=3000,
+        eval_every=60,
+        eval_episodes=20,
+        seed=0,
+    )
+    result = train(cfg, tmp_path, NullReporter())
+    assert result.final_test_success is not None and result.final_test_success >= 0.8
