@@ -1,0 +1,198 @@
+"""Per-call cost of every critic, in the form of the paper's Table I.
+
+Run: ``.venv/bin/python bench/bench_critics.py`` (options: ``--threads 1 2``, ``--reps``,
+``--out``). Writes a Markdown table to ``docs/benchmarks_critics.md``.
+
+What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``reach``):
+
+* **training**: one critic update at batch 256: forward, MSE loss (+ Concrete Dropout's
+  regulariser), backward, ``torch.optim.Adam`` step. ``mc_dropout`` / ``concrete_dropout``
+  use one stochastic pass (the dropout training objective; docs/architecture.md), the
+  ensemble trains its M members on M different batches ``[M, 256, 17]`` with the sum of the
+  members' losses. An extra column gives the dropout update with N = 10 passes, which the
+  UCB term of eq. 11 needs.
+* **inference**: predictive mean and variance (eqs. 5/6, 8/9) at batch 256 under
+  ``torch.inference_mode``: N = ``mc_samples`` = 10 passes, M = 5 members, one pass for nn.
+* **scoring**: the same at batch 1000 (``n_candidates``, paper IV-A's candidate goals).
+
+Variants are interleaved (every repetition times each variant once, in a shuffled order) so
+that drifting machine load hits all of them alike; the table shows medians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import random
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from worker.config import TrainConfig  # noqa: E402
+from worker.critics import Critic, make_critic, predictive  # noqa: E402
+
+IN_DIM = 10 + 3 + 4  # reach: observation, goal, action
+BATCH = 256
+CANDIDATES = 1000
+CRITICS = ("mc_dropout", "concrete_dropout", "ensemble", "nn")  # Table I's column order
+LABELS = {
+    "mc_dropout": "MC Dropout",
+    "concrete_dropout": "Concrete Dropout",
+    "ensemble": "Deep Ensemble",
+    "nn": "NN",
+}
+
+
+def train_step(critic: Critic, samples: int, batch: int) -> Callable[[], None]:
+    """A closure doing one critic update (forward, loss, backward, Adam step)."""
+    opt = torch.optim.Adam(critic.parameters(), lr=1e-3)
+    if critic.n_samples > 1 and not critic.stochastic:  # ensemble: one batch per member
+        x = torch.randn(critic.n_samples, batch, IN_DIM)
+        y = torch.randn(critic.n_samples, batch)
+    else:
+        x = torch.randn(batch, IN_DIM)
+        y = torch.randn(batch)
+
+    def step() -> None:
+        q = critic(x, samples)
+        if samples > 1 and critic.stochastic:
+            q = predictive(q)[0]  # eq. 11 uses E[Q] (+ rho sigma) of N passes
+            loss = (q - y).square().mean()
+        else:
+            loss = (q - y).square().mean(dim=-1).sum()  # ensemble: sum of member losses
+        loss = loss + critic.regularisation()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    return step
+
+
+def infer(critic: Critic, batch: int) -> Callable[[], None]:
+    x = torch.randn(batch, IN_DIM)
+
+    def call() -> None:
+        critic.mean_var(x)
+
+    return call
+
+
+def measure(cases: dict[str, Callable[[], None]], reps: int, warmup: int) -> dict[str, float]:
+    """Median seconds per call of each case, interleaved and shuffled per repetition."""
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    order = list(cases)
+    for r in range(warmup + reps):
+        random.shuffle(order)
+        for k in order:
+            t0 = time.perf_counter()
+            cases[k]()
+            dt = time.perf_counter() - t0
+            if r >= warmup:
+                times[k].append(dt)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def nproc() -> str:
+    try:
+        return subprocess.run(["nproc"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def run(threads: int, reps: int, warmup: int, seed: int) -> dict[str, dict[str, float]]:
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    random.seed(seed)
+    cfg = {c: TrainConfig(critic=c) for c in CRITICS}
+    critics = {c: make_critic(cfg[c], IN_DIM) for c in CRITICS}
+    # Separate instances for training so that inference always sees the same weights.
+    trainees = {c: make_critic(cfg[c], IN_DIM) for c in CRITICS}
+    cases: dict[str, Callable[[], None]] = {}
+    for c in CRITICS:
+        cases[f"train/{c}"] = train_step(trainees[c], 1, BATCH)
+        cases[f"infer/{c}"] = infer(critics[c], BATCH)
+        cases[f"score/{c}"] = infer(critics[c], CANDIDATES)
+    for c in ("mc_dropout", "concrete_dropout"):
+        cases[f"train_ucb/{c}"] = train_step(make_critic(cfg[c], IN_DIM), cfg[c].mc_samples, BATCH)
+    med = measure(cases, reps, warmup)
+    out: dict[str, dict[str, float]] = {}
+    for key, t in med.items():
+        row, c = key.split("/")
+        out.setdefault(row, {})[c] = t
+    return out
+
+
+ROWS = {
+    "train": "Training step, B=256 (1 pass; M batches)",
+    "train_ucb": "Training step, B=256, N=10 passes (eq. 11)",
+    "infer": "Inference: mean+var, B=256 (N=10 / M=5)",
+    "score": "Candidate scoring: mean+var, B=1000",
+}
+
+
+def table(res: dict[str, dict[str, float]]) -> str:
+    head = "| | " + " | ".join(LABELS[c] for c in CRITICS) + " |"
+    lines = [head, "| --- |" + " ---: |" * len(CRITICS)]
+    for row, label in ROWS.items():
+        base_row = "train" if row == "train_ucb" else row
+        base = res[base_row]["nn"]
+        cells = []
+        for c in CRITICS:
+            t = res[row].get(c)
+            cells.append("–" if t is None else f"{t * 1e3:.2f} ms ({t / base:.1f}x)")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--reps", type=int, default=200, help="timed repetitions per variant")
+    ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks_critics.md")
+    args = ap.parse_args()
+
+    cmd = "bench/bench_critics.py " + " ".join(sys.argv[1:])
+    parts = [
+        "# Critic benchmarks (cf. the paper's Table I)",
+        "",
+        f"Command: `.venv/bin/python {cmd.strip()}`  ",
+        f"Machine: `nproc` = {nproc()}, {cpu_model()}, torch {torch.__version__}, "
+        f"Python {platform.python_version()}.  ",
+        f"Medians of {args.reps} interleaved repetitions (after {args.warmup} warm-up), "
+        "milliseconds per call and ratio to NN in the same row (the N=10 training row is "
+        "relative to NN's training step). Network 3 x 256 ReLU, input 17 (reach), float32, "
+        "CPU.",
+        "",
+    ]
+    for threads in args.threads:
+        res = run(threads, args.reps, args.warmup, args.seed)
+        text = table(res)
+        print(f"\n## torch.set_num_threads({threads})\n\n{text}\n", flush=True)
+        parts += [f"## torch.set_num_threads({threads})", "", text, ""]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(parts))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

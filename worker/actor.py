@@ -1,0 +1,62 @@
+"""The deterministic DDPG policy pi(s, g) (paper II-A, IV-A).
+
+The paper keeps the actor a plain network: it runs at every environment step, where a BNN's
+extra passes would cost more than they gain (paper IV-A, Table I). Architecture as in
+DDPG+HER (Andrychowicz et al. 2017): ``cfg.layers`` hidden layers of ``cfg.hidden`` ReLU
+units and a tanh output scaled by the maximum action (1.0 for the Fetch tasks).
+
+The actor loss of DDPG+HER is ``-E[Q(s, g, pi(s, g))] + action_l2 * E[(pi / max_action)^2]``:
+the L2 penalty is on the actor's output actions divided by ``max_action`` (the "pre-scaled"
+actions, i.e. the tanh output). :meth:`Actor.l2_penalty` computes that term from the actions
+that :meth:`Actor.forward` returns.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+if TYPE_CHECKING:
+    from worker.config import TrainConfig
+
+__all__ = ["Actor", "make_actor"]
+
+
+class Actor(nn.Module):
+    """MLP ``[B, obs+goal] -> actions [B, act_dim]`` in ``[-max_action, max_action]``."""
+
+    def __init__(
+        self,
+        in_dim: int,
+        act_dim: int,
+        hidden: int = 256,
+        layers: int = 3,
+        max_action: float = 1.0,
+    ) -> None:
+        super().__init__()
+        self.in_dim = in_dim
+        self.act_dim = act_dim
+        self.max_action = float(max_action)
+        dims = [in_dim] + [hidden] * layers
+        self.hidden_layers = nn.ModuleList(nn.Linear(i, o) for i, o in itertools.pairwise(dims))
+        self.out = nn.Linear(hidden, act_dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Actions ``max_action * tanh(MLP(x))``; x is ``[B, in]`` (or ``[in]``)."""
+        h = x
+        for lin in self.hidden_layers:
+            h = F.relu(lin(h))
+        return self.max_action * torch.tanh(self.out(h))
+
+    def l2_penalty(self, actions: Tensor) -> Tensor:
+        """DDPG+HER's action penalty ``mean((actions / max_action)^2)`` (multiply by action_l2)."""
+        return (actions / self.max_action).square().mean()
+
+
+def make_actor(cfg: TrainConfig, obs_goal_dim: int, act_dim: int, max_action: float = 1.0) -> Actor:
+    """The policy for inputs of width ``obs_goal_dim`` (normalised obs + goal)."""
+    return Actor(obs_goal_dim, act_dim, cfg.hidden, cfg.layers, max_action)
