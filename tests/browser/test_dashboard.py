@@ -1,0 +1,353 @@
+"""The dashboard end to end: real server, real worker, real Chromium.
+
+Each test drives the UI as a person would (forms, buttons, the slider) and
+checks what is on screen and in the Plotly traces; screenshots of every view
+land in artifacts/screenshots/.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import pytest
+
+from .conftest import TINY, screenshot
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+RUN_TIMEOUT_MS = 180_000  # a tiny run takes seconds; the machine is shared
+
+
+def fill_tiny(page) -> None:
+    page.click("button[data-preset='tiny']")
+    for name, value in TINY.items():
+        el = page.locator(f"#f-{name}")
+        if el.evaluate("e => e.tagName") == "SELECT":
+            assert el.input_value() == str(value)
+        else:
+            assert float(el.input_value()) == float(value), name
+
+
+def status_of_row(page, run_id: int) -> str:
+    return page.get_attribute(f"tr[data-id='{run_id}']", "data-status") or ""
+
+
+def plot_data(page, selector: str) -> list[dict]:
+    return page.evaluate(
+        """(sel) => (document.querySelector(sel).data || []).map((t) => ({
+              name: t.name, type: t.type, fill: t.fill || null, meta: t.meta || null,
+              x: Array.from(t.x || []), y: Array.from(t.y || [])}))""",
+        selector,
+    )
+
+
+def test_launch_run_from_form_and_watch_it_finish(page, server) -> None:
+    page.goto("/#/new")
+    page.wait_for_selector("#run-form")
+    # the form is built from the schema: every field with its default and description
+    schema = server.api().get("/schema").json()
+    for name, prop in schema["properties"].items():
+        field = page.locator(f".field[data-name='{name}']")
+        assert field.count() == 1, name
+        if prop.get("description"):
+            assert prop["description"][:30] in field.locator(".hint").text_content()
+    assert page.locator("#f-task option").count() == len(schema["properties"]["task"]["enum"])
+    assert page.get_attribute("#f-hidden", "max") == str(schema["properties"]["hidden"]["maximum"])
+    fill_tiny(page)
+    screenshot(page, "new_run_form")
+
+    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+        page.click("#submit-btn")
+    created = resp.value.json()["runs"][0]
+    assert resp.value.status == 201 and created["status"] == "queued"
+    run_id = created["id"]
+    assert created["config"]["steps"] == 300 and created["config"]["grid_size"] == 16
+
+    # the detail page follows the run live (no reload: the marker survives)
+    page.wait_for_url(re.compile(rf".*#/runs/{run_id}$"))
+    page.evaluate("window.__noReload = true")
+    page.evaluate(
+        """(id) => { window.__seen = [];
+             const rec = () => { const b = document.querySelector('#d-title .badge');
+               if (b) { const s = b.dataset.status; if (window.__seen[window.__seen.length - 1] !== s) window.__seen.push(s); } };
+             rec(); new MutationObserver(rec).observe(document.querySelector('#d-title'), {childList: true, subtree: true}); }""",
+        run_id,
+    )
+    page.wait_for_selector("#d-title .badge[data-status='succeeded']", timeout=RUN_TIMEOUT_MS)
+    assert page.evaluate("window.__noReload") is True
+    seen = page.evaluate("window.__seen")
+    assert seen[0] in ("queued", "running") and seen[-1] == "succeeded", seen
+
+    # its curves are drawn: test success at the evaluation epochs
+    page.wait_for_function(
+        "() => { const d = document.querySelector('#p-success').data; return d && d[1] && d[1].x.length >= 3; }"
+    )
+    traces = plot_data(page, "#p-success")
+    test = next(t for t in traces if t["name"] == "test success")
+    assert all(0 <= y <= 1 for y in test["y"]) and test["x"] == sorted(test["x"]) and test["x"][-1] == 300
+    page.wait_for_selector("#heat-1 .hm, #heat-1 .heatmaplayer, #heat-1 image", state="attached")
+    screenshot(page, "run_detail")
+
+    # the runs table shows it succeeded with its latest test success and a full bar
+    page.goto("/#/runs")
+    row = page.locator(f"tr[data-id='{run_id}']")
+    row.wait_for()
+    assert status_of_row(page, run_id) == "succeeded"
+    assert re.fullmatch(r"\d+%", row.locator(".col-success").inner_text().strip())
+    assert row.locator(".progress").get_attribute("aria-valuenow") == "100"
+    assert "reach_2d" in row.inner_text() and "mc_dropout" in row.inner_text()
+    screenshot(page, "runs")
+
+
+def _succeeded_run(server) -> dict:
+    with server.api() as api:
+        runs = api.get("/runs", params={"status": "succeeded", "task": "reach_2d", "limit": 1}).json()["runs"]
+        if runs:
+            return runs[0]
+        run = api.post("/runs", json={"config": TINY}).json()["runs"][0]
+        import time
+
+        deadline = time.monotonic() + RUN_TIMEOUT_MS / 1000
+        while time.monotonic() < deadline:
+            r = api.get(f"/runs/{run['id']}").json()
+            if r["status"] in ("succeeded", "failed", "cancelled"):
+                assert r["status"] == "succeeded", r
+                return r
+            time.sleep(0.5)
+    pytest.fail("the tiny run did not finish")
+
+
+def test_heatmap_slider_and_risk_map(page, server) -> None:
+    run = _succeeded_run(server)
+    page.goto(f"/#/runs/{run['id']}")
+    page.wait_for_selector("#ep-slider")
+    page.wait_for_function("() => document.querySelector('#heat-1').data")
+    heat = page.evaluate(
+        """() => { const t = document.querySelector('#heat-1').data[0];
+             return {type: t.type, z: t.z.map((r) => Array.from(r)), zmin: t.zmin, zmax: t.zmax}; }"""
+    )
+    assert heat["type"] == "heatmap"
+    assert len(heat["z"]) == TINY["grid_size"] and all(len(r) == TINY["grid_size"] for r in heat["z"])
+    flat = [v for r in heat["z"] for v in r]
+    assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in flat)
+    assert heat["zmin"] <= min(flat) and heat["zmax"] >= max(flat)
+    n_frames = int(page.get_attribute("#ep-slider", "max")) + 1
+    assert n_frames == TINY["steps"] // 50  # 2-D tasks: one grid per episode
+
+    # markers: initial gripper (blue) and chosen goal (red); an obstacle-free task has no shapes
+    markers = plot_data(page, "#heat-1")[1:]
+    assert [m["name"] for m in markers] == ["initial gripper", "chosen goal"]
+    assert len(markers[0]["x"]) == 1
+
+    # moving the slider changes the frame: z changes, colour range stays fixed
+    before = json.dumps(heat["z"])
+    slider = page.locator("#ep-slider")
+    slider.focus()
+    page.keyboard.press("Home")
+    page.wait_for_function("() => document.querySelector('#heat-1').dataset.frame === '0'")
+    after = page.evaluate("() => document.querySelector('#heat-1').data[0].z.map((r) => Array.from(r))")
+    assert json.dumps(after) != before
+    zr = page.evaluate("() => { const t = document.querySelector('#heat-1').data[0]; return [t.zmin, t.zmax]; }")
+    assert zr == [heat["zmin"], heat["zmax"]]
+    assert page.inner_text("#ep-label").startswith("episode 0 ")
+    page.keyboard.press("ArrowRight")
+    page.wait_for_function("() => document.querySelector('#heat-1').dataset.frame === '1'")
+
+    # play runs through the frames to the end
+    page.click("#play-btn")
+    page.wait_for_function(
+        f"() => document.querySelector('#heat-1').dataset.frame === '{n_frames - 1}'", timeout=20_000
+    )
+
+    # Table II as a map: the four quadrants, every cell classified
+    page.wait_for_selector("#risk-plot")
+    legend = page.inner_text("#risk-legend")
+    for label in ("Safe area", "Avoided: low reward", "Active exploration", "Avoided: high uncertainty"):
+        assert label in legend
+    codes = page.evaluate("() => document.querySelector('#risk-plot').data[0].z.flat()")
+    assert len(codes) == TINY["grid_size"] ** 2 and all(c in range(8) for c in codes)
+    # no obstacle on reach_2d: nothing is high risk (codes 1, 3 and their light variants 5, 7)
+    assert not {1, 3, 5, 7} & set(codes)
+    screenshot(page, "run_detail_heatmap")
+
+
+def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
+    page.goto("/#/new")
+    page.wait_for_selector("#run-form")
+    page.click("button[data-mode='sweep']")
+    fill_tiny(page)
+    page.fill("#g-seed", "0-1")
+    page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '2'")
+    page.wait_for_function("() => /server: 2 valid/.test(document.querySelector('#sweep-server').textContent)")
+    page.fill("#g-seed", "0-4")
+    page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '5'")
+    page.fill("#g-seed", "0-1")
+    page.fill("#run-tags", "ui-sweep")
+    page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '2'")
+    screenshot(page, "new_sweep_form")
+    with page.expect_response(lambda r: r.url.endswith("/api/sweeps") and r.request.method == "POST") as resp:
+        page.click("#submit-btn")
+    body = resp.value.json()
+    assert resp.value.status == 201 and len(body["runs"]) == 2
+    ids = sorted(r["id"] for r in body["runs"])
+    assert sorted(r["config"]["seed"] for r in body["runs"]) == [0, 1]
+
+    # the runs view filtered by the sweep; both finish live
+    page.wait_for_url(re.compile(rf".*#/runs\?sweep={body['sweep']['id']}$"))
+    for rid in ids:
+        page.wait_for_selector(f"tr[data-id='{rid}'][data-status='succeeded']", timeout=RUN_TIMEOUT_MS)
+    assert page.locator(".runs-table tbody tr").count() == 2
+    page.check("#check-all")
+    assert page.inner_text("#compare-btn") == "Compare 2 runs"
+    page.click("#compare-btn")
+    page.wait_for_url(re.compile(rf".*#/compare\?runs={ids[0]},{ids[1]}"))
+    page.wait_for_function("() => document.querySelector('#cmp-plot').dataset.drawMs")
+
+    traces = plot_data(page, "#cmp-plot")
+    means = [t for t in traces if t["meta"] and t["meta"]["kind"] == "mean"]
+    bands = [t for t in traces if t["meta"] and t["meta"]["kind"] == "band"]
+    lows = [t for t in traces if t["meta"] and t["meta"]["kind"] == "band-low"]
+    seeds = [t for t in traces if t["meta"] and t["meta"]["kind"] == "seed"]
+    assert len(means) == 1 and len(bands) == 1 and len(lows) == 1 and len(seeds) == 2
+    assert bands[0]["fill"] == "tonexty" and bands[0]["meta"]["band"] == "ci"
+    mean, hi, lo = means[0]["y"], bands[0]["y"], lows[0]["y"]
+    assert len(mean) == len(hi) == len(lo) >= 3
+    assert all(lo[i] <= mean[i] + 1e-9 and mean[i] <= hi[i] + 1e-9 for i in range(len(mean)))
+    # the means are the API's (no statistics are recomputed in the page)
+    with server.api() as api:
+        cmp = api.get("/compare", params={"runs": f"{ids[0]},{ids[1]}", "metric": "test_success", "group_by": "critic", "band": "ci"}).json()
+    assert cmp["groups"][0]["mean"] == pytest.approx(mean)
+    assert "critic=mc_dropout" in page.inner_text("#cmp-table")
+    screenshot(page, "compare")
+
+    # std band, moving average, seeds off: redrawn from the API
+    page.click("[data-seg='band'] button[data-value='std']")
+    page.wait_for_function("() => [...document.querySelector('#cmp-plot').data].some((t) => t.meta && t.meta.band === 'std')")
+    page.click("[data-seg='smooth'] button[data-value='50']")
+    page.wait_for_url(re.compile(r".*smooth=50"))
+    page.uncheck("#seeds-toggle")
+    page.wait_for_function("() => ![...document.querySelector('#cmp-plot').data].some((t) => t.meta && t.meta.kind === 'seed')")
+    # group by seed: one group per run
+    page.click("label.chip:has(input[value='seed'])")
+    page.wait_for_function("() => [...document.querySelector('#cmp-plot').data].filter((t) => t.meta && t.meta.kind === 'mean').length === 2")
+
+
+def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
+    page.goto("/#/new")
+    page.wait_for_selector("#run-form")
+    page.select_option("#f-critic", "mc_dropout")
+    page.fill("#f-dropout", "1.5")
+    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+        page.click("#submit-btn")
+    assert resp.value.status == 422
+    err = page.locator(".field[data-name='dropout'] .field-error")
+    err.wait_for()
+    assert "less than 1" in err.inner_text()
+    assert page.locator(".field[data-name='dropout']").get_attribute("class").count("has-error") == 1
+    assert page.get_attribute("#f-dropout", "aria-invalid") == "true"
+    assert "dropout" in page.inner_text("#form-error")
+    assert page.url.endswith("#/new")  # nothing was queued; still on the form
+    screenshot(page, "form_error")
+    # typing clears the message
+    page.fill("#f-dropout", "0.2")
+    assert err.inner_text() == ""
+
+    # a model-level error (worker/config.py's validator) lands on the field it names
+    page.select_option("#f-critic", "nn")
+    page.fill("#f-ucb_rho", "1")
+    page.click("#submit-btn")
+    err = page.locator(".field[data-name='ucb_rho'] .field-error")
+    page.wait_for_function("() => document.querySelector(\".field[data-name='ucb_rho'] .field-error\").textContent.length > 0")
+    assert "eq. 11" in err.inner_text()
+
+    # a sweep combination error points at the grid input
+    page.fill("#f-ucb_rho", "0")
+    page.click("button[data-mode='sweep']")
+    page.check("input[name='grid-critic'][value='nn']")
+    page.check("input[name='grid-goal_selection'][value='argmax']")
+    page.click("#submit-btn")
+    page.wait_for_function("() => document.querySelector('#ge-goal_selection').textContent.length > 0")
+    assert "predictive variance" in page.inner_text("#ge-goal_selection")
+
+
+def test_live_progress_cancel_retry_delete(page, server) -> None:
+    with server.api() as api:
+        # a longer run so it is still going while we watch it
+        long = api.post("/runs", json={"config": {**TINY, "steps": 20_000}, "tags": ["ui-live"]}).json()["runs"][0]
+    rid = long["id"]
+    page.goto("/#/runs?tag=ui-live")
+    page.wait_for_selector(f"tr[data-id='{rid}']")
+    page.evaluate("window.__noReload = true")
+    page.wait_for_selector(f"tr[data-id='{rid}'][data-status='running']", timeout=RUN_TIMEOUT_MS)
+    # progress moves by SSE, without reloading the page
+    page.wait_for_function(
+        f"() => Number(document.querySelector(\"tr[data-id='{rid}'] .progress\").getAttribute('aria-valuenow')) > 0 "
+        f"|| /ETA/.test(document.querySelector(\"tr[data-id='{rid}'] .eta\").textContent)",
+        timeout=RUN_TIMEOUT_MS,
+    )
+    assert page.evaluate("window.__noReload") is True
+    page.wait_for_function(f"() => /ETA \\d/.test(document.querySelector(\"tr[data-id='{rid}'] .eta\").textContent)", timeout=60_000)
+    screenshot(page, "runs_live")
+
+    page.click(f"tr[data-id='{rid}'] button[data-act='cancel']")
+    page.wait_for_selector(f"tr[data-id='{rid}'][data-status='cancelled']", timeout=60_000)
+    page.click(f"tr[data-id='{rid}'] button[data-act='retry']")
+    page.wait_for_selector(f"tr[data-id='{rid}'][data-status='queued'], tr[data-id='{rid}'][data-status='running']")
+    page.click(f"tr[data-id='{rid}'] button[data-act='cancel']")
+    page.wait_for_selector(f"tr[data-id='{rid}'][data-status='cancelled']", timeout=60_000)
+    page.once("dialog", lambda d: d.accept())
+    page.click(f"tr[data-id='{rid}'] button[data-act='delete']")
+    page.wait_for_selector(f"tr[data-id='{rid}']", state="detached")
+    page.wait_for_selector(".empty-state")
+    assert "No runs match these filters" in page.inner_text(".empty-state")
+    with server.api() as api:
+        assert api.get(f"/runs/{rid}").status_code == 404
+
+
+def test_empty_states_and_readable_errors(page, server) -> None:
+    page.goto("/#/compare")
+    page.wait_for_selector(".empty-state")
+    assert "No runs selected" in page.inner_text(".empty-state")
+    screenshot(page, "compare_empty")
+    page.goto("/#/compare?runs=999999")
+    page.wait_for_selector(".error-box")
+    assert "not found" in page.inner_text(".error-box").lower()
+    page.goto("/#/runs/999999")
+    page.wait_for_selector(".empty-state")
+    assert "does not exist" in page.inner_text(".empty-state")
+    page.goto("/#/nowhere")
+    page.wait_for_selector(".empty-state")
+    assert "Page not found" in page.inner_text(".empty-state")
+    page.goto("/#/runs?tag=no-such-tag")
+    page.wait_for_selector(".empty-state")
+    assert "No runs match these filters" in page.inner_text(".empty-state")
+    # a queued run's detail page explains what happens next
+    with server.api() as api:
+        run = api.post("/runs", json={"config": {**TINY, "steps": 50}, "tags": ["ui-empty"]}).json()["runs"][0]
+    page.goto(f"/#/runs/{run['id']}")
+    page.wait_for_selector("#d-title")
+    text = page.inner_text("#main")
+    assert "Waiting for a worker" in text or "No metrics yet" in text or "Learning curves" in text
+
+
+def test_parse_detail_maps_locations_to_fields(page, server) -> None:
+    page.goto("/#/runs")
+    page.wait_for_selector("#runs-body")
+    res = page.evaluate(
+        """async () => {
+             const { parseDetail } = await import('/static/js/api.js');
+             const known = new Set(['dropout', 'ucb_rho', 'seed']);
+             return [
+               parseDetail([{loc: ['body', 'config', 'dropout'], msg: 'Input should be less than 1'}], known),
+               parseDetail([{loc: ['body', 'config'], msg: "Value error, ucb_rho: eq. 11 applies ..."}], known),
+               parseDetail([{loc: ['body', 'grid', 'seed', 0], msg: 'bad'}], known),
+               parseDetail('run 3 is running; cancel it first', known),
+             ];
+           }"""
+    )
+    assert res[0]["fieldErrors"] == {"dropout": "Input should be less than 1"}
+    assert res[1]["fieldErrors"]["ucb_rho"].startswith("ucb_rho: eq. 11")
+    assert res[2]["fieldErrors"]["seed"] == "bad" and res[2]["fieldErrors"]["grid.seed"] == "bad"
+    assert res[3]["message"] == "run 3 is running; cancel it first"
