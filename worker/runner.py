@@ -35,12 +35,14 @@ from __future__ import annotations
 
 import argparse
 import collections
+import importlib.metadata
 import logging
 import math
 import os
 import shutil
 import signal
 import socket
+import subprocess
 import sys
 import tempfile
 import threading
@@ -64,6 +66,10 @@ DEFAULT_HEARTBEAT = float(os.environ.get("UGARL_HEARTBEAT_SECONDS", "10"))
 #: Default seconds between claims while the queue is empty.
 DEFAULT_POLL = float(os.environ.get("UGARL_POLL_SECONDS", "2"))
 
+#: Limits of the finish call's text fields (docs/api.md, backend FinishIn), with margin.
+MAX_ERROR_CHARS = 10_000
+MAX_TRACEBACK_CHARS = 150_000
+
 #: Status codes that mean "try again later" rather than "you are wrong".
 _RETRY_STATUS = frozenset({401, 403, 408, 425, 429, 500, 502, 503, 504})
 #: Status codes on a worker endpoint that mean the run is no longer ours
@@ -74,6 +80,31 @@ _LOST_STATUS = frozenset({404, 409, 410})
 def worker_id() -> str:
     """``host:pid``: unique per process and readable in the UI and the logs."""
     return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def code_version() -> str:
+    """The worker's code: git sha of its source tree (``-dirty`` if modified), else the version.
+
+    Sent with each claim so a run records the code that trained it, which for
+    a remote worker can differ from the server's.
+    """
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.run(
+            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+        if sha:
+            return sha[:100]
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        return importlib.metadata.version("ugarl")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def _auth_headers(token: str | None) -> dict[str, str]:
@@ -164,7 +195,9 @@ class ReporterStats:
     heartbeats: int = 0
     outage_seconds: float = 0.0
     enqueue_seconds: float = 0.0  # time spent on the training thread inside the reporter
-    extra: dict[str, Any] = field(default_factory=dict)
+    #: (checkpoint episode, episodes acknowledged when it was uploaded) per upload:
+    #: the second is never smaller than the first (rows before checkpoints).
+    checkpoint_acks: list[tuple[int, int]] = field(default_factory=list)
 
 
 class HttpReporter:
@@ -231,6 +264,10 @@ class HttpReporter:
         #: Training episodes the reporter had seen when it learnt about the
         #: cancellation or lost lease (training stops within one more episode).
         self.stop_ack_episodes: int | None = None
+        #: Episodes training had started (should_stop() said False) at that moment.
+        self.stop_ack_started: int | None = None
+        self.episodes_started = episodes
+        self._poll_lock = threading.Lock()
         self.fatal: str | None = None  # set when the API rejected an upload for good
         self.episodes = episodes  # training progress as emitted (for heartbeats)
         self.env_steps = env_steps
@@ -311,6 +348,22 @@ class HttpReporter:
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def should_stop(self) -> bool:
+        """True once cancelled, lost, rejected or signalled.
+
+        The training loop polls this right before it starts each episode, so the
+        number of False answers is the number of episodes started. With the
+        pipelined loop that can run up to one cycle ahead of the episodes
+        reported; it is what "stops within one episode" is measured against.
+        """
+        with self._poll_lock:
+            if self._stop.is_set():
+                return True
+            self.episodes_started += 1
+            return False
+
+    @property
+    def stopping(self) -> bool:
+        """What should_stop() would answer, without counting a poll (for the runner and tests)."""
         return self._stop.is_set()
 
     # ------------------------------------------------------------------ runner API
@@ -356,6 +409,13 @@ class HttpReporter:
         if not self.flush(flush_timeout) and not self.fatal:
             return False
         self._finishing = True
+        # The API caps error (20k) and traceback (200k) text; a 422 here would
+        # leave the run unfinished, so keep the head of the message and the
+        # tail of the traceback (where the failing frame is).
+        if error is not None and len(error) > MAX_ERROR_CHARS:
+            error = error[: MAX_ERROR_CHARS - 20] + " ... [truncated]"
+        if traceback_text is not None and len(traceback_text) > MAX_TRACEBACK_CHARS:
+            traceback_text = "[truncated] ...\n" + traceback_text[-(MAX_TRACEBACK_CHARS - 20) :]
         body = {
             "worker": self.worker,
             "status": status,
@@ -413,9 +473,12 @@ class HttpReporter:
             return  # a finished run is not ours any more; that is expected
         if not self.lost:
             log.warning("run %s: lease lost (%s); stopping without finishing", self.run_id, why)
-        self.lost = True
-        if self.stop_ack_episodes is None:
-            self.stop_ack_episodes = self.episodes
+        with self._poll_lock:
+            self.lost = True
+            if self.stop_ack_episodes is None:
+                self.stop_ack_episodes = self.episodes
+                self.stop_ack_started = self.episodes_started
+            self._stop.set()
         self.abort()
 
     def _sleep(self, seconds: float) -> None:
@@ -579,6 +642,7 @@ class HttpReporter:
             path.unlink(missing_ok=True)
             return
         self.acked_checkpoint = episode
+        self.stats.checkpoint_acks.append((episode, self.acked_episodes))
         self.stats.checkpoints += 1
         self.stats.bytes_checkpoints += size
         path.unlink(missing_ok=True)
@@ -607,13 +671,17 @@ class HttpReporter:
         if data.get("lost"):
             self._mark_lost("heartbeat says lost")
         elif data.get("cancelled") and not self.cancelled:
-            self.cancelled = True
-            self.stop_ack_episodes = self.episodes
-            self._stop.set()
+            # Under the poll lock: no episode can start between the count and the stop.
+            with self._poll_lock:
+                self.cancelled = True
+                self.stop_ack_episodes = self.episodes
+                self.stop_ack_started = self.episodes_started
+                self._stop.set()
             log.info(
-                "run %s: cancellation received after %d episodes (%d env steps)",
+                "run %s: cancellation received after %d episodes (%d started, %d env steps)",
                 self.run_id,
                 self.episodes,
+                self.episodes_started,
                 self.env_steps,
             )
         return data
@@ -677,12 +745,23 @@ class Worker:
     # -- loop ------------------------------------------------------------------
 
     def serve(self) -> int:
-        log.info("worker %s polling %s", self.id, self.opts.api)
+        version = code_version()
+        # Load torch, MuJoCo and the training loop (seconds) before holding any
+        # lease, so a claimed run starts training at once. A worker that cannot
+        # import them must not claim: it would fail every queued run in turn.
+        try:
+            import worker.train  # noqa: F401
+        except Exception:
+            log.exception("cannot import the training code (worker.train); not claiming runs")
+            return 1
+        log.info("worker %s (code %s) polling %s", self.id, version, self.opts.api)
         delay = self.opts.poll
         with make_client(self.opts.api, self.opts.token) as client:
             while not self.shutdown.is_set():
                 try:
-                    resp = client.post("/worker/claim", json={"worker": self.id})
+                    resp = client.post(
+                        "/worker/claim", json={"worker": self.id, "code_version": version}
+                    )
                 except httpx.TransportError as exc:
                     log.warning("claim failed (%s); retrying in %.1f s", exc, delay)
                     self.shutdown.wait(delay)
@@ -755,14 +834,14 @@ class Worker:
         tb: str | None = None
         result = None
         try:
-            # Imported here: torch and the environments take seconds to load,
-            # `ugarl worker --help` should not, and the heartbeat already runs.
+            # Imported here, not at module level: `ugarl worker --help` and the
+            # CLI of the server should not pay for torch (serve() preloads it).
             from worker.config import TrainConfig
             from worker.train import train
 
             cfg = TrainConfig.model_validate(run["config"])
             resume = self._download_checkpoint(rep, work) if claim.get("checkpoint") else None
-            if not rep.should_stop():
+            if not rep.stopping:
                 result = train(cfg, out=work / "out", reporter=rep, resume=resume)
         except _Aborted:
             pass
