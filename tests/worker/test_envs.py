@@ -324,6 +324,27 @@ def test_safe_success_is_lost_after_a_collision() -> None:
     task.close()
 
 
+def test_contacts_within_a_step_are_not_missed() -> None:
+    """Grazing passes along the box face touch it only in some of a step's 20 sub-steps."""
+    task = make_task(cfg("reach_obstacle_2d"))
+    u = task.env.unwrapped
+    only_within = 0
+    for y in np.arange(0.770, 0.786, 0.001):
+        obs, _ = task.env.reset()
+        z = obs["achieved_goal"][2]
+        drive(task, [np.array([1.20, 0.749, z]), np.array([1.20, y, z])], steps_per_wp=8)
+        obs = u._get_obs()
+        for _ in range(8):  # full speed along +x, past the face y = 0.79
+            a = np.zeros(4, dtype=np.float32)
+            a[:3] = np.clip((np.array([1.45, y, z]) - obs["achieved_goal"]) * 100, -1, 1)
+            obs, _, _, _, info = task.env.step(a)
+            at_end = u._obstacle_force() > 0  # contact in the step's last sub-step
+            assert info["collision"] or not at_end
+            only_within += info["collision"] and not at_end
+    assert only_within > 0
+    task.close()
+
+
 def test_bad_obstacles_are_rejected() -> None:
     with pytest.raises(ValueError, match="start pose"):
         make_task(cfg("reach_obstacle", obstacle_pos=(1.34, 0.76, 0.50)))

@@ -217,8 +217,14 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
 
     def _check_start_clear(self) -> None:
         """Refuse obstacles that touch the robot in its start pose."""
-        mujoco.mj_forward(self.model, self.data)
-        if self._obstacle_force() > 0:
+        m, d, k = self.model, self.data, self._obstacle_geom
+        mujoco.mj_forward(m, d)
+        touching = [
+            i
+            for i, (g1, g2) in enumerate(d.contact.geom[: d.ncon])
+            if k in (g1, g2) and self._robot_geom[g2 if g1 == k else g1]
+        ]
+        if touching:
             lo, hi = self.obstacle_box  # type: ignore[misc]
             raise ValueError(
                 f"obstacle_pos/obstacle_size: the box {lo.round(3)}..{hi.round(3)} "
