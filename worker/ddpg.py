@@ -62,6 +62,7 @@ class Policy:
         self.critic: Critic = make_critic(cfg, dims.obs + dims.goal + dims.act)
         self.o_norm = Normalizer(dims.obs, clip=cfg.norm_clip)
         self.g_norm = Normalizer(dims.goal, clip=cfg.norm_clip)
+        self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
 
     # --- inputs -------------------------------------------------------------
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
@@ -76,13 +77,31 @@ class Policy:
         """Deterministic action, or DDPG+HER exploration when ``rng`` is given:
         Gaussian noise (``noise_eps``) and, with probability ``random_eps``, a
         uniformly random action."""
-        u = self.actor(self.inputs(o[None], g[None]))[0].numpy()
+        u = self._act_numpy(o, g)
         if rng is None:
             return u
         u = np.clip(u + self.cfg.noise_eps * rng.standard_normal(u.shape), -1.0, 1.0)
         if rng.random() < self.cfg.random_eps:
             u = rng.uniform(-1.0, 1.0, u.shape)
         return u.astype(np.float32)
+
+    def _act_numpy(self, o: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The actor's forward pass in numpy on a frozen copy of its weights.
+
+        One action per env step is latency-bound: torch's per-op dispatch costs
+        more than the arithmetic, and numpy on a [1, in] row is several times
+        faster. :meth:`copy_from` refreshes the copy.
+        """
+        if self._np_actor is None:
+            self._np_actor = [
+                (lin.weight.detach().numpy().T.copy(), lin.bias.detach().numpy().copy())
+                for lin in [*self.actor.hidden_layers, self.actor.out]
+            ]
+        h = self.inputs(o, g).numpy()
+        *hidden, (w_out, b_out) = self._np_actor
+        for w, b in hidden:
+            h = np.maximum(h @ w + b, 0.0)
+        return (self.actor.max_action * np.tanh(h @ w_out + b_out)).astype(np.float32)
 
     @torch.inference_mode()
     def goal_uncertainty(
@@ -105,6 +124,7 @@ class Policy:
                     b.copy_(c)
         self.o_norm.load_state_dict(other.o_norm.state_dict())
         self.g_norm.load_state_dict(other.g_norm.state_dict())
+        self._np_actor = None
 
 
 class DDPG:
@@ -115,8 +135,9 @@ class DDPG:
         self.policy = Policy(cfg, dims)
         self.actor_targ = copy.deepcopy(self.policy.actor).requires_grad_(False)
         self.critic_targ = copy.deepcopy(self.policy.critic).requires_grad_(False)
-        self.opt_actor = torch.optim.Adam(self.policy.actor.parameters(), lr=cfg.lr_actor)
-        self.opt_critic = torch.optim.Adam(self.policy.critic.parameters(), lr=cfg.lr_critic)
+        # fused: one kernel per step instead of a Python loop over parameters.
+        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, fused=True)
+        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
         self.clip_low = -reward_max / (1.0 - cfg.gamma)
         self.ensemble = cfg.critic == "ensemble"
         self.rng = np.random.default_rng(seed)

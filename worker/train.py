@@ -37,6 +37,10 @@ from worker.reporting import NullReporter, Record, Reporter
 EVAL_SEED_OFFSET = 1_000_003
 
 
+class CheckpointMismatch(ValueError):
+    """A checkpoint was written for another config than the one resuming it."""
+
+
 class TrainingDiverged(RuntimeError):
     """A loss became NaN or infinite; the last good checkpoint is kept."""
 
@@ -278,8 +282,14 @@ class Trainer:
 
     def restore(self, path: Path) -> None:
         state = load_checkpoint(path)
-        if state["config"] != self.cfg.model_dump(mode="json"):
-            raise ValueError(f"checkpoint {path} was written for a different config")
+        # Only the budget may change: resuming with more steps extends a finished run.
+        mine = {**self.cfg.model_dump(mode="json"), "steps": None}
+        if {**state["config"], "steps": None} != mine:
+            changed = sorted(k for k in mine if state["config"].get(k) != mine[k])
+            raise CheckpointMismatch(
+                f"checkpoint {path} was written for a different config (changed: "
+                f"{', '.join(changed)}); only steps may change on resume"
+            )
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
         self.collect_rng.bit_generator.state = state["collect_rng"]

@@ -101,6 +101,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--resume", type=Path, default=None, help="checkpoint.pt to continue from")
     p.add_argument("--config", type=Path, default=None, help="JSON file with config values")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--rerun", type=Path, default=None, metavar="FILE.rrd", help="also record to a Rerun file"
+    )
     add_config_arguments(p)
     p.set_defaults(func=run_train)
     return p
@@ -117,8 +120,8 @@ def run_name(cfg: TrainConfig) -> str:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from worker.reporting import RunFolderReporter
-    from worker.train import TrainingDiverged, train
+    from worker.reporting import Reporter, RunFolderReporter
+    from worker.train import CheckpointMismatch, TrainingDiverged, train
 
     try:
         if args.resume is not None and args.config is None and args.out is None:
@@ -140,14 +143,25 @@ def run_train(args: argparse.Namespace) -> int:
         from worker.checkpoint import load_checkpoint
 
         resume_episode = int(load_checkpoint(args.resume)["episodes"])
-    reporter = RunFolderReporter(out, resume_episode=resume_episode)
+    folder = RunFolderReporter(out, resume_episode=resume_episode)
+    reporter: Reporter = folder
+    if args.rerun is not None:
+        from worker.rerun_log import RerunReporter
+
+        obstacle = (cfg.obstacle_pos, cfg.obstacle_size) if cfg.has_obstacle else None
+        reporter = RerunReporter(folder, args.rerun, run_name(cfg), obstacle)
     try:
         result = train(cfg, out, reporter, resume=args.resume, progress=not args.no_progress)
     except TrainingDiverged as err:
         print(f"training diverged: {err}", file=sys.stderr)
         return 1
+    except CheckpointMismatch as err:
+        print(f"--resume: {err}", file=sys.stderr)
+        return 2
     finally:
-        reporter.close()
+        folder.close()
+        if args.rerun is not None:
+            reporter.close()  # type: ignore[attr-defined]
     print(
         f"{out}: {result.episodes} episodes, {result.env_steps} env steps "
         f"in {result.wall_time:.1f} s; "

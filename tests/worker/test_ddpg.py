@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from worker.config import TrainConfig
-from worker.ddpg import DDPG, Dims
+from worker.ddpg import DDPG, Dims, Policy
 
 DIMS = Dims(obs=10, goal=3, act=4)
 B = 32
@@ -119,3 +119,26 @@ def test_polyak_update() -> None:
     a.update_targets()
     for b, t, s in zip(before, a.critic_targ.parameters(), a.critic.parameters(), strict=True):
         assert torch.allclose(t, 0.75 * b + 0.25 * s)
+
+
+def test_numpy_acting_matches_the_torch_actor() -> None:
+    a = agent(critic="nn")
+    rng = np.random.default_rng(0)
+    a.policy.o_norm.update(rng.normal(size=(100, DIMS.obs)))
+    a.policy.g_norm.update(rng.normal(size=(100, DIMS.goal)))
+    o, g = rng.normal(size=DIMS.obs), rng.normal(size=DIMS.goal)
+    with torch.no_grad():
+        ref = a.actor(a.policy.inputs(o[None], g[None]))[0].numpy()
+    assert np.allclose(a.policy.act(o, g, None), ref, atol=1e-5)
+    # After a weight change, copy_from refreshes the frozen numpy weights.
+    snap = Policy(a.cfg, DIMS)
+    snap.copy_from(a.policy)
+    snap.act(o, g, None)
+    with torch.no_grad():
+        for p in a.actor.parameters():
+            p.mul_(2.0)
+        ref2 = a.actor(a.policy.inputs(o[None], g[None]))[0].numpy()
+    snap.copy_from(a.policy)
+    assert np.allclose(snap.act(o, g, None), ref2, atol=1e-5)
+    noisy = snap.act(o, g, np.random.default_rng(1))
+    assert noisy.shape == (DIMS.act,) and np.all(np.abs(noisy) <= 1.0)
