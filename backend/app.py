@@ -46,7 +46,7 @@ class TokenAuthMiddleware:
 
     def __init__(self, app: ASGIApp, token: str | None) -> None:
         self.app = app
-        self.expected = None if token is None else f"Bearer {token}".encode()
+        self.expected = None if token is None else token.encode()
 
     def _needs_token(self, scope: Scope) -> bool:
         path: str = scope.get("path", "")
@@ -59,8 +59,11 @@ class TokenAuthMiddleware:
             await self.app(scope, receive, send)
             return
         given = dict(scope.get("headers") or ()).get(b"authorization", b"")
+        scheme, _, credentials = given.partition(b" ")
         # Constant-time comparison: response time does not reveal a prefix match.
-        if hmac.compare_digest(given, self.expected):
+        # (The scheme is case-insensitive, RFC 9110 11.1.)
+        ok = hmac.compare_digest(credentials, self.expected)
+        if scheme.lower() == b"bearer" and ok:
             await self.app(scope, receive, send)
             return
         detail = "missing bearer token" if not given else "invalid bearer token"

@@ -1,0 +1,150 @@
+"""With a token: mutating and worker calls need ``Authorization: Bearer``; 401 changes nothing.
+Without one, a non-loopback bind is refused."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import pytest
+from apitest import REPO, TINY, TOKEN, Server
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    s = Server(tmp_path_factory.mktemp("auth"), token=TOKEN)
+    s.start()
+    yield s
+    s.stop()
+
+
+@pytest.fixture(scope="module")
+def run_id(server: Server) -> int:
+    with server.client() as api:
+        (run,) = api.post("/runs", json={"config": TINY}).json()["runs"]
+    return run["id"]
+
+
+def _state(server: Server) -> Any:
+    with server.client() as api:
+        return api.get("/runs", params={"limit": 1000}).json(), api.get("/sweeps").json()
+
+
+BAD_HEADERS: list[dict[str, str]] = [
+    {},
+    {"Authorization": "Bearer wrong"},
+    {"Authorization": f"Bearer {TOKEN}x"},
+    {"Authorization": f"Bearer {TOKEN[:-1]}"},
+    {"Authorization": TOKEN},
+    {"Authorization": f"Basic {TOKEN}"},
+    {"Authorization": f"Bearer  {TOKEN}"},
+    {"Authorization": f"Bearer {TOKEN}, Bearer {TOKEN}"},
+]
+
+
+def _mutations(rid: int) -> list[tuple[str, str, dict[str, Any]]]:
+    return [
+        ("POST", "/runs", {"json": {"config": TINY}}),
+        ("POST", f"/runs/{rid}/cancel", {}),
+        ("POST", f"/runs/{rid}/retry", {}),
+        ("DELETE", f"/runs/{rid}", {}),
+        ("POST", "/sweeps", {"json": {"base": TINY, "grid": {"seed": [0, 1]}}}),
+        ("POST", "/sweeps/preview", {"json": {"base": TINY}}),
+        ("POST", "/sweeps/1/cancel", {}),
+        ("DELETE", "/sweeps/1", {}),
+        ("POST", "/worker/claim", {"json": {"worker": "w"}}),
+        ("POST", f"/worker/runs/{rid}/heartbeat", {"json": {"worker": "w"}}),
+        ("POST", f"/worker/runs/{rid}/results", {"json": {"worker": "w", "episodes": []}}),
+        ("PUT", f"/worker/runs/{rid}/checkpoint", {"params": {"episode": 1}, "content": b"x"}),
+        ("GET", f"/worker/runs/{rid}/checkpoint", {}),
+        ("POST", f"/worker/runs/{rid}/finish", {"json": {"worker": "w", "status": "failed"}}),
+        # A body over the size limit still gets 401 first: nothing is read.
+        ("POST", "/runs", {"content": b"x" * (9 * 1024 * 1024)}),
+    ]
+
+
+@pytest.mark.parametrize("headers", BAD_HEADERS, ids=lambda h: h.get("Authorization", "none")[:16])
+def test_unauthorised_calls_get_401_and_change_nothing(
+    server: Server, run_id: int, headers: dict[str, str]
+) -> None:
+    before = _state(server)
+    with httpx.Client(base_url=server.url + "/api", headers=headers, timeout=30) as anon:
+        for method, path, kw in _mutations(run_id):
+            resp = anon.request(method, path, **kw)
+            assert resp.status_code == 401, (method, path, resp.status_code, resp.text[:200])
+            assert resp.headers["www-authenticate"] == "Bearer"
+    assert _state(server) == before
+
+
+def test_reads_are_open(server: Server, run_id: int) -> None:
+    with httpx.Client(base_url=server.url + "/api", timeout=30) as anon:
+        for path in (
+            "/runs",
+            f"/runs/{run_id}",
+            f"/runs/{run_id}/metrics",
+            f"/runs/{run_id}/grids",
+            "/sweeps",
+            "/schema",
+            "/health",
+            f"/compare?runs={run_id}",
+        ):
+            assert anon.get(path).status_code == 200, path
+        assert anon.get("/health").json()["auth"] is True
+    assert httpx.get(server.url + "/").status_code == 200
+
+
+def test_the_token_works(server: Server, run_id: int) -> None:
+    with server.client() as api:
+        assert api.post("/runs", json={"config": TINY}).status_code == 201
+        assert api.post("/sweeps/preview", json={"base": TINY}).json() == {"count": 1}
+        assert api.post("/worker/claim", json={"worker": "w"}).status_code in (200, 204)
+    lower = {"Authorization": f"bearer {TOKEN}"}  # the scheme is case-insensitive
+    assert httpx.post(server.url + "/api/sweeps/preview", json={}, headers=lower).status_code == 200
+
+
+def _serve(tmp: Any, *args: str, token: str = "") -> subprocess.Popen[str]:
+    env = {
+        "PATH": "/usr/bin:/bin",
+        "PYTHONPATH": str(REPO),
+        "DATABASE_URL": f"sqlite:///{tmp}/e.db",
+        "UGARL_DATA_DIR": str(tmp / "ck"),
+        "UGARL_TOKEN": token,
+    }
+    return subprocess.Popen(
+        [sys.executable, "-m", "backend.cli", "serve", "--port", "0", "--workers", "0", *args],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def test_open_non_loopback_bind_is_refused(tmp_path: Any) -> None:
+    proc = _serve(tmp_path, "--host", "0.0.0.0")
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert "refusing to bind '0.0.0.0' without a token" in out
+    assert not (tmp_path / "e.db").exists()  # refused before touching anything
+
+
+def test_non_loopback_bind_with_token_starts(tmp_path: Any) -> None:
+    proc = _serve(tmp_path, "--host", "0.0.0.0", token="t0k3n")
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "serving on" in line:
+                url = line.split("serving on ", 1)[1].split()[0]
+                break
+        else:
+            pytest.fail("server did not start")
+        assert "127.0.0.1" in url  # local workers reach a wildcard bind over loopback
+        assert httpx.post(url + "/api/runs", json={}).status_code == 401
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=30)
+    assert proc.returncode == 0
