@@ -340,10 +340,11 @@ class HttpReporter:
             os.replace(tmp, spooled)
         # Older checkpoints still waiting (API down) are obsolete: this one goes
         # up after the same records and more. Drop their copies from the disk.
-        for item in list(self._queue):
-            if item.kind == "checkpoint" and not item.superseded:
-                item.superseded = True
-                item.payload[0].unlink(missing_ok=True)
+        with self._idle:  # rare (every checkpoint_every episodes), so a lock is fine
+            for item in self._queue:
+                if item.kind == "checkpoint" and not item.superseded:
+                    item.superseded = True
+                    item.payload[0].unlink(missing_ok=True)
         self._put(_Item("checkpoint", (spooled, int(episode))), wake=True)
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
@@ -690,9 +691,15 @@ class HttpReporter:
         with make_client(self.api, self.token, min(self.timeout, 10.0)) as client:
             # A first beat right away: a run cancelled between claim and start
             # stops before its first episode.
-            self.heartbeat_once(client)
+            self._beat(client)
             while not self._hb_stop.wait(self.heartbeat_seconds):
-                self.heartbeat_once(client)
+                self._beat(client)
+
+    def _beat(self, client: httpx.Client) -> None:
+        try:
+            self.heartbeat_once(client)
+        except Exception:  # e.g. a proxy's HTML error page; the next beat may work
+            log.exception("run %s: heartbeat failed unexpectedly", self.run_id)
 
 
 # --------------------------------------------------------------------------- runner
@@ -857,10 +864,10 @@ class Worker:
             error, tb = rep.fatal, None
         if error is not None:
             ok = rep.finish("failed", error, tb, flush_timeout=self._flush_timeout())
-            return "failed" if ok else "failed (not recorded)"
+            return self._outcome(rep, "failed", ok)
         if rep.cancelled:
             ok = rep.finish("cancelled", flush_timeout=self._flush_timeout())
-            return "cancelled" if ok else "cancelled (not recorded)"
+            return self._outcome(rep, "cancelled", ok)
         if rep.stop_requested or self.shutdown.is_set():
             # Leave the run `running`: its lease expires (or the server restarts)
             # and it is requeued and resumed from the checkpoint we flush now.
@@ -868,8 +875,17 @@ class Worker:
             return f"interrupted, left for requeue ({'flushed' if flushed else 'NOT flushed'})"
         if result is not None and getattr(result, "stopped", False):
             return "stopped (left for requeue)"
-        ok = rep.finish("succeeded")
-        return "succeeded" if ok else "succeeded (not recorded)"
+        ok = rep.finish("succeeded", flush_timeout=self._flush_timeout())
+        return self._outcome(rep, "succeeded", ok)
+
+    @staticmethod
+    def _outcome(rep: HttpReporter, status: str, recorded: bool) -> str:
+        if recorded:
+            return status
+        if rep.lost:
+            # E.g. the API restarted and requeued the run while we flushed.
+            return f"{status} locally, but the lease was lost before finishing; the run is requeued"
+        return f"{status} locally, NOT recorded (left for requeue)"
 
     def _flush_timeout(self) -> float | None:
         # Normally wait as long as it takes for the API; after a signal, bounded.

@@ -33,6 +33,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from worker.config import TrainConfig
 
+DESCRIPTION = "Submit a grid of runs to the ugarl API and optionally wait for it."
 TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
 
 
@@ -221,6 +222,7 @@ def wait(client: httpx.Client, sweep_id: int, interval: float = 2.0) -> list[dic
 
     runs: list[dict[str, Any]] = []
     bar = None
+    last_postfix = ""
     delay = interval
     try:
         while True:
@@ -230,7 +232,8 @@ def wait(client: httpx.Client, sweep_id: int, interval: float = 2.0) -> list[dic
             except (httpx.TransportError, httpx.HTTPStatusError) as exc:
                 # The server may be restarting; keep the bar and try again.
                 if bar is not None:
-                    bar.set_postfix_str(f"API unreachable ({type(exc).__name__}), retrying")
+                    last_postfix = f"API unreachable ({type(exc).__name__}), retrying"
+                    bar.set_postfix_str(last_postfix)
                 time.sleep(delay)
                 delay = min(delay * 2, 30.0)
                 continue
@@ -239,11 +242,14 @@ def wait(client: httpx.Client, sweep_id: int, interval: float = 2.0) -> list[dic
             done, total = _progress(runs)
             if bar is None:
                 bar = tqdm(total=total, unit="step", unit_scale=True, desc=f"sweep {sweep_id}")
-            bar.update(done - bar.n)
             counts: dict[str, int] = {}
             for r in runs:
                 counts[r["status"]] = counts.get(r["status"], 0) + 1
-            bar.set_postfix_str(", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+            postfix = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+            if postfix != last_postfix:
+                bar.set_postfix_str(postfix, refresh=False)
+                last_postfix = postfix
+            bar.update(done - bar.n)
             if runs and all(r["status"] in TERMINAL for r in runs):
                 return runs
             time.sleep(interval)
@@ -317,7 +323,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sweep",
         help="submit a grid of runs to the API (and wait for it)",
-        description=__doc__.split("\n\n")[0],
+        description=DESCRIPTION,
         epilog="Value syntax: a,b,c | start:stop[:step] (integers, stop excluded) | JSON list.",
     )
     _add_arguments(p)
@@ -380,7 +386,7 @@ def _id_ranges(ids: list[int]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="ugarl sweep", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="ugarl sweep", description=DESCRIPTION)
     _add_arguments(parser)
     args = parser.parse_args(argv)
     return args.func(args)
