@@ -7,8 +7,9 @@ import importlib.util
 from pathlib import Path
 
 from fastapi import FastAPI
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.responses import FileResponse, HTMLResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.types import Receive, Scope, Send
 
 from backend.errors import NotFound
 
@@ -51,6 +52,16 @@ def plotly_js() -> Path | None:
     return path if path.is_file() else None
 
 
+class StaticFolder(StaticFiles):
+    """StaticFiles that answers 404 (not 500) while its folder does not exist."""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if self.directory is not None and not Path(self.directory).is_dir():
+            await PlainTextResponse("Not Found", status_code=404)(scope, receive, send)
+            return
+        await super().__call__(scope, receive, send)
+
+
 def mount_ui(app: FastAPI, frontend_dir: Path) -> None:
     """Register ``/``, ``/static/plotly.min.js`` and the ``/static`` folder (in that order)."""
 
@@ -71,4 +82,4 @@ def mount_ui(app: FastAPI, frontend_dir: Path) -> None:
 
     # check_dir=False: the folder may appear after start; StaticFiles refuses
     # paths that escape it.
-    app.mount("/static", StaticFiles(directory=frontend_dir, check_dir=False), name="static")
+    app.mount("/static", StaticFolder(directory=frontend_dir, check_dir=False), name="static")

@@ -1,0 +1,163 @@
+"""``ugarl serve``, settings, migrations and the CLI."""
+
+from __future__ import annotations
+
+import importlib.util
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from alembic import command
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from apitest import REPO, Server
+
+from backend.db import Database, alembic_config
+from backend.models import Base
+from backend.settings import REPO_ROOT, Settings, SettingsError
+
+
+def test_migrations_match_the_models(tmp_path: Path) -> None:
+    db = Database.open(f"sqlite:///{tmp_path}/m.db")
+    try:
+        db.migrate()
+        db.migrate()  # idempotent
+        with db.write_engine.connect() as conn:
+            ctx = MigrationContext.configure(conn, opts={"compare_type": True})
+            assert compare_metadata(ctx, Base.metadata) == []
+        with db.write_engine.connect() as conn:
+            cfg = alembic_config()
+            cfg.attributes["connection"] = conn
+            command.downgrade(cfg, "base")
+            assert (
+                conn.exec_driver_sql(
+                    "SELECT name FROM sqlite_master WHERE name = 'runs'"
+                ).fetchall()
+                == []
+            )
+            command.upgrade(cfg, "head")
+            assert conn.exec_driver_sql("SELECT value FROM change_counter").scalar() == 0
+    finally:
+        db.dispose()
+
+
+def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
+    server = Server(tmp_path / "fresh", db_path=tmp_path / "fresh" / "sub" / "experiments.db")
+    assert not server.db_path.exists()
+    server.start()
+    try:
+        assert server.db_path.exists()
+        with sqlite3.connect(server.db_path) as conn:
+            assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0001"
+        assert server.data_dir.is_dir()
+    finally:
+        assert server.stop(signal.SIGINT) == 0  # Ctrl-C is a clean stop
+
+
+def test_settings_precedence_and_parsing(tmp_path: Path) -> None:
+    env = {
+        "DATABASE_URL": "sqlite:////x/y.db",
+        "UGARL_TOKEN": "",
+        "UGARL_PORT": "9001",
+        "UGARL_LEASE_SECONDS": "12.5",
+        "UGARL_MAX_SWEEP_RUNS": "7",
+    }
+    s = Settings.load({"port": 9002, "host": None}, env=env)
+    assert s.port == 9002  # flag beats env
+    assert s.host == "127.0.0.1"  # None flag = not given
+    assert s.token is None  # empty variable = unset
+    assert (s.lease_seconds, s.max_sweep_runs) == (12.5, 7)
+    assert s.sqlite_path == Path("/x/y.db")
+    d = Settings.load(env={})
+    assert d.database_url == f"sqlite:///{REPO_ROOT / 'experiments.db'}"
+    assert d.data_dir == REPO_ROOT / "runs" / "checkpoints"
+    assert (d.lease_seconds, d.max_attempts, d.max_sweep_runs) == (60, 3, 1000)
+    assert d.max_checkpoint_bytes == 64 * 2**20 and d.max_json_bytes == 8 * 2**20
+    with pytest.raises(ValueError):
+        Settings.load(env={"UGARL_PORT": "eighty"})
+
+
+@pytest.mark.parametrize(
+    ("host", "token", "ok"),
+    [
+        ("127.0.0.1", None, True),
+        ("::1", None, True),
+        ("localhost", None, True),
+        ("127.0.0.5", None, True),
+        ("0.0.0.0", None, False),
+        ("192.168.1.4", None, False),
+        ("::", None, False),
+        ("example.org", None, False),
+        ("0.0.0.0", "t", True),
+    ],
+)
+def test_bind_check(host: str, token: str | None, ok: bool) -> None:
+    s = Settings.load({"host": host, "token": token}, env={})
+    if ok:
+        s.check_bind()
+    else:
+        with pytest.raises(SettingsError, match="without a token"):
+            s.check_bind()
+
+
+def test_serve_does_not_import_torch() -> None:
+    code = (
+        "import sys; from backend import cli; cli.build_parser(['serve']); "
+        "from backend.app import create_app; import backend.serve; print('torch' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "False"
+
+
+def test_cli_lists_serve() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "serve", "--help"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0
+    for flag in ("--host", "--port", "--workers", "--token"):
+        assert flag in out.stdout
+
+
+def test_fallback_page_without_frontend(tmp_path: Path) -> None:
+    server = Server(tmp_path / "nofront", env={"UGARL_FRONTEND_DIR": str(tmp_path / "missing")})
+    server.start()
+    try:
+        page = httpx.get(server.url + "/")
+        assert page.status_code == 200 and "/api/runs" in page.text and "ugarl runs" in page.text
+        assert httpx.get(server.url + "/static/plotly.min.js").status_code == 200
+        assert httpx.get(server.url + "/static/app.js").status_code == 404
+    finally:
+        server.stop()
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("worker.runner") is None, reason="worker.runner not written yet"
+)
+def test_serve_starts_and_stops_local_workers(tmp_path: Path) -> None:
+    psutil = pytest.importorskip("psutil")
+    server = Server(tmp_path / "workers", args=["--workers", "1"])
+    server.start(timeout=60)
+    try:
+        assert "with 1 workers" in server.log()
+        proc = psutil.Process(server.proc.pid)  # type: ignore[union-attr]
+        deadline = time.monotonic() + 30
+        while not (children := proc.children()) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert len(children) == 1
+        assert "worker.runner" in " ".join(children[0].cmdline())
+        assert "--api" in children[0].cmdline()
+    finally:
+        code = server.stop(signal.SIGTERM, timeout=60)
+    assert code == 0
+    assert not children[0].is_running() or children[0].status() == psutil.STATUS_ZOMBIE
