@@ -11,6 +11,9 @@ so only the UI and the API are timed, not training. Writes docs/benchmarks_ui.md
     .venv/bin/python bench/bench_ui.py --seed-only --url http://127.0.0.1:8000   # just upload demo data
 """
 
+# Inline JavaScript and Markdown read better unwrapped.
+# ruff: noqa: E501
+
 from __future__ import annotations
 
 import argparse
@@ -32,14 +35,22 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+]
 WORKER = "bench:1"
 
 
 # ----------------------------------------------------------------------------- HTTP
 def call(base: str, method: str, path: str, body: object | None = None) -> object:
     data = None if body is None else json.dumps(body).encode()
-    req = urllib.request.Request(base + path, data=data, method=method, headers={"Content-Type": "application/json"})
+    req = urllib.request.Request(
+        base + path, data=data, method=method, headers={"Content-Type": "application/json"}
+    )
     with urllib.request.urlopen(req, timeout=120) as res:
         raw = res.read()
         return json.loads(raw) if raw else None
@@ -54,13 +65,25 @@ def free_port() -> int:
 @contextlib.contextmanager
 def server(tmp: Path):
     port = free_port()
-    env = {**os.environ, "DATABASE_URL": f"sqlite:///{tmp / 'bench.db'}", "UGARL_DATA_DIR": str(tmp / "ckpt")}
+    env = {
+        **os.environ,
+        "DATABASE_URL": f"sqlite:///{tmp / 'bench.db'}",
+        "UGARL_DATA_DIR": str(tmp / "ckpt"),
+    }
     ugarl = ROOT / ".venv" / "bin" / "ugarl"
     if ugarl.exists():
         cmd = [str(ugarl), "serve", "--port", str(port), "--workers", "0"]
     else:  # before the CLI exists: the same app through uvicorn
         env["UGARL_WORKERS"] = "0"
-        cmd = [sys.executable, "-m", "uvicorn", "backend.app:create_app", "--factory", "--port", str(port)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "backend.app:create_app",
+            "--factory",
+            "--port",
+            str(port),
+        ]
     log = (tmp / "server.log").open("w")
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{port}"
@@ -71,7 +94,9 @@ def server(tmp: Path):
                 break
             except (urllib.error.URLError, ConnectionError):
                 if proc.poll() is not None:
-                    raise RuntimeError(f"server exited: {(tmp / 'server.log').read_text()[-2000:]}") from None
+                    raise RuntimeError(
+                        f"server exited: {(tmp / 'server.log').read_text()[-2000:]}"
+                    ) from None
                 time.sleep(0.1)
         yield base
     finally:
@@ -90,18 +115,30 @@ def episode_rows(n: int, critic: str, task: str, rng: random.Random, skill: floa
         p = 1 - math.exp(-skill * e / max(n / 3, 1))
         goal = [rng.uniform(1.05, 1.55), rng.uniform(0.40, 1.10), 0.42]
         near = "obstacle" in task and math.hypot(goal[0] - 1.30, goal[1] - 0.90) < 0.08
-        rows.append({
-            "episode": e, "env_steps": (e + 1) * horizon, "success": float(rng.random() < p),
-            "return": -horizon * (1 - p) + rng.gauss(0, 2),
-            "collisions": rng.randint(1, 8) if near and rng.random() < 0.7 else 0,
-            "initial_pos": [1.34, 0.75, 0.42], "goal": goal,
-            "score_mean": 0.2 * math.exp(-e / 50), "score_std": 0.05, "score_min": 0.01, "score_max": 0.5,
-            "score_chosen": None if critic == "nn" else 0.4 * math.exp(-e / 60) + 0.05,
-            "critic_loss": 0.5 * math.exp(-e / 40) + 0.02 * rng.random(), "actor_loss": -2 * p + 0.1 * rng.random(),
-            "q_mean": -5 * (1 - p), "sigma_mean": None if critic == "nn" else 0.3 * math.exp(-e / 50) + 0.01,
-            "dropout_rates": [0.1 + 0.05 * math.exp(-e / 30), 0.08] if critic == "concrete_dropout" else None,
-            "wall_time": e * 0.5,
-        })
+        rows.append(
+            {
+                "episode": e,
+                "env_steps": (e + 1) * horizon,
+                "success": float(rng.random() < p),
+                "return": -horizon * (1 - p) + rng.gauss(0, 2),
+                "collisions": rng.randint(1, 8) if near and rng.random() < 0.7 else 0,
+                "initial_pos": [1.34, 0.75, 0.42],
+                "goal": goal,
+                "score_mean": 0.2 * math.exp(-e / 50),
+                "score_std": 0.05,
+                "score_min": 0.01,
+                "score_max": 0.5,
+                "score_chosen": None if critic == "nn" else 0.4 * math.exp(-e / 60) + 0.05,
+                "critic_loss": 0.5 * math.exp(-e / 40) + 0.02 * rng.random(),
+                "actor_loss": -2 * p + 0.1 * rng.random(),
+                "q_mean": -5 * (1 - p),
+                "sigma_mean": None if critic == "nn" else 0.3 * math.exp(-e / 50) + 0.01,
+                "dropout_rates": [0.1 + 0.05 * math.exp(-e / 30), 0.08]
+                if critic == "concrete_dropout"
+                else None,
+                "wall_time": e * 0.5,
+            }
+        )
     return rows
 
 
@@ -112,8 +149,16 @@ def eval_rows(n: int, task: str, rng: random.Random, skill: float, every: int = 
         e = (k + 1) * every
         p = 1 - math.exp(-skill * e / max(n / 3, 1))
         ts = min(1.0, max(0.0, p + rng.gauss(0, 0.08)))
-        out.append({"epoch": k, "episode": e, "env_steps": e * horizon, "test_success": ts,
-                    "safe_success": ts * 0.8 if "obstacle" in task else None, "test_return": -horizon * (1 - ts)})
+        out.append(
+            {
+                "epoch": k,
+                "episode": e,
+                "env_steps": e * horizon,
+                "test_success": ts,
+                "safe_success": ts * 0.8 if "obstacle" in task else None,
+                "test_return": -horizon * (1 - ts),
+            }
+        )
     return out
 
 
@@ -129,55 +174,129 @@ def grid_rows(n: int, size: int, task: str) -> list[dict]:
             row = []
             for j in range(size):
                 x = ext[0] + (j + 0.5) * (ext[1] - ext[0]) / size
-                v = 0.05 + 0.4 * math.hypot(x - 1.34, y - 0.75) * (0.3 + math.exp(-e / 30)) + 0.02 * rng.random()
+                v = (
+                    0.05
+                    + 0.4 * math.hypot(x - 1.34, y - 0.75) * (0.3 + math.exp(-e / 30))
+                    + 0.02 * rng.random()
+                )
                 if "obstacle" in task:
                     v += 0.3 * math.exp(-((x - 1.30) ** 2 + (y - 0.90) ** 2) / 0.003)
                 row.append(round(v, 5))
                 if v > best:
                     best, goal = v, [x, y]
             vals.append(row)
-        out.append({"episode": e, "shape": [size, size], "extent": ext, "height": 0.42, "values": vals,
-                    "initial_pos": [1.34, 0.75], "goal": goal,
-                    "obstacle": [1.27, 1.33, 0.87, 0.93] if "obstacle" in task else None})
+        out.append(
+            {
+                "episode": e,
+                "shape": [size, size],
+                "extent": ext,
+                "height": 0.42,
+                "values": vals,
+                "initial_pos": [1.34, 0.75],
+                "goal": goal,
+                "obstacle": [1.27, 1.33, 0.87, 0.93] if "obstacle" in task else None,
+            }
+        )
     return out
 
 
 def fill_run(base: str, run_id: int, episodes: list, evals: list, grids: list) -> None:
     claimed = call(base, "POST", "/api/worker/claim", {"worker": WORKER})
-    assert claimed and claimed["run"]["id"] == run_id, f"claimed {claimed and claimed['run']['id']} not {run_id}"
+    assert claimed and claimed["run"]["id"] == run_id, (
+        f"claimed {claimed and claimed['run']['id']} not {run_id}"
+    )
     for i in range(0, max(len(episodes), len(evals), len(grids), 1), 250):
-        call(base, "POST", f"/api/worker/runs/{run_id}/results",
-             {"worker": WORKER, "episodes": episodes[i:i + 250], "evaluations": evals[i:i + 250], "grids": grids[i:i + 250]})
+        call(
+            base,
+            "POST",
+            f"/api/worker/runs/{run_id}/results",
+            {
+                "worker": WORKER,
+                "episodes": episodes[i : i + 250],
+                "evaluations": evals[i : i + 250],
+                "grids": grids[i : i + 250],
+            },
+        )
     last = episodes[-1] if episodes else {"env_steps": 0, "episode": -1}
-    call(base, "POST", f"/api/worker/runs/{run_id}/heartbeat", {"worker": WORKER, "env_steps": last["env_steps"], "episodes": last["episode"] + 1})
-    call(base, "POST", f"/api/worker/runs/{run_id}/finish", {"worker": WORKER, "status": "succeeded"})
+    call(
+        base,
+        "POST",
+        f"/api/worker/runs/{run_id}/heartbeat",
+        {"worker": WORKER, "env_steps": last["env_steps"], "episodes": last["episode"] + 1},
+    )
+    call(
+        base, "POST", f"/api/worker/runs/{run_id}/finish", {"worker": WORKER, "status": "succeeded"}
+    )
 
 
-def seed(base: str, n_runs: int = 500, n_compare: int = 20, n_points: int = 1000, n_grids: int = 200, grid_size: int = 32) -> dict:
+def seed(
+    base: str,
+    n_runs: int = 500,
+    n_compare: int = 20,
+    n_points: int = 1000,
+    n_grids: int = 200,
+    grid_size: int = 32,
+) -> dict:
     """Upload the benchmark data set; returns the run ids of each part."""
     critics = ["mc_dropout", "ensemble", "concrete_dropout", "nn"]
     skill = {"nn": 0.8, "mc_dropout": 1.2, "ensemble": 1.0, "concrete_dropout": 1.1}
     compare_ids = []
     for k in range(n_compare):
         critic = critics[k % 4]
-        cfg = {"task": "push", "critic": critic, "seed": k // 4, "eval_every": 1, "steps": n_points * 50}
-        rid = call(base, "POST", "/api/runs", {"config": cfg, "tags": ["bench-compare"]})["runs"][0]["id"]
+        cfg = {
+            "task": "push",
+            "critic": critic,
+            "seed": k // 4,
+            "eval_every": 1,
+            "steps": n_points * 50,
+        }
+        rid = call(base, "POST", "/api/runs", {"config": cfg, "tags": ["bench-compare"]})["runs"][
+            0
+        ]["id"]
         rng = random.Random(k)
-        fill_run(base, rid, episode_rows(n_points, critic, "push", rng, skill[critic]), eval_rows(n_points, "push", rng, skill[critic]), [])
+        fill_run(
+            base,
+            rid,
+            episode_rows(n_points, critic, "push", rng, skill[critic]),
+            eval_rows(n_points, "push", rng, skill[critic]),
+            [],
+        )
         compare_ids.append(rid)
     detail_ids = []
     for critic in ("mc_dropout", "ensemble"):
-        cfg = {"task": "reach_obstacle_2d", "critic": critic, "grid_size": grid_size, "eval_every": 5, "steps": n_grids * 100}
-        rid = call(base, "POST", "/api/runs", {"config": cfg, "tags": ["bench-detail"]})["runs"][0]["id"]
+        cfg = {
+            "task": "reach_obstacle_2d",
+            "critic": critic,
+            "grid_size": grid_size,
+            "eval_every": 5,
+            "steps": n_grids * 100,
+        }
+        rid = call(base, "POST", "/api/runs", {"config": cfg, "tags": ["bench-detail"]})["runs"][0][
+            "id"
+        ]
         rng = random.Random(100 + len(detail_ids))
-        fill_run(base, rid, episode_rows(n_grids, critic, "reach_obstacle_2d", rng, skill[critic]),
-                 eval_rows(n_grids, "reach_obstacle_2d", rng, skill[critic], every=5), grid_rows(n_grids, grid_size, "reach_obstacle_2d"))
+        fill_run(
+            base,
+            rid,
+            episode_rows(n_grids, critic, "reach_obstacle_2d", rng, skill[critic]),
+            eval_rows(n_grids, "reach_obstacle_2d", rng, skill[critic], every=5),
+            grid_rows(n_grids, grid_size, "reach_obstacle_2d"),
+        )
         detail_ids.append(rid)
     many = []
     left = n_runs
     while left > 0:
         k = min(left, 250)
-        res = call(base, "POST", "/api/runs", {"config": {"task": "reach", "critic": "mc_dropout", "dropout": 0.2}, "seeds": list(range(n_runs - left, n_runs - left + k)), "tags": ["bench-many"]})
+        res = call(
+            base,
+            "POST",
+            "/api/runs",
+            {
+                "config": {"task": "reach", "critic": "mc_dropout", "dropout": 0.2},
+                "seeds": list(range(n_runs - left, n_runs - left + k)),
+                "tags": ["bench-many"],
+            },
+        )
         many += [r["id"] for r in res["runs"]]
         left -= k
     return {"compare": compare_ids, "detail": detail_ids, "many": many}
@@ -186,7 +305,7 @@ def seed(base: str, n_runs: int = 500, n_compare: int = 20, n_points: int = 1000
 # ----------------------------------------------------------------------------- browser timings
 def pct(values: list[float], q: float) -> float:
     v = sorted(values)
-    return v[min(len(v) - 1, int(round(q * (len(v) - 1))))]
+    return v[min(len(v) - 1, round(q * (len(v) - 1)))]
 
 
 def measure(base: str, ids: dict, repeats: int = 5) -> dict:
@@ -218,7 +337,11 @@ def measure(base: str, ids: dict, repeats: int = 5) -> dict:
             })""")
             total.append(ms)
             render.append(float(page.get_attribute("#runs-body", "data-render-ms")))
-        out["runs"] = {"rows": 500, "total_ms": statistics.median(total), "render_ms": statistics.median(render)}
+        out["runs"] = {
+            "rows": 500,
+            "total_ms": statistics.median(total),
+            "render_ms": statistics.median(render),
+        }
 
         # Compare: 20 runs x 1000 points
         runs = ",".join(map(str, ids["compare"]))
@@ -226,7 +349,8 @@ def measure(base: str, ids: dict, repeats: int = 5) -> dict:
         for _ in range(repeats):
             page.evaluate("location.hash = '#/new'")
             page.wait_for_selector("#run-form")
-            ms = page.evaluate("""(runs) => new Promise((resolve) => {
+            ms = page.evaluate(
+                """(runs) => new Promise((resolve) => {
                 const t0 = performance.now();
                 location.hash = '#/compare?runs=' + runs;
                 const check = () => {
@@ -234,12 +358,19 @@ def measure(base: str, ids: dict, repeats: int = 5) -> dict:
                   if (el && el.dataset.drawMs) resolve(performance.now() - t0); else requestAnimationFrame(check);
                 };
                 check();
-            })""", runs)
+            })""",
+                runs,
+            )
             total.append(ms)
             draw.append(float(page.get_attribute("#cmp-plot", "data-draw-ms")))
         traces = int(page.get_attribute("#cmp-plot", "data-traces"))
-        out["compare"] = {"runs": len(ids["compare"]), "points_per_run": 1000, "traces": traces,
-                          "total_ms": statistics.median(total), "draw_ms": statistics.median(draw)}
+        out["compare"] = {
+            "runs": len(ids["compare"]),
+            "points_per_run": 1000,
+            "traces": traces,
+            "total_ms": statistics.median(total),
+            "draw_ms": statistics.median(draw),
+        }
 
         # Detail: slider frames
         rid = ids["detail"][0]
@@ -261,8 +392,15 @@ def measure(base: str, ids: dict, repeats: int = 5) -> dict:
             step();
         })""")
         restyle = page.evaluate("() => Number(document.querySelector('#heat-1').dataset.frameMs)")
-        out["slider"] = {"frames": len(frames), "grid": "32x32", "median_ms": statistics.median(frames), "p95_ms": pct(frames, 0.95),
-                         "max_ms": max(frames), "last_restyle_ms": restyle, "wall_s": time.perf_counter() - t0}
+        out["slider"] = {
+            "frames": len(frames),
+            "grid": "32x32",
+            "median_ms": statistics.median(frames),
+            "p95_ms": pct(frames, 0.95),
+            "max_ms": max(frames),
+            "last_restyle_ms": restyle,
+            "wall_s": time.perf_counter() - t0,
+        }
         out["page_errors"] = errors
         browser.close()
     return out
@@ -272,29 +410,31 @@ def write_report(res: dict, path: Path) -> None:
     r, c, s = res["runs"], res["compare"], res["slider"]
     text = f"""# UI benchmarks
 
-Measured by `bench/bench_ui.py` in headless Chromium {res.get('chromium', '?')} (`--disable-gpu`, software
+Measured by `bench/bench_ui.py` in headless Chromium {res.get("chromium", "?")} (`--disable-gpu`, software
 rendering) against a real `ugarl serve --workers 0` with synthetic rows uploaded through the worker
 endpoints, on this machine ({os.cpu_count()} cores shared with other work, {platform.python_version()} Python).
-Times are from `performance.now()` in the page; medians of {res.get('repeats', 5)} repeats unless noted.
+Times are from `performance.now()` in the page; medians of {res.get("repeats", 5)} repeats unless noted.
 
 | what | measured | budget |
 | --- | --- | --- |
-| Runs view, {r['rows']} runs: navigation → all rows in the DOM (fetch + render) | {r['total_ms']:.0f} ms | < 1000 ms |
-| Runs view, {r['rows']} runs: building the table (one innerHTML) | {r['render_ms']:.1f} ms | |
-| Compare, {c['runs']} runs × {c['points_per_run']} evaluation points ({c['traces']} traces: means, bands, seeds): navigation → curves drawn | {c['total_ms']:.0f} ms | < 1000 ms |
-| Compare: `Plotly.react` alone | {c['draw_ms']:.0f} ms | |
-| Heatmap slider ({s['grid']} grid, {s['frames']} frames): input → next animation frame, median | {s['median_ms']:.1f} ms | < 100 ms |
-| Heatmap slider: p95 / max | {s['p95_ms']:.1f} / {s['max_ms']:.1f} ms | |
+| Runs view, {r["rows"]} runs: navigation → all rows in the DOM (fetch + render) | {r["total_ms"]:.0f} ms | < 1000 ms |
+| Runs view, {r["rows"]} runs: building the table (one innerHTML) | {r["render_ms"]:.1f} ms | |
+| Compare, {c["runs"]} runs × {c["points_per_run"]} evaluation points ({c["traces"]} traces: means, bands, seeds): navigation → curves drawn | {c["total_ms"]:.0f} ms | < 1000 ms |
+| Compare: `Plotly.react` alone | {c["draw_ms"]:.0f} ms | |
+| Heatmap slider ({s["grid"]} grid, {s["frames"]} frames): input → next animation frame, median | {s["median_ms"]:.1f} ms | < 100 ms |
+| Heatmap slider: p95 / max | {s["p95_ms"]:.1f} / {s["max_ms"]:.1f} ms | |
 
-Page errors during the run: {len(res.get('page_errors', []))}.
+Page errors during the run: {len(res.get("page_errors", []))}.
 
-Generated on {time.strftime('%Y-%m-%d %H:%M')}; rerun with `.venv/bin/python bench/bench_ui.py`.
+Generated on {time.strftime("%Y-%m-%d %H:%M")}; rerun with `.venv/bin/python bench/bench_ui.py`.
 """
     path.write_text(text, encoding="utf-8")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--url", help="use a running server instead of starting one")
     ap.add_argument("--seed-only", action="store_true", help="upload the data set and stop")
     ap.add_argument("--repeats", type=int, default=5)
@@ -305,8 +445,10 @@ def main() -> None:
         with ctx as base:
             t0 = time.perf_counter()
             ids = seed(base)
-            print(f"seeded {sum(len(v) for v in ids.values())} runs in {time.perf_counter() - t0:.1f}s: "
-                  f"compare {ids['compare'][0]}-{ids['compare'][-1]}, detail {ids['detail']}")
+            print(
+                f"seeded {sum(len(v) for v in ids.values())} runs in {time.perf_counter() - t0:.1f}s: "
+                f"compare {ids['compare'][0]}-{ids['compare'][-1]}, detail {ids['detail']}"
+            )
             if args.seed_only:
                 return
             res = measure(base, ids, args.repeats)

@@ -5,6 +5,9 @@ Nothing is mocked: runs launched from the UI are trained by the real worker.
 Screenshots of each view go to artifacts/screenshots/ (git-ignored).
 """
 
+# Inline JavaScript and Markdown read better unwrapped.
+# ruff: noqa: E501
+
 from __future__ import annotations
 
 import os
@@ -135,7 +138,10 @@ def page(browser, server: Server) -> Iterator[object]:
     pg.set_default_timeout(20_000)
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(f"pageerror: {e}"))
-    pg.on("console", lambda m: errors.append(f"console.error: {m.text}") if m.type == "error" else None)
+    pg.on(
+        "console",
+        lambda m: errors.append(f"console.error: {m.text}") if m.type == "error" else None,
+    )
     pg.ugarl_errors = errors  # type: ignore[attr-defined]
     try:
         yield pg
@@ -149,5 +155,12 @@ def page(browser, server: Server) -> Iterator[object]:
 def screenshot(page, name: str) -> Path:
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     path = SCREENSHOTS / f"{name}.png"
+    # sticky bars would be painted mid-page in a full-page capture
+    page.evaluate(
+        """() => { const s = document.createElement('style'); s.id = '__capture';
+             s.textContent = '.topbar, .form-side { position: static !important; }';
+             document.head.appendChild(s); }"""
+    )
     page.screenshot(path=str(path), full_page=True)
+    page.evaluate("() => document.getElementById('__capture')?.remove()")
     return path

@@ -5,6 +5,9 @@ checks what is on screen and in the Plotly traces; screenshots of every view
 land in artifacts/screenshots/.
 """
 
+# Inline JavaScript and Markdown read better unwrapped.
+# ruff: noqa: E501
+
 from __future__ import annotations
 
 import json
@@ -58,15 +61,19 @@ def test_launch_run_from_form_and_watch_it_finish(page, server) -> None:
     fill_tiny(page)
     screenshot(page, "new_run_form")
 
-    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/runs") and r.request.method == "POST"
+    ) as resp:
         page.click("#submit-btn")
+    assert resp.value.status == 201, resp.value.text()
     created = resp.value.json()["runs"][0]
-    assert resp.value.status == 201 and created["status"] == "queued"
+    assert created["status"] == "queued"
     run_id = created["id"]
     assert created["config"]["steps"] == 300 and created["config"]["grid_size"] == 16
 
     # the detail page follows the run live (no reload: the marker survives)
     page.wait_for_url(re.compile(rf".*#/runs/{run_id}$"))
+    page.wait_for_selector("#d-title .badge")
     page.evaluate("window.__noReload = true")
     page.evaluate(
         """(id) => { window.__seen = [];
@@ -86,7 +93,11 @@ def test_launch_run_from_form_and_watch_it_finish(page, server) -> None:
     )
     traces = plot_data(page, "#p-success")
     test = next(t for t in traces if t["name"] == "test success")
-    assert all(0 <= y <= 1 for y in test["y"]) and test["x"] == sorted(test["x"]) and test["x"][-1] == 300
+    assert (
+        all(0 <= y <= 1 for y in test["y"])
+        and test["x"] == sorted(test["x"])
+        and test["x"][-1] == 300
+    )
     page.wait_for_selector("#heat-1 .hm, #heat-1 .heatmaplayer, #heat-1 image", state="attached")
     screenshot(page, "run_detail")
 
@@ -101,12 +112,15 @@ def test_launch_run_from_form_and_watch_it_finish(page, server) -> None:
     screenshot(page, "runs")
 
 
-def _succeeded_run(server) -> dict:
+def _succeeded_run(server, critic: str = "mc_dropout") -> dict:
     with server.api() as api:
-        runs = api.get("/runs", params={"status": "succeeded", "task": "reach_2d", "limit": 1}).json()["runs"]
+        runs = api.get(
+            "/runs",
+            params={"status": "succeeded", "task": "reach_2d", "critic": critic, "limit": 1},
+        ).json()["runs"]
         if runs:
             return runs[0]
-        run = api.post("/runs", json={"config": TINY}).json()["runs"][0]
+        run = api.post("/runs", json={"config": {**TINY, "critic": critic}}).json()["runs"][0]
         import time
 
         deadline = time.monotonic() + RUN_TIMEOUT_MS / 1000
@@ -129,17 +143,23 @@ def test_heatmap_slider_and_risk_map(page, server) -> None:
              return {type: t.type, z: t.z.map((r) => Array.from(r)), zmin: t.zmin, zmax: t.zmax}; }"""
     )
     assert heat["type"] == "heatmap"
-    assert len(heat["z"]) == TINY["grid_size"] and all(len(r) == TINY["grid_size"] for r in heat["z"])
+    assert len(heat["z"]) == TINY["grid_size"] and all(
+        len(r) == TINY["grid_size"] for r in heat["z"]
+    )
     flat = [v for r in heat["z"] for v in r]
     assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in flat)
     assert heat["zmin"] <= min(flat) and heat["zmax"] >= max(flat)
     n_frames = int(page.get_attribute("#ep-slider", "max")) + 1
     assert n_frames == TINY["steps"] // 50  # 2-D tasks: one grid per episode
 
-    # markers: initial gripper (blue) and chosen goal (red); an obstacle-free task has no shapes
-    markers = plot_data(page, "#heat-1")[1:]
-    assert [m["name"] for m in markers] == ["initial gripper", "chosen goal"]
-    assert len(markers[0]["x"]) == 1
+    # markers: initial gripper (blue) and chosen goal (red) drawn over the plot at their coordinates
+    init = page.locator("#heat-1 + .m-init")
+    assert init.is_visible() and float(init.get_attribute("data-x")) > 0
+    goal = page.locator(".heat-box:has(#heat-1) .m-goal")
+    assert goal.get_attribute("data-x") is not None
+    assert (
+        page.evaluate("() => (document.querySelector('#heat-1').layout.shapes || []).length") == 0
+    )
 
     # moving the slider changes the frame: z changes, colour range stays fixed
     before = json.dumps(heat["z"])
@@ -147,24 +167,59 @@ def test_heatmap_slider_and_risk_map(page, server) -> None:
     slider.focus()
     page.keyboard.press("Home")
     page.wait_for_function("() => document.querySelector('#heat-1').dataset.frame === '0'")
-    after = page.evaluate("() => document.querySelector('#heat-1').data[0].z.map((r) => Array.from(r))")
+    after = page.evaluate(
+        "() => document.querySelector('#heat-1').data[0].z.map((r) => Array.from(r))"
+    )
     assert json.dumps(after) != before
-    zr = page.evaluate("() => { const t = document.querySelector('#heat-1').data[0]; return [t.zmin, t.zmax]; }")
+    zr = page.evaluate(
+        "() => { const t = document.querySelector('#heat-1').data[0]; return [t.zmin, t.zmax]; }"
+    )
     assert zr == [heat["zmin"], heat["zmax"]]
     assert page.inner_text("#ep-label").startswith("episode 0 ")
     page.keyboard.press("ArrowRight")
     page.wait_for_function("() => document.querySelector('#heat-1').dataset.frame === '1'")
 
+    # the chosen goal follows the episode
+    goals = set()
+    for _ in range(n_frames - 1):
+        goals.add(goal.get_attribute("data-x"))
+        page.keyboard.press("ArrowRight")
+    assert len(goals) > 1
+
+    # a second run side by side at the same episode (MC Dropout vs Deep Ensemble)
+    other = _succeeded_run(server, critic="ensemble")
+    page.goto("/#/runs")
+    page.wait_for_selector("#runs-body table")
+    page.goto(f"/#/runs/{run['id']}")
+    page.wait_for_selector("#ep-slider")
+    page.wait_for_selector(f"#other-run option[value='{other['id']}']", state="attached")
+    page.select_option("#other-run", str(other["id"]))
+    page.wait_for_function("() => document.querySelector('#heat-2').data")
+    assert page.is_visible("#heat-2-panel")
+    assert "ensemble" in page.evaluate("() => document.querySelector('#heat-2').layout.title.text")
+    page.locator("#ep-slider").focus()
+    page.keyboard.press("Home")
+    page.wait_for_function("() => document.querySelector('#heat-2').dataset.episode === '0'")
+    page.keyboard.press("ArrowRight")
+    page.wait_for_function("() => document.querySelector('#heat-2').dataset.episode === '1'")
+    screenshot(page, "run_detail_side_by_side")
+
     # play runs through the frames to the end
     page.click("#play-btn")
     page.wait_for_function(
-        f"() => document.querySelector('#heat-1').dataset.frame === '{n_frames - 1}'", timeout=20_000
+        f"() => document.querySelector('#heat-1').dataset.frame === '{n_frames - 1}'",
+        timeout=20_000,
     )
 
     # Table II as a map: the four quadrants, every cell classified
     page.wait_for_selector("#risk-plot")
     legend = page.inner_text("#risk-legend")
-    for label in ("Safe area", "Avoided: low reward", "Active exploration", "Avoided: high uncertainty"):
+    for label in (
+        "Safe area",
+        "Avoided: low reward",
+        "Active exploration",
+        "Avoided: high uncertainty",
+    ):
         assert label in legend
     codes = page.evaluate("() => document.querySelector('#risk-plot').data[0].z.flat()")
     assert len(codes) == TINY["grid_size"] ** 2 and all(c in range(8) for c in codes)
@@ -180,14 +235,18 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     fill_tiny(page)
     page.fill("#g-seed", "0-1")
     page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '2'")
-    page.wait_for_function("() => /server: 2 valid/.test(document.querySelector('#sweep-server').textContent)")
+    page.wait_for_function(
+        "() => /server: 2 valid/.test(document.querySelector('#sweep-server').textContent)"
+    )
     page.fill("#g-seed", "0-4")
     page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '5'")
     page.fill("#g-seed", "0-1")
     page.fill("#run-tags", "ui-sweep")
     page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '2'")
     screenshot(page, "new_sweep_form")
-    with page.expect_response(lambda r: r.url.endswith("/api/sweeps") and r.request.method == "POST") as resp:
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/sweeps") and r.request.method == "POST"
+    ) as resp:
         page.click("#submit-btn")
     body = resp.value.json()
     assert resp.value.status == 201 and len(body["runs"]) == 2
@@ -197,7 +256,9 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     # the runs view filtered by the sweep; both finish live
     page.wait_for_url(re.compile(rf".*#/runs\?sweep={body['sweep']['id']}$"))
     for rid in ids:
-        page.wait_for_selector(f"tr[data-id='{rid}'][data-status='succeeded']", timeout=RUN_TIMEOUT_MS)
+        page.wait_for_selector(
+            f"tr[data-id='{rid}'][data-status='succeeded']", timeout=RUN_TIMEOUT_MS
+        )
     assert page.locator(".runs-table tbody tr").count() == 2
     page.check("#check-all")
     assert page.inner_text("#compare-btn") == "Compare 2 runs"
@@ -217,21 +278,35 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     assert all(lo[i] <= mean[i] + 1e-9 and mean[i] <= hi[i] + 1e-9 for i in range(len(mean)))
     # the means are the API's (no statistics are recomputed in the page)
     with server.api() as api:
-        cmp = api.get("/compare", params={"runs": f"{ids[0]},{ids[1]}", "metric": "test_success", "group_by": "critic", "band": "ci"}).json()
+        cmp = api.get(
+            "/compare",
+            params={
+                "runs": f"{ids[0]},{ids[1]}",
+                "metric": "test_success",
+                "group_by": "critic",
+                "band": "ci",
+            },
+        ).json()
     assert cmp["groups"][0]["mean"] == pytest.approx(mean)
     assert "critic=mc_dropout" in page.inner_text("#cmp-table")
     screenshot(page, "compare")
 
     # std band, moving average, seeds off: redrawn from the API
     page.click("[data-seg='band'] button[data-value='std']")
-    page.wait_for_function("() => [...document.querySelector('#cmp-plot').data].some((t) => t.meta && t.meta.band === 'std')")
+    page.wait_for_function(
+        "() => [...document.querySelector('#cmp-plot').data].some((t) => t.meta && t.meta.band === 'std')"
+    )
     page.click("[data-seg='smooth'] button[data-value='50']")
     page.wait_for_url(re.compile(r".*smooth=50"))
     page.uncheck("#seeds-toggle")
-    page.wait_for_function("() => ![...document.querySelector('#cmp-plot').data].some((t) => t.meta && t.meta.kind === 'seed')")
+    page.wait_for_function(
+        "() => ![...document.querySelector('#cmp-plot').data].some((t) => t.meta && t.meta.kind === 'seed')"
+    )
     # group by seed: one group per run
     page.click("label.chip:has(input[value='seed'])")
-    page.wait_for_function("() => [...document.querySelector('#cmp-plot').data].filter((t) => t.meta && t.meta.kind === 'mean').length === 2")
+    page.wait_for_function(
+        "() => [...document.querySelector('#cmp-plot').data].filter((t) => t.meta && t.meta.kind === 'mean').length === 2"
+    )
 
 
 def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
@@ -239,13 +314,17 @@ def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
     page.wait_for_selector("#run-form")
     page.select_option("#f-critic", "mc_dropout")
     page.fill("#f-dropout", "1.5")
-    with page.expect_response(lambda r: r.url.endswith("/api/runs") and r.request.method == "POST") as resp:
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/runs") and r.request.method == "POST"
+    ) as resp:
         page.click("#submit-btn")
     assert resp.value.status == 422
     err = page.locator(".field[data-name='dropout'] .field-error")
     err.wait_for()
     assert "less than 1" in err.inner_text()
-    assert page.locator(".field[data-name='dropout']").get_attribute("class").count("has-error") == 1
+    assert (
+        page.locator(".field[data-name='dropout']").get_attribute("class").count("has-error") == 1
+    )
     assert page.get_attribute("#f-dropout", "aria-invalid") == "true"
     assert "dropout" in page.inner_text("#form-error")
     assert page.url.endswith("#/new")  # nothing was queued; still on the form
@@ -259,7 +338,9 @@ def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
     page.fill("#f-ucb_rho", "1")
     page.click("#submit-btn")
     err = page.locator(".field[data-name='ucb_rho'] .field-error")
-    page.wait_for_function("() => document.querySelector(\".field[data-name='ucb_rho'] .field-error\").textContent.length > 0")
+    page.wait_for_function(
+        "() => document.querySelector(\".field[data-name='ucb_rho'] .field-error\").textContent.length > 0"
+    )
     assert "eq. 11" in err.inner_text()
 
     # a sweep combination error points at the grid input
@@ -268,14 +349,18 @@ def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
     page.check("input[name='grid-critic'][value='nn']")
     page.check("input[name='grid-goal_selection'][value='argmax']")
     page.click("#submit-btn")
-    page.wait_for_function("() => document.querySelector('#ge-goal_selection').textContent.length > 0")
+    page.wait_for_function(
+        "() => document.querySelector('#ge-goal_selection').textContent.length > 0"
+    )
     assert "predictive variance" in page.inner_text("#ge-goal_selection")
 
 
 def test_live_progress_cancel_retry_delete(page, server) -> None:
     with server.api() as api:
         # a longer run so it is still going while we watch it
-        long = api.post("/runs", json={"config": {**TINY, "steps": 20_000}, "tags": ["ui-live"]}).json()["runs"][0]
+        long = api.post(
+            "/runs", json={"config": {**TINY, "steps": 20_000}, "tags": ["ui-live"]}
+        ).json()["runs"][0]
     rid = long["id"]
     page.goto("/#/runs?tag=ui-live")
     page.wait_for_selector(f"tr[data-id='{rid}']")
@@ -288,13 +373,18 @@ def test_live_progress_cancel_retry_delete(page, server) -> None:
         timeout=RUN_TIMEOUT_MS,
     )
     assert page.evaluate("window.__noReload") is True
-    page.wait_for_function(f"() => /ETA \\d/.test(document.querySelector(\"tr[data-id='{rid}'] .eta\").textContent)", timeout=60_000)
+    page.wait_for_function(
+        f"() => /ETA \\d/.test(document.querySelector(\"tr[data-id='{rid}'] .eta\").textContent)",
+        timeout=60_000,
+    )
     screenshot(page, "runs_live")
 
     page.click(f"tr[data-id='{rid}'] button[data-act='cancel']")
     page.wait_for_selector(f"tr[data-id='{rid}'][data-status='cancelled']", timeout=60_000)
     page.click(f"tr[data-id='{rid}'] button[data-act='retry']")
-    page.wait_for_selector(f"tr[data-id='{rid}'][data-status='queued'], tr[data-id='{rid}'][data-status='running']")
+    page.wait_for_selector(
+        f"tr[data-id='{rid}'][data-status='queued'], tr[data-id='{rid}'][data-status='running']"
+    )
     page.click(f"tr[data-id='{rid}'] button[data-act='cancel']")
     page.wait_for_selector(f"tr[data-id='{rid}'][data-status='cancelled']", timeout=60_000)
     page.once("dialog", lambda d: d.accept())
@@ -325,7 +415,9 @@ def test_empty_states_and_readable_errors(page, server) -> None:
     assert "No runs match these filters" in page.inner_text(".empty-state")
     # a queued run's detail page explains what happens next
     with server.api() as api:
-        run = api.post("/runs", json={"config": {**TINY, "steps": 50}, "tags": ["ui-empty"]}).json()["runs"][0]
+        run = api.post(
+            "/runs", json={"config": {**TINY, "steps": 50}, "tags": ["ui-empty"]}
+        ).json()["runs"][0]
     page.goto(f"/#/runs/{run['id']}")
     page.wait_for_selector("#d-title")
     text = page.inner_text("#main")

@@ -227,7 +227,9 @@ export async function mount(el, ctx) {
     ], L({ bargap: 0, yaxis: { title: { text: "steps in contact", font: { size: 10 } }, gridcolor: "#eef0f4", rangemode: "tozero" }, yaxis2: { overlaying: "y", side: "right", range: [0, 1], tickformat: ".0%", showgrid: false }, margin: { l: 50, r: 44, t: 8, b: 34 } }), PLOT_CONFIG);
     const withRates = eps.filter((r) => Array.isArray(r.dropout_rates) && r.dropout_rates.length);
     const dcard = $("#card-dropout");
-    if (withRates.length) {
+    // learned rates: concrete dropout (fixed-rate critics may report their constant p too)
+    const varies = withRates.length > 1 && withRates.some((r) => JSON.stringify(r.dropout_rates) !== JSON.stringify(withRates[0].dropout_rates));
+    if (withRates.length && (cfg.critic === "concrete_dropout" || varies)) {
       dcard.hidden = false;
       const nl = Math.max(...withRates.map((r) => r.dropout_rates.length));
       const tr = [];
@@ -255,10 +257,47 @@ export async function mount(el, ctx) {
       { type: "scatter", mode: "markers", x: goal ? [goal[0]] : [], y: goal ? [goal[1]] : [], name: "chosen goal", marker: { color: "#ef4444", size: 13, symbol: "circle", line: { color: "#fff", width: 2 } }, hovertemplate: "chosen goal<br>(%{x:.3f}, %{y:.3f})<extra></extra>" },
     ];
   }
+  // Slider frames move the two markers as HTML dots over the plot (no Plotly call),
+  // so a frame costs one Plotly.restyle of z.
+  function placeMarkers(div, g) {
+    const box = div.parentElement;
+    const fl = div._fullLayout;
+    if (!box || !fl || !fl.xaxis || !fl.yaxis) return;
+    const xa = fl.xaxis, ya = fl.yaxis;
+    const put = (cls, p, label) => {
+      const m = box.querySelector(cls);
+      if (!m) return;
+      if (!p) { m.hidden = true; m.removeAttribute("data-x"); m.removeAttribute("data-y"); return; }
+      const px = xa._offset + xa.l2p(p[0]);
+      const py = ya._offset + ya.l2p(p[1]);
+      const inside = px >= xa._offset - 1 && px <= xa._offset + xa._length + 1 && py >= ya._offset - 1 && py <= ya._offset + ya._length + 1;
+      m.hidden = !inside;
+      m.style.transform = `translate(${px.toFixed(1)}px, ${py.toFixed(1)}px)`;
+      m.dataset.x = String(p[0]);
+      m.dataset.y = String(p[1]);
+      m.title = `${label} (${fmtNum(p[0])}, ${fmtNum(p[1])})`;
+    };
+    put(".m-init", g.initial_pos, "initial gripper");
+    put(".m-goal", g.goal, "chosen goal");
+  }
+  function attachMarkers(div, getGrid) {
+    const redo = () => { const g = getGrid(); if (g) placeMarkers(div, g); };
+    div.on("plotly_afterplot", redo);
+    div.on("plotly_relayout", redo);
+    redo();
+  }
   function obstacleShapes(g) {
     const o = g.obstacle;
     return o ? [{ type: "rect", xref: "x", yref: "y", x0: o[0], x1: o[1], y0: o[2], y1: o[3], line: { color: "#111827", width: 2 }, fillcolor: "rgba(17,24,39,0.55)" }] : [];
   }
+  /** Width that fits the plot area to the grid's aspect ratio (equal metres on both axes). */
+  function heatWidth(g, { colorbar = true, height = 430 } = {}) {
+    const [x0, x1, y0, y1] = g.extent;
+    const aspect = Math.abs((x1 - x0) / (y1 - y0)) || 1;
+    return Math.round(Math.max(320, Math.min(640, (height - 74) * aspect + 64 + (colorbar ? 96 : 0))));
+  }
+  const MARKER_LEGEND = `<div class="heat-legend small"><span><i class="dot dot-init"></i>initial gripper</span><span><i class="dot dot-goal"></i>chosen goal</span><span class="obst-key"><i class="sq"></i>obstacle</span></div>`;
+
   function heatLayout(set, g, title) {
     const [x0, x1, y0, y1] = g.extent;
     return {
@@ -268,7 +307,7 @@ export async function mount(el, ctx) {
       xaxis: { title: { text: "x (m)", font: { size: 11 } }, range: [x0, x1], constrain: "domain", zeroline: false, showgrid: false },
       yaxis: { title: { text: "y (m)", font: { size: 11 } }, range: [y0, y1], scaleanchor: "x", scaleratio: 1, constrain: "domain", zeroline: false, showgrid: false },
       shapes: obstacleShapes(g),
-      showlegend: true, legend: { orientation: "h", x: 0, y: -0.14, font: { size: 11 } },
+      showlegend: false,
       hovermode: "closest",
     };
   }
@@ -277,7 +316,7 @@ export async function mount(el, ctx) {
       type: "heatmap", x: g.xs, y: g.ys, z: g.z, zmin: set.zmin, zmax: set.zmax, zauto: false,
       colorscale: HEAT_COLORSCALE, colorbar: { title: { text: "σ of Q", side: "right" }, thickness: 12, len: 0.9 },
       hovertemplate: "x %{x:.3f}, y %{y:.3f}<br>σ %{z:.4g}<extra></extra>", showscale: true, name: "σ",
-    }, ...markerTraces(g)];
+    }];
   }
   function panelTitle(run, set) {
     const c = run?.config || {};
@@ -304,14 +343,16 @@ export async function mount(el, ctx) {
       </div>
       ${flat ? `<p class="notice small">σ is the same everywhere in these grids (${fmtNum(set.zmin)}). ${S.run.config?.critic === "nn" ? "The plain nn critic has no predictive variance; use mc_dropout, ensemble or concrete_dropout." : ""}</p>` : ""}
       <div class="heat-wrap">
-        <div class="card heat-panel"><div class="heat-plot" id="heat-1" role="img" aria-label="Uncertainty heatmap of run ${runId}"></div></div>
-        <div class="card heat-panel" id="heat-2-panel" hidden><div class="heat-plot" id="heat-2" role="img" aria-label="Uncertainty heatmap of the second run"></div></div>
+        <div class="card heat-panel"><div class="heat-box" style="width:${heatWidth(set.grids[0])}px"><div class="heat-plot" id="heat-1" role="img" aria-label="Uncertainty heatmap of run ${runId}"></div><span class="marker m-init" hidden></span><span class="marker m-goal" hidden></span></div>${MARKER_LEGEND}</div>
+        <div class="card heat-panel" id="heat-2-panel" hidden><div class="heat-box" style="width:${heatWidth(set.grids[0])}px"><div class="heat-plot" id="heat-2" role="img" aria-label="Uncertainty heatmap of the second run"></div><span class="marker m-init" hidden></span><span class="marker m-goal" hidden></span></div>${MARKER_LEGEND}</div>
       </div>
       <p class="muted small">Colour range fixed over all ${set.grids.length} grid${set.grids.length === 1 ? "" : "s"} of each run (σ ${fmtNum(set.zmin)} – ${fmtNum(set.zmax)}), so frames are comparable. Blue: initial gripper position; red: the goal chosen for that episode${set.grids.some((g) => g.obstacle) ? "; black: obstacle" : ""}.</p>`;
     heatEl = $("#heat-1");
     heatEl2 = $("#heat-2");
+    if (!set.grids.some((x) => x.obstacle)) for (const k of heatBody.querySelectorAll(".obst-key")) k.hidden = true;
     const g = set.grids[S.frame];
     Plotly.newPlot(heatEl, heatTraces(set, g), heatLayout(set, g, panelTitle(S.run, set)), { ...PLOT_CONFIG, responsive: true });
+    attachMarkers(heatEl, () => S.grids && S.grids.grids[S.frame]);
     if (S.other) drawOther(true);
     $("#ep-slider").addEventListener("input", (e) => { S.follow = false; stopPlay(); showFrame(Number(e.target.value)); });
     $("#play-btn").addEventListener("click", () => (S.playing ? stopPlay() : startPlay()));
@@ -335,27 +376,25 @@ export async function mount(el, ctx) {
       return;
     }
     panel.hidden = false;
-    const ep = S.grids.grids[S.frame].episode;
-    const g = S.other.grids[frameAtEpisode(S.other, ep)];
+    const otherFrame = () => S.other && S.other.grids[frameAtEpisode(S.other, S.grids.grids[S.frame].episode)];
+    const g = otherFrame();
     if (fresh || !heatEl2.data) {
       heatEl2.innerHTML = "";
       Plotly.newPlot(heatEl2, heatTraces(S.other, g), heatLayout(S.other, g, panelTitle(otherRun, S.other)), PLOT_CONFIG);
+      attachMarkers(heatEl2, otherFrame);
     } else {
       restyleFrame(heatEl2, g);
     }
+    heatEl2.dataset.episode = String(g.episode);
   }
 
   function restyleFrame(div, g) {
-    const ip = g.initial_pos, goal = g.goal;
-    // one call: z of the heatmap, the two marker positions
-    Plotly.restyle(div, {
-      z: [g.z, undefined, undefined],
-      x: [undefined, ip ? [ip[0]] : [], goal ? [goal[0]] : []],
-      y: [undefined, ip ? [ip[1]] : [], goal ? [goal[1]] : []],
-    }, [0, 1, 2]);
+    // one Plotly call per frame: z of the heatmap (colour range fixed); markers follow in afterplot
+    Plotly.restyle(div, { z: [g.z] }, [0]);
     const obs = JSON.stringify(g.obstacle);
     if (div.dataset.obstacle !== undefined && div.dataset.obstacle !== obs) Plotly.relayout(div, { shapes: obstacleShapes(g) });
     div.dataset.obstacle = obs;
+    placeMarkers(div, g);
   }
 
   function showFrame(i) {
@@ -479,7 +518,7 @@ export async function mount(el, ctx) {
     }));
     if (!riskEl) {
       riskBody.innerHTML = `<div class="risk-layout">
-        <div class="card heat-panel"><div class="heat-plot" id="risk-plot" role="img" aria-label="Uncertainty and risk map"></div></div>
+        <div class="card heat-panel"><div class="heat-box" style="width:${heatWidth(g, { colorbar: false })}px"><div class="heat-plot" id="risk-plot" role="img" aria-label="Uncertainty and risk map"></div></div><div class="heat-legend small"><span><i class="dot dot-init"></i>initial gripper</span>${g.obstacle ? '<span><i class="sq"></i>obstacle</span>' : ""}<span><i class="sq light"></i>lighter: no episode chose a goal here</span></div></div>
         <div class="card card-pad">
           <h3>Table II as a map</h3>
           <div class="legend-quads" id="risk-legend"></div>
@@ -503,15 +542,16 @@ export async function mount(el, ctx) {
     $("#risk-summary").innerHTML = `${rm.episodesUsed} episodes placed on the grid; risk estimated over ${rm.block}×${rm.block}-cell blocks; ${rm.visitedCells} of ${g.shape[0] * g.shape[1]} cells lie in a block some episode chose. Cells in blocks no episode chose are drawn lighter and count as low risk.${isObstacle ? "" : " This task has no obstacle, so no cell is risky."}`;
     const trace = { type: "heatmap", x: g.xs, y: g.ys, z: codes, zmin: 0, zmax: 8, colorscale: cs, showscale: false, text, hovertemplate: "%{text}<extra></extra>", xgap: 0.5, ygap: 0.5 };
     const lay = heatLayout(set, g, `Latest grid · episode ${g.episode}`);
-    lay.showlegend = true;
     Plotly.react(riskEl, [trace, ...markerTraces(g).slice(0, 1)], lay, PLOT_CONFIG);
   }
 
   // ------------------------------------------------------------ live updates
-  let busy = false;
+  let busy = false, again = false;
   async function refresh() {
-    if (busy || S.disposed) return;
+    if (S.disposed) return;
+    if (busy) { again = true; return; } // run once more when the current refresh ends
     busy = true;
+    again = false;
     try {
       const added = await fetchMetrics();
       if (added) { drawCurves(); renderStats(); }
@@ -519,7 +559,10 @@ export async function mount(el, ctx) {
       if (added) drawRisk();
     } catch (err) {
       if (!S.disposed) $("#curves-note").textContent = `live update failed: ${errorMessage(err)}`;
-    } finally { busy = false; }
+    } finally {
+      busy = false;
+      if (again && !S.disposed) refreshSoon();
+    }
   }
   const refreshSoon = throttle(refresh, 1500);
   disposers.push(refreshSoon.cancel);

@@ -11,9 +11,9 @@ const GROUPS = [
   { title: "Uncertainty-based sampling", open: true, desc: "Paper IV-A: candidate goals scored by the critic's predictive σ.", fields: ["goal_selection", "n_candidates"] },
   { title: "Evaluation, grids, checkpoints", open: true, fields: ["eval_every", "eval_episodes", "grid_size", "grid_every", "checkpoint_every"] },
   { title: "Networks", open: false, fields: ["hidden", "layers", "lr_actor", "lr_critic"] },
-  { title: "DDPG + HER", open: false, fields: ["batch_size", "buffer_size", "gamma", "tau", "action_l2", "noise_eps", "random_eps", "her_k", "clip_obs", "episodes_per_cycle", "updates_per_cycle"] },
+  { title: "DDPG + HER", open: false, fields: ["batch_size", "buffer_size", "gamma", "tau", "action_l2", "noise_eps", "random_eps", "her_k", "clip_obs", "episodes_per_cycle", "updates_per_cycle", "norm_clip"] },
   { title: "Safety (obstacle tasks)", open: false, desc: "Paper IV-B, reward of eq. 10.", fields: ["alpha1", "alpha2", "delta", "obstacle_pos", "obstacle_size", "planar_height"] },
-  { title: "System", open: false, fields: ["torch_threads"] },
+  { title: "System", open: false, fields: ["torch_threads", "pipeline"] },
 ];
 
 const UNCERTAIN = new Set(["mc_dropout", "ensemble", "concrete_dropout"]);
@@ -69,7 +69,8 @@ function fieldTypeObj(p) {
 function describeType(prop) {
   const t = fieldType(prop);
   if (typeof t === "object") return { kind: t.kind, nullable: true, sub: t.sub };
-  return { kind: t, nullable: false, sub: prop };
+  // a null default means "let the model decide" (e.g. goal_selection: argmax, uniform for nn)
+  return { kind: t, nullable: prop.default === null, sub: prop };
 }
 
 function rangeText(sub, kind) {
@@ -90,7 +91,7 @@ function inputHtml(name, prop, t) {
   const sub = t.sub;
   const def = prop.default;
   if (t.kind === "enum") {
-    return `<select id="${id}" name="${name}" data-field="${name}">${sub.enum.map((v) => `<option value="${esc(v)}"${v === def ? " selected" : ""}>${esc(v)}</option>`).join("")}</select>`;
+    return `<select id="${id}" name="${name}" data-field="${name}">${t.nullable ? `<option value=""${def === null || def === undefined ? " selected" : ""}>auto (default)</option>` : ""}${sub.enum.map((v) => `<option value="${esc(v)}"${v === def ? " selected" : ""}>${esc(v)}</option>`).join("")}</select>`;
   }
   if (t.kind === "boolean") return `<input id="${id}" type="checkbox" name="${name}" data-field="${name}"${def ? " checked" : ""}>`;
   if (t.kind === "tuple") {
@@ -220,6 +221,7 @@ export async function mount(el, ctx) {
     const input = form.elements[name];
     if (!input) return prop.default;
     if (t.kind === "boolean") return input.checked;
+    if (t.kind === "enum") return input.value === "" && t.nullable ? null : input.value;
     if (t.kind === "integer" || t.kind === "number") {
       if (input.value.trim() === "") return t.nullable ? null : input.value === "" && input.validity && input.validity.badInput ? NaN : "";
       return Number(input.value);

@@ -64,6 +64,8 @@ export async function mount(el, ctx) {
   };
   const disposers = [];
   let abort = null;
+  const pending = new Map(); // run id -> latest SSE run object not yet shown
+  let raf = 0;
 
   el.innerHTML = `
   <div class="page-head">
@@ -194,6 +196,8 @@ export async function mount(el, ctx) {
       state.order = list.map((r) => r.id);
       state.total = Number.isFinite(data?.total) ? data.total : list.length;
       renderTable();
+      // events that arrived while loading are at least as new as the page
+      if (pending.size && !raf) raf = requestAnimationFrame(flush);
     } catch (err) {
       if (err.name === "AbortError") return;
       body.innerHTML = errorBox(errorMessage(err), `<button type="button" class="btn btn-sm" id="retry-load">Try again</button>`);
@@ -298,8 +302,6 @@ export async function mount(el, ctx) {
   });
 
   // live updates: patch rows in place; new matching runs appear on the first page
-  const pending = new Map();
-  let raf = 0;
   const flush = () => {
     raf = 0;
     let inserted = "";
@@ -328,9 +330,8 @@ export async function mount(el, ctx) {
     renderSummary();
   };
   disposers.push(onRun((run) => {
-    if (state.loading) return; // the pending load brings fresh rows
     pending.set(run.id, run);
-    if (!raf) raf = requestAnimationFrame(flush);
+    if (!raf && !state.loading) raf = requestAnimationFrame(flush);
   }));
 
   // running rows: tick durations and ETAs
