@@ -6,11 +6,12 @@ Run: ``.venv/bin/python bench/bench_critics.py`` (options: ``--threads 1 2``, ``
 What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``reach``):
 
 * **training**: one critic update at batch 256: forward, MSE loss (+ Concrete Dropout's
-  regulariser), backward, ``torch.optim.Adam`` step. ``mc_dropout`` / ``concrete_dropout``
-  use one stochastic pass (the dropout training objective; docs/architecture.md), the
-  ensemble trains its M members on M different batches ``[M, 256, 17]`` with the sum of the
-  members' losses. An extra column gives the dropout update with N = 10 passes, which the
-  UCB term of eq. 11 needs.
+  regulariser), backward, ``torch.optim.Adam`` step (default implementation, as
+  ``worker/ddpg.py`` uses it; a second row uses ``fused=True``, ratios to NN's fused step).
+  ``mc_dropout`` / ``concrete_dropout`` use one stochastic pass (the dropout training
+  objective; docs/architecture.md), the ensemble trains its M members on M different
+  batches ``[M, 256, 17]`` with the sum of the members' losses. An extra row gives the
+  dropout update with N = 10 passes, which the UCB term of eq. 11 needs.
 * **inference**: predictive mean and variance (eqs. 5/6, 8/9) at batch 256 under
   ``torch.inference_mode``: N = ``mc_samples`` = 10 passes, M = 5 members, one pass for nn.
 * **scoring**: the same at batch 1000 (``n_candidates``, paper IV-A's candidate goals).
@@ -51,9 +52,9 @@ LABELS = {
 }
 
 
-def train_step(critic: Critic, samples: int, batch: int) -> Callable[[], None]:
+def train_step(critic: Critic, samples: int, batch: int, fused: bool = False) -> Callable[[], None]:
     """A closure doing one critic update (forward, loss, backward, Adam step)."""
-    opt = torch.optim.Adam(critic.parameters(), lr=1e-3)
+    opt = torch.optim.Adam(critic.parameters(), lr=1e-3, fused=fused or None)
     if critic.n_samples > 1 and not critic.stochastic:  # ensemble: one batch per member
         x = torch.randn(critic.n_samples, batch, IN_DIM)
         y = torch.randn(critic.n_samples, batch)
@@ -117,6 +118,14 @@ def nproc() -> str:
         return "unknown"
 
 
+def loadavg() -> str:
+    """The 1-minute load average: other processes on this shared machine skew timings."""
+    try:
+        return Path("/proc/loadavg").read_text().split()[0]
+    except OSError:
+        return "unknown"
+
+
 def run(threads: int, reps: int, warmup: int, seed: int) -> dict[str, dict[str, float]]:
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
@@ -128,6 +137,7 @@ def run(threads: int, reps: int, warmup: int, seed: int) -> dict[str, dict[str, 
     cases: dict[str, Callable[[], None]] = {}
     for c in CRITICS:
         cases[f"train/{c}"] = train_step(trainees[c], 1, BATCH)
+        cases[f"train_fused/{c}"] = train_step(make_critic(cfg[c], IN_DIM), 1, BATCH, fused=True)
         cases[f"infer/{c}"] = infer(critics[c], BATCH)
         cases[f"score/{c}"] = infer(critics[c], CANDIDATES)
     for c in ("mc_dropout", "concrete_dropout"):
@@ -142,6 +152,7 @@ def run(threads: int, reps: int, warmup: int, seed: int) -> dict[str, dict[str, 
 
 ROWS = {
     "train": "Training step, B=256 (1 pass; M batches)",
+    "train_fused": "Training step, B=256, `Adam(fused=True)`",
     "train_ucb": "Training step, B=256, N=10 passes (eq. 11)",
     "infer": "Inference: mean+var, B=256 (N=10 / M=5)",
     "score": "Candidate scoring: mean+var, B=1000",
@@ -152,7 +163,7 @@ def table(res: dict[str, dict[str, float]]) -> str:
     head = "| | " + " | ".join(LABELS[c] for c in CRITICS) + " |"
     lines = [head, "| --- |" + " ---: |" * len(CRITICS)]
     for row, label in ROWS.items():
-        base_row = "train" if row == "train_ucb" else row
+        base_row = "train" if row == "train_ucb" else row  # relative to the plain step
         base = res[base_row]["nn"]
         cells = []
         for c in CRITICS:
@@ -180,15 +191,17 @@ def main() -> None:
         f"Python {platform.python_version()}.  ",
         f"Medians of {args.reps} interleaved repetitions (after {args.warmup} warm-up), "
         "milliseconds per call and ratio to NN in the same row (the N=10 training row is "
-        "relative to NN's training step). Network 3 x 256 ReLU, input 17 (reach), float32, "
-        "CPU.",
+        "relative to NN's default-Adam training step). Network 3 x 256 ReLU, input 17 "
+        "(reach), float32, CPU.",
         "",
     ]
     for threads in args.threads:
+        before = loadavg()
         res = run(threads, args.reps, args.warmup, args.seed)
         text = table(res)
-        print(f"\n## torch.set_num_threads({threads})\n\n{text}\n", flush=True)
-        parts += [f"## torch.set_num_threads({threads})", "", text, ""]
+        load = f"1-min load average {before} before, {loadavg()} after (2 cores = load 2)."
+        print(f"\n## torch.set_num_threads({threads})\n\n{text}\n\n{load}\n", flush=True)
+        parts += [f"## torch.set_num_threads({threads})", "", text, "", load, ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(parts))
     print(f"wrote {args.out}")

@@ -145,7 +145,12 @@ class Critic(nn.Module):
         return next(self.parameters()).new_zeros(())
 
     @torch.inference_mode()
-    def mean_var(self, x: Tensor, samples: int | None = None) -> tuple[Tensor, Tensor]:
+    def mean_var(
+        self,
+        x: Tensor,
+        samples: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor]:
         """Predictive mean and variance [B] (eqs. 5/6 or 8/9), no gradient.
 
         ``samples`` defaults to :attr:`n_samples`. Rows are processed in chunks of at most
@@ -155,21 +160,26 @@ class Critic(nn.Module):
         s = self.n_samples if samples is None else samples
         rows = max(1, MAX_ROWS // max(1, s))
         if x.shape[-2] <= rows:
-            return predictive(self(x, s))
+            return predictive(self(x, s, generator=generator))
         means, variances = [], []
         for chunk in x.split(rows, dim=-2):
-            m, v = predictive(self(chunk, s))
+            m, v = predictive(self(chunk, s, generator=generator))
             means.append(m)
             variances.append(v)
         return torch.cat(means), torch.cat(variances)
 
-    def sigma(self, x: Tensor, samples: int | None = None) -> Tensor:
+    def sigma(
+        self,
+        x: Tensor,
+        samples: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
         """Predictive standard deviation [B] for candidate scoring and grids (no gradient).
 
         Dropout critics use ``samples`` (default ``cfg.mc_samples``) passes, the ensemble its
         M members, the nn critic returns zeros.
         """
-        return self.mean_var(x, samples)[1].sqrt()
+        return self.mean_var(x, samples, generator)[1].sqrt()
 
 
 def _check_input(x: Tensor, in_dim: int) -> None:

@@ -196,6 +196,9 @@ def test_mc_dropout_is_active_in_eval_and_gives_variance() -> None:
     assert sigma.shape == (50,) and (sigma > 0).all()
     _, var = c.mean_var(x, samples=1)
     assert torch.equal(var, torch.zeros(50))
+    # The inference helpers draw from the given generator (reproducible goal scoring).
+    assert torch.equal(c.sigma(x, generator=gen(4)), c.sigma(x, generator=gen(4)))
+    assert torch.equal(c.sigma(x, 10, gen(4)), predictive(c(x, 10, generator=gen(4)))[1].sqrt())
 
 
 def test_mc_inverted_scaling_keeps_the_mean() -> None:
