@@ -443,3 +443,37 @@ def test_parse_detail_maps_locations_to_fields(page, server) -> None:
     assert res[1]["fieldErrors"]["ucb_rho"].startswith("ucb_rho: eq. 11")
     assert res[2]["fieldErrors"]["seed"] == "bad" and res[2]["fieldErrors"]["grid.seed"] == "bad"
     assert res[3]["message"] == "run 3 is running; cancel it first"
+
+
+def test_obstacle_task_safe_success_obstacle_and_risk_map(page, server) -> None:
+    cfg = {**TINY, "task": "reach_obstacle_2d", "eval_every": 1}
+    with server.api() as api:
+        run = api.post("/runs", json={"config": cfg, "tags": ["ui-obstacle"]}).json()["runs"][0]
+    page.goto(f"/#/runs/{run['id']}")
+    page.wait_for_selector("#d-title .badge[data-status='succeeded']", timeout=RUN_TIMEOUT_MS)
+
+    # the obstacle is a rectangle on the heatmap and on the risk map
+    page.wait_for_function(
+        "() => document.querySelector('#heat-1') && document.querySelector('#heat-1').layout"
+    )
+    shapes = page.evaluate("() => document.querySelector('#heat-1').layout.shapes")
+    assert len(shapes) == 1 and shapes[0]["type"] == "rect" and shapes[0]["x1"] > shapes[0]["x0"]
+    page.wait_for_selector("#risk-plot")
+    assert len(page.evaluate("() => document.querySelector('#risk-plot').layout.shapes")) == 1
+    codes = page.evaluate("() => document.querySelector('#risk-plot').data[0].z.flat()")
+    assert codes and all(c in range(8) for c in codes)
+    # safe success curve next to test success
+    page.wait_for_function(
+        "() => (document.querySelector('#p-success').data || []).some((t) => t.name === 'safe success')"
+    )
+    screenshot(page, "run_detail_obstacle")
+
+    # compare: test success with the safe success dashed in the same panel
+    page.goto(f"/#/compare?runs={run['id']}")
+    page.wait_for_function("() => document.querySelector('#cmp-plot').dataset.drawMs")
+    means = [t for t in plot_data(page, "#cmp-plot") if t["meta"] and t["meta"]["kind"] == "mean"]
+    assert sorted(m["meta"]["safe"] for m in means) == [False, True]
+    assert "safe success" in page.evaluate(
+        "() => document.querySelector('#cmp-plot').layout.annotations[0].text"
+    )
+    screenshot(page, "compare_obstacle")

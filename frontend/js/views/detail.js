@@ -199,6 +199,12 @@ export async function mount(el, ctx) {
     const evx = evs.map((r) => r.env_steps);
     const line = (x, y, name, color, extra = {}) => ({ type: "scatter", mode: x.length < 3 ? "lines+markers" : "lines", x, y, name, line: { color, width: 2 }, ...extra });
     const L = (extra) => baseLayout({ margin: { l: 50, r: 14, t: 8, b: 34 }, legend: { orientation: "h", y: -0.24, x: 0, font: { size: 11 } }, xaxis: { title: { text: "env steps", font: { size: 11 } }, gridcolor: "#eef0f4", zeroline: false }, uirevision: "keep", ...extra });
+    const finite = (t) => (t.y || []).some((v) => v !== null && v !== undefined && Number.isFinite(v));
+    const react = (div, traces, layout) => {
+      const empty = !traces.some(finite);
+      layout.annotations = empty ? [{ text: "no values yet: recorded once the first gradient updates ran", xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false, font: { color: "#6b7280", size: 12 } }] : [];
+      Plotly.react(div, traces, layout, PLOT_CONFIG);
+    };
     $("#curves-note").textContent = `${eps.length} episodes · ${evs.length} evaluation epochs · train curves are moving averages over ${win} episode${win === 1 ? "" : "s"}`;
 
     const succ = [
@@ -206,25 +212,25 @@ export async function mount(el, ctx) {
       line(evx, evs.map((r) => r.test_success), "test success", "#2563eb", { mode: "lines+markers", marker: { size: 5 } }),
     ];
     if (isObstacle) succ.push(line(evx, evs.map((r) => r.safe_success), "safe success", "#059669", { mode: "lines+markers", marker: { size: 5 }, line: { color: "#059669", width: 2, dash: "dash" } }));
-    Plotly.react($("#p-success"), succ, L({ yaxis: { range: [-0.03, 1.03], tickformat: ".0%", gridcolor: "#eef0f4" } }), PLOT_CONFIG);
-    Plotly.react($("#p-return"), [
+    react($("#p-success"), succ, L({ yaxis: { range: [-0.03, 1.03], tickformat: ".0%", gridcolor: "#eef0f4" } }));
+    react($("#p-return"), [
       line(ex, movingAverage(eps.map((r) => r.return), win), `train return (MA ${win})`, "#94a3b8"),
       line(evx, evs.map((r) => r.test_return), "test return", "#7c3aed", { mode: "lines+markers", marker: { size: 5 } }),
-    ], L(), PLOT_CONFIG);
-    Plotly.react($("#p-loss"), [
+    ], L());
+    react($("#p-loss"), [
       line(ex, eps.map((r) => r.critic_loss), "critic loss", "#dc2626"),
       line(ex, eps.map((r) => r.actor_loss), "actor loss", "#d97706", { yaxis: "y2" }),
-    ], L({ yaxis: { title: { text: "critic", font: { size: 10 } }, gridcolor: "#eef0f4" }, yaxis2: { overlaying: "y", side: "right", title: { text: "actor", font: { size: 10 } }, showgrid: false }, margin: { l: 50, r: 44, t: 8, b: 34 } }), PLOT_CONFIG);
-    Plotly.react($("#p-q"), [line(ex, eps.map((r) => r.q_mean), "mean Q (batch)", "#0891b2")], L(), PLOT_CONFIG);
-    Plotly.react($("#p-sigma"), [
+    ], L({ yaxis: { title: { text: "critic", font: { size: 10 } }, gridcolor: "#eef0f4" }, yaxis2: { overlaying: "y", side: "right", title: { text: "actor", font: { size: 10 } }, showgrid: false }, margin: { l: 50, r: 44, t: 8, b: 34 } }));
+    react($("#p-q"), [line(ex, eps.map((r) => r.q_mean), "mean Q (batch)", "#0891b2")], L());
+    react($("#p-sigma"), [
       line(ex, eps.map((r) => r.sigma_mean), "σ of Q (training batch)", "#7c3aed"),
       line(ex, eps.map((r) => r.score_chosen), "σ of the chosen goal", "#dc2626", { mode: "markers", marker: { size: 3 } }),
       line(ex, eps.map((r) => r.score_mean), "mean σ of the candidates", "#64748b", { line: { color: "#64748b", width: 1.5, dash: "dot" } }),
-    ], L(), PLOT_CONFIG);
-    Plotly.react($("#p-coll"), [
+    ], L());
+    react($("#p-coll"), [
       { type: "bar", x: ex, y: eps.map((r) => r.collisions ?? 0), name: "collision steps", marker: { color: "rgba(220,38,38,0.45)" } },
       line(ex, movingAverage(eps.map((r) => ((r.collisions || 0) > 0 ? 1 : 0)), win), `episodes with a collision (MA ${win})`, "#7f1d1d", { yaxis: "y2" }),
-    ], L({ bargap: 0, yaxis: { title: { text: "steps in contact", font: { size: 10 } }, gridcolor: "#eef0f4", rangemode: "tozero" }, yaxis2: { overlaying: "y", side: "right", range: [0, 1], tickformat: ".0%", showgrid: false }, margin: { l: 50, r: 44, t: 8, b: 34 } }), PLOT_CONFIG);
+    ], L({ bargap: 0, yaxis: { title: { text: "steps in contact", font: { size: 10 } }, gridcolor: "#eef0f4", rangemode: "tozero" }, yaxis2: { overlaying: "y", side: "right", range: [0, 1], tickformat: ".0%", showgrid: false }, margin: { l: 50, r: 44, t: 8, b: 34 } }));
     const withRates = eps.filter((r) => Array.isArray(r.dropout_rates) && r.dropout_rates.length);
     const dcard = $("#card-dropout");
     // learned rates: concrete dropout (fixed-rate critics may report their constant p too)
@@ -234,7 +240,7 @@ export async function mount(el, ctx) {
       const nl = Math.max(...withRates.map((r) => r.dropout_rates.length));
       const tr = [];
       for (let i = 0; i < nl; i++) tr.push(line(withRates.map((r) => r.env_steps), withRates.map((r) => r.dropout_rates[i] ?? null), `layer ${i + 1}`, DROPOUT_COLORS[i % DROPOUT_COLORS.length]));
-      Plotly.react($("#p-dropout"), tr, L({ yaxis: { title: { text: "p", font: { size: 10 } }, gridcolor: "#eef0f4", rangemode: "tozero" } }), PLOT_CONFIG);
+      react($("#p-dropout"), tr, L({ yaxis: { title: { text: "p", font: { size: 10 } }, gridcolor: "#eef0f4", rangemode: "tozero" } }));
     } else dcard.hidden = true;
   }
 
