@@ -102,12 +102,30 @@ def test_obstacle_env_has_stock_dynamics_when_out_of_reach() -> None:
         a = rng.uniform(-1, 1, 4).astype(np.float32)
         o1, r1, *_ = stock.step(a)
         o2, r2, _, _, info = far.step(a)
-        for k in o1:
-            np.testing.assert_allclose(o1[k], o2[k], atol=1e-9)
+        for k in o1:  # bit for bit (sub-stepping, fast observations, fast callback)
+            np.testing.assert_array_equal(o1[k], o2[k])
         assert r1 == r2
         assert info["collision"] is False
     stock.close()
     far.close()
+
+
+def test_fast_observations_equal_the_stock_ones() -> None:
+    from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
+
+    env = FetchReachVariantEnv(planar=True)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        ours = env.generate_mujoco_observations()
+        stock = MujocoFetchEnv.generate_mujoco_observations(env)
+        assert len(ours) == len(stock)
+        for a, b in zip(ours, stock, strict=True):
+            assert a.shape == b.shape
+            np.testing.assert_array_equal(a, b)
+        assert np.any(ours[7] != 0)  # the gripper is moving: velocities are compared too
+    env.close()
 
 
 # --- gymnasium's env checker ----------------------------------------------------------------

@@ -193,8 +193,9 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
 
     # -- setup -----------------------------------------------------------------
     def _env_setup(self, initial_qpos: dict) -> None:
-        super()._env_setup(initial_qpos)
         m = self.model
+        self._init_fast_obs()
+        super()._env_setup(initial_qpos)
         if self.has_obstacle:
             self._obstacle_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, OBSTACLE_NAME)
             base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "robot0:base_link")
@@ -215,6 +216,21 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
                 self.plane_z = float(self.initial_gripper_xpos[2])
             self._mocap_z = float(self.plane_z + offset)
 
+    def _init_fast_obs(self) -> None:
+        """Addresses for :meth:`generate_mujoco_observations` (resolved once, not per step)."""
+        m = self.model
+        self._grip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "robot0:grip")
+        robot_joints = [n for n in self._model_names.joint_names if n.startswith("robot")]
+        fingers = [self._model_names.joint_name2id[n] for n in robot_joints[-2:]]
+        assert all(
+            m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE)
+            for j in fingers
+        )
+        self._finger_qpos = np.array([m.jnt_qposadr[j] for j in fingers])
+        self._finger_qvel = np.array([m.jnt_dofadr[j] for j in fingers])
+        self._jacp = np.zeros((3, m.nv))
+        self._empty = np.zeros(0)
+
     def _check_start_clear(self) -> None:
         """Refuse obstacles that touch the robot in its start pose."""
         m, d, k = self.model, self.data, self._obstacle_geom
@@ -230,6 +246,29 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
                 f"obstacle_pos/obstacle_size: the box {lo.round(3)}..{hi.round(3)} "
                 "touches the robot in its start pose"
             )
+
+    # -- observations (the stock ones, without per-step name lookups) -------------
+    def generate_mujoco_observations(self) -> tuple[np.ndarray, ...]:
+        """Bit-identical to ``MujocoFetchEnv.generate_mujoco_observations`` for Reach.
+
+        The stock version resolves 30 joint names and builds a Jacobian per step
+        (~0.35 ms, a third of a step); here the addresses are precomputed.
+        """
+        m, d = self.model, self.data
+        dt = self.n_substeps * m.opt.timestep
+        grip_pos = d.site_xpos[self._grip_site]
+        mujoco.mj_jacSite(m, d, self._jacp, None, self._grip_site)
+        grip_velp = (self._jacp @ d.qvel) * dt
+        gripper_state = d.qpos[self._finger_qpos]
+        gripper_vel = d.qvel[self._finger_qvel] * dt
+        e = self._empty
+        return grip_pos, e, e, gripper_state, e, e, e, grip_velp, gripper_vel
+
+    def _step_callback(self) -> None:
+        """The stock callback (fingers held closed, then ``mj_forward``), addresses precomputed."""
+        if self.block_gripper:
+            self.data.qpos[self._finger_qpos] = 0.0
+            mujoco.mj_forward(self.model, self.data)
 
     # -- dynamics ----------------------------------------------------------------
     def _set_action(self, action: np.ndarray) -> None:
