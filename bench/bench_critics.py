@@ -15,6 +15,8 @@ What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``r
 * **inference**: predictive mean and variance (eqs. 5/6, 8/9) at batch 256 under
   ``torch.inference_mode``: N = ``mc_samples`` = 10 passes, M = 5 members, one pass for nn.
 * **scoring**: the same at batch 1000 (``n_candidates``, paper IV-A's candidate goals).
+* the same two with ``shared_masks=True`` (dropout critics: masks per pass, shared by the
+  rows, i.e. N sampled networks; see ``MCDropoutCritic.forward``).
 
 Variants are interleaved (every repetition times each variant once, in a shuffled order) so
 that drifting machine load hits all of them alike; the table shows medians.
@@ -77,28 +79,39 @@ def train_step(critic: Critic, samples: int, batch: int, fused: bool = False) ->
     return step
 
 
-def infer(critic: Critic, batch: int) -> Callable[[], None]:
+def infer(critic: Critic, batch: int, shared_masks: bool = False) -> Callable[[], None]:
     x = torch.randn(batch, IN_DIM)
 
     def call() -> None:
-        critic.mean_var(x)
+        critic.mean_var(x, shared_masks=shared_masks)
 
     return call
 
 
-def measure(cases: dict[str, Callable[[], None]], reps: int, warmup: int) -> dict[str, float]:
-    """Median seconds per call of each case, interleaved and shuffled per repetition."""
-    times: dict[str, list[float]] = {k: [] for k in cases}
+def measure(
+    cases: dict[str, Callable[[], None]], reps: int, warmup: int
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Median wall-clock and median CPU seconds (of this thread) per call of each case.
+
+    Interleaved and shuffled per repetition. The CPU time of the calling thread excludes
+    the time this process waits while other processes hold the cores, so with one torch
+    thread it is the robust number on a shared machine; with more threads only wall-clock
+    time means anything (the worker threads' CPU time is not counted).
+    """
+    wall: dict[str, list[float]] = {k: [] for k in cases}
+    cpu: dict[str, list[float]] = {k: [] for k in cases}
     order = list(cases)
     for r in range(warmup + reps):
         random.shuffle(order)
         for k in order:
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             cases[k]()
-            dt = time.perf_counter() - t0
+            t1, c1 = time.perf_counter(), time.thread_time()
             if r >= warmup:
-                times[k].append(dt)
-    return {k: statistics.median(v) for k, v in times.items()}
+                wall[k].append(t1 - t0)
+                cpu[k].append(c1 - c0)
+    med = statistics.median
+    return {k: med(v) for k, v in wall.items()}, {k: med(v) for k, v in cpu.items()}
 
 
 def cpu_model() -> str:
@@ -126,7 +139,10 @@ def loadavg() -> str:
         return "unknown"
 
 
-def run(threads: int, reps: int, warmup: int, seed: int) -> dict[str, dict[str, float]]:
+def run(
+    threads: int, reps: int, warmup: int, seed: int
+) -> tuple[dict[str, dict[str, float]], dict[str, dict[str, float]]]:
+    """Wall-clock and thread-CPU medians, ``{row: {critic: seconds}}``."""
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     random.seed(seed)
@@ -141,13 +157,17 @@ def run(threads: int, reps: int, warmup: int, seed: int) -> dict[str, dict[str, 
         cases[f"infer/{c}"] = infer(critics[c], BATCH)
         cases[f"score/{c}"] = infer(critics[c], CANDIDATES)
     for c in ("mc_dropout", "concrete_dropout"):
+        cases[f"infer_shared/{c}"] = infer(critics[c], BATCH, shared_masks=True)
+        cases[f"score_shared/{c}"] = infer(critics[c], CANDIDATES, shared_masks=True)
         cases[f"train_ucb/{c}"] = train_step(make_critic(cfg[c], IN_DIM), cfg[c].mc_samples, BATCH)
-    med = measure(cases, reps, warmup)
-    out: dict[str, dict[str, float]] = {}
-    for key, t in med.items():
-        row, c = key.split("/")
-        out.setdefault(row, {})[c] = t
-    return out
+    results = []
+    for med in measure(cases, reps, warmup):
+        out: dict[str, dict[str, float]] = {}
+        for key, t in med.items():
+            row, c = key.split("/")
+            out.setdefault(row, {})[c] = t
+        results.append(out)
+    return results[0], results[1]
 
 
 ROWS = {
@@ -156,15 +176,18 @@ ROWS = {
     "train_ucb": "Training step, B=256, N=10 passes (eq. 11)",
     "infer": "Inference: mean+var, B=256 (N=10 / M=5)",
     "score": "Candidate scoring: mean+var, B=1000",
+    "infer_shared": "Inference, B=256, `shared_masks=True`",
+    "score_shared": "Candidate scoring, B=1000, `shared_masks=True`",
 }
+#: The NN cell each row's ratios refer to.
+BASE = {"train_ucb": "train", "infer_shared": "infer", "score_shared": "score"}
 
 
 def table(res: dict[str, dict[str, float]]) -> str:
     head = "| | " + " | ".join(LABELS[c] for c in CRITICS) + " |"
     lines = [head, "| --- |" + " ---: |" * len(CRITICS)]
     for row, label in ROWS.items():
-        base_row = "train" if row == "train_ucb" else row  # relative to the plain step
-        base = res[base_row]["nn"]
+        base = res[BASE.get(row, row)]["nn"]
         cells = []
         for c in CRITICS:
             t = res[row].get(c)
@@ -190,18 +213,21 @@ def main() -> None:
         f"Machine: `nproc` = {nproc()}, {cpu_model()}, torch {torch.__version__}, "
         f"Python {platform.python_version()}.  ",
         f"Medians of {args.reps} interleaved repetitions (after {args.warmup} warm-up), "
-        "milliseconds per call and ratio to NN in the same row (the N=10 training row is "
-        "relative to NN's default-Adam training step). Network 3 x 256 ReLU, input 17 "
-        "(reach), float32, CPU.",
+        "milliseconds per call and ratio to NN in the same row (rows without an NN cell "
+        "are relative to NN's cell in the row of the same operation). Network 3 x 256 "
+        "ReLU, input 17 (reach), float32, CPU.",
         "",
     ]
     for threads in args.threads:
         before = loadavg()
-        res = run(threads, args.reps, args.warmup, args.seed)
-        text = table(res)
-        load = f"1-min load average {before} before, {loadavg()} after (2 cores = load 2)."
-        print(f"\n## torch.set_num_threads({threads})\n\n{text}\n\n{load}\n", flush=True)
-        parts += [f"## torch.set_num_threads({threads})", "", text, "", load, ""]
+        wall, cpu = run(threads, args.reps, args.warmup, args.seed)
+        load = f"1-min load average {before} before, {loadavg()} after ({nproc()} cores)."
+        sections = [(f"## torch.set_num_threads({threads}): wall-clock", table(wall))]
+        if threads == 1:
+            sections.append(("## torch.set_num_threads(1): CPU time of the thread", table(cpu)))
+        for title, text in sections:
+            print(f"\n{title}\n\n{text}\n\n{load}\n", flush=True)
+            parts += [title, "", text, "", load, ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(parts))
     print(f"wrote {args.out}")

@@ -127,6 +127,7 @@ class Critic(nn.Module):
         *,
         noise: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        shared_masks: bool = False,
     ) -> Tensor:
         raise NotImplementedError
 
@@ -150,20 +151,23 @@ class Critic(nn.Module):
         x: Tensor,
         samples: int | None = None,
         generator: torch.Generator | None = None,
+        shared_masks: bool = False,
     ) -> tuple[Tensor, Tensor]:
         """Predictive mean and variance [B] (eqs. 5/6 or 8/9), no gradient.
 
         ``samples`` defaults to :attr:`n_samples`. Rows are processed in chunks of at most
-        ``MAX_ROWS // S`` so that, e.g., 100k candidates x 100 passes fit in memory; the
-        chunks' masks are independent, like the masks of the rows within one chunk.
+        ``MAX_ROWS // S`` so that, e.g., 100k candidates x 100 passes fit in memory; with
+        per-row masks the chunks' masks are independent like the rows' masks within a chunk;
+        with ``shared_masks`` every chunk uses the same S sampled networks.
         """
         s = self.n_samples if samples is None else samples
         rows = max(1, MAX_ROWS // max(1, s))
         if x.shape[-2] <= rows:
-            return predictive(self(x, s, generator=generator))
+            return predictive(self(x, s, generator=generator, shared_masks=shared_masks))
+        noise = self.sample_noise(s, 1, generator) if shared_masks else None
         means, variances = [], []
         for chunk in x.split(rows, dim=-2):
-            m, v = predictive(self(chunk, s, generator=generator))
+            m, v = predictive(self(chunk, s, noise=noise, generator=generator))
             means.append(m)
             variances.append(v)
         return torch.cat(means), torch.cat(variances)
@@ -173,13 +177,28 @@ class Critic(nn.Module):
         x: Tensor,
         samples: int | None = None,
         generator: torch.Generator | None = None,
+        shared_masks: bool = False,
     ) -> Tensor:
         """Predictive standard deviation [B] for candidate scoring and grids (no gradient).
 
         Dropout critics use ``samples`` (default ``cfg.mc_samples``) passes, the ensemble its
-        M members, the nn critic returns zeros.
+        M members, the nn critic returns zeros. ``shared_masks``: see
+        :meth:`MCDropoutCritic.forward`.
         """
-        return self.mean_var(x, samples, generator)[1].sqrt()
+        return self.mean_var(x, samples, generator, shared_masks)[1].sqrt()
+
+
+def _check_noise(noise: Sequence[Tensor], s: int, b: int, dims: Sequence[int]) -> None:
+    """Each draw must be ``[S, B, d]`` (per row) or ``[S, 1, d]`` (shared by the rows)."""
+    ok = len(noise) == len(dims) and all(
+        n.dim() == 3 and n.shape[0] == s and n.shape[1] in (1, b) and n.shape[2] == d
+        for n, d in zip(noise, dims, strict=True)
+    )
+    if not ok:
+        raise ValueError(
+            f"noise must be sample_noise({s}, {b}) or sample_noise({s}, 1): "
+            f"expected widths {list(dims)}, got {[tuple(n.shape) for n in noise]}"
+        )
 
 
 def _check_input(x: Tensor, in_dim: int) -> None:
@@ -203,6 +222,7 @@ class NNCritic(Critic):
         *,
         noise: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        shared_masks: bool = False,
     ) -> Tensor:
         _check_input(x, self.in_dim)
         h = x
@@ -287,15 +307,26 @@ class MCDropoutCritic(Critic):
         *,
         noise: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        shared_masks: bool = False,
     ) -> Tensor:
-        """S stochastic passes ``[S, B]`` in one batched forward (the summands of eqs. 5/6)."""
+        """S stochastic passes ``[S, B]`` in one batched forward (the summands of eqs. 5/6).
+
+        By default every (sample, row, unit) has its own mask. ``shared_masks=True`` draws
+        masks per (sample, unit) only and broadcasts them over the rows: pass n is then one
+        sampled network theta_n applied to the whole batch, which is eq. 5/6 read literally;
+        each row's S passes have exactly the same distribution as with per-row masks, the
+        rows are merely evaluated with common random numbers (which reduces the noise of
+        comparing rows, e.g. candidates in argmax). It skips S*B*units random draws (about a
+        third of the inference time at S=10, B=256; see docs/benchmarks_critics.md).
+        ``noise`` may hold either shape, ``[S, B, d]`` or ``[S, 1, d]``.
+        """
         _check_input(x, self.in_dim)
         s, b = samples, x.shape[0]
-        masks = self.sample_noise(s, b, generator) if noise is None else list(noise)
-        if len(masks) != len(self._mask_dims) or any(
-            tuple(m.shape) != (s, b, d) for m, d in zip(masks, self._mask_dims, strict=True)
-        ):
-            raise ValueError("noise must be the masks of sample_noise(samples, batch)")
+        if noise is None:
+            masks = self.sample_noise(s, 1 if shared_masks else b, generator)
+        else:
+            masks = list(noise)
+        _check_noise(masks, s, b, self._mask_dims)
         # Without autograd (inference) ReLU and masking can overwrite their input.
         inplace = not torch.is_grad_enabled()
         it = iter(masks)
@@ -308,9 +339,10 @@ class MCDropoutCritic(Critic):
             z = F.linear(x, first.weight, first.bias).unsqueeze(0).expand(s, b, -1)
             z = z.reshape(s * b, -1)
         for lin in self.linears[1:]:
-            mask = next(it).view(s * b, -1)
-            h = z.relu_().mul_(mask) if inplace else F.relu(z) * mask
-            z = torch.addmm(lin.bias, h, lin.weight.t(), alpha=self._scale)
+            mask = next(it)  # [S, B, d] or [S, 1, d] (broadcast over the rows)
+            z3 = z.view(s, b, -1)
+            h = z3.relu_().mul_(mask) if inplace else F.relu(z3) * mask
+            z = torch.addmm(lin.bias, h.view(s * b, -1), lin.weight.t(), alpha=self._scale)
         return z.view(s, b)
 
 
@@ -408,16 +440,20 @@ class ConcreteDropoutCritic(Critic):
         *,
         noise: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        shared_masks: bool = False,
     ) -> Tensor:
-        """S relaxed-dropout passes ``[S, B]`` in one batched forward."""
+        """S relaxed-dropout passes ``[S, B]`` in one batched forward.
+
+        ``shared_masks`` and the shapes of ``noise`` as in :meth:`MCDropoutCritic.forward`.
+        """
         _check_input(x, self.in_dim)
         s, b = samples, x.shape[0]
-        draws = self.sample_noise(s, b, generator) if noise is None else list(noise)
+        if noise is None:
+            draws = self.sample_noise(s, 1 if shared_masks else b, generator)
+        else:
+            draws = list(noise)
         dims = [lin.in_features for lin in self._dropped]
-        if len(draws) != len(dims) or any(
-            tuple(n.shape) != (s, b, d) for n, d in zip(draws, dims, strict=True)
-        ):
-            raise ValueError("noise must be the draws of sample_noise(samples, batch)")
+        _check_noise(draws, s, b, dims)
         inv_t = 1.0 / self.temperature
         # keep = 1 - drop = sigmoid(-(l + logit u) / t); the constant -l/t is one scalar.
         offsets = -self.p_logits * inv_t
@@ -442,8 +478,8 @@ class ConcreteDropoutCritic(Critic):
             z = z.reshape(s * b, -1)
         for lin in self.linears[1:]:
             i = next(it)
-            k = keep(i).view(s * b, -1)
-            h = z.relu_().mul_(k) if inplace else F.relu(z) * k
+            k, z3 = keep(i), z.view(s, b, -1)
+            h = (z3.relu_().mul_(k) if inplace else F.relu(z3) * k).view(s * b, -1)
             z = torch.addmm(lin.bias, h, (lin.weight * inv_retain[i]).t())
         return z.view(s, b)
 
@@ -511,6 +547,7 @@ class EnsembleCritic(Critic):
         *,
         noise: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        shared_masks: bool = False,
     ) -> Tensor:
         """Q of every member ``[M, B]`` (the summands of eqs. 8/9); ``samples`` is ignored.
 

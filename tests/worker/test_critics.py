@@ -215,6 +215,29 @@ def test_mc_inverted_scaling_keeps_the_mean() -> None:
     torch.testing.assert_close(mean, no_dropout, rtol=0.01, atol=0.01)
 
 
+@pytest.mark.parametrize("cls", [MCDropoutCritic, ConcreteDropoutCritic])
+def test_shared_masks_are_per_row_masks_broadcast(
+    cls: type, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    s, b = 8, 12
+    c = cls(IN, H, L, p=0.2).double()
+    x = torch.randn(b, IN, dtype=torch.float64)
+    x[5] = x[2]  # two identical rows
+    shared = c.sample_noise(s, 1, generator=gen(9))
+    q = c(x, s, noise=shared)
+    expanded = [m.expand(s, b, m.shape[2]).contiguous() for m in shared]
+    torch.testing.assert_close(q, c(x, s, noise=expanded), rtol=1e-12, atol=1e-12)
+    assert torch.equal(q, c(x, s, generator=gen(9), shared_masks=True))
+    assert torch.equal(q[:, 5], q[:, 2])  # same network theta_n for every row
+    assert not torch.equal(q[:, 0], q[:, 1])
+    per_row = c(x, s, generator=gen(9))
+    assert not torch.equal(per_row[:, 5], per_row[:, 2])
+    # Chunked inference keeps the same S networks across chunks.
+    monkeypatch.setattr(critics_mod, "MAX_ROWS", s * 3)
+    _, var = c.mean_var(x, s, gen(1), shared_masks=True)
+    assert var[5] == var[2] and (var > 0).all()
+
+
 def test_mc_noise_shape_is_checked() -> None:
     c = MCDropoutCritic(IN, H, L)
     with pytest.raises(ValueError):
