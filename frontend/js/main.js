@@ -29,7 +29,7 @@ export function parseHash(hash = location.hash) {
 /** Update the hash query without re-mounting the view. */
 export function replaceQuery(query) {
   const { path } = parseHash();
-  const qs = query.toString();
+  const qs = query.toString().replace(/%2C/gi, ","); // commas read better and are valid in a fragment
   const url = `#${path}${qs ? `?${qs}` : ""}`;
   if (url !== location.hash) history.replaceState(null, "", url);
 }

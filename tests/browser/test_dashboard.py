@@ -280,15 +280,11 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     with server.api() as api:
         cmp = api.get(
             "/compare",
-            params={
-                "runs": f"{ids[0]},{ids[1]}",
-                "metric": "test_success",
-                "group_by": "critic",
-                "band": "ci",
-            },
+            params={"runs": f"{ids[0]},{ids[1]}", "metric": "test_success", "band": "ci"},
         ).json()
-    assert cmp["groups"][0]["mean"] == pytest.approx(mean)
-    assert "critic=mc_dropout" in page.inner_text("#cmp-table")
+    # the view asked the API for its default grouping (the fields that differ: none but the seed)
+    assert len(cmp["groups"]) == 1 and cmp["groups"][0]["mean"] == pytest.approx(mean)
+    assert cmp["groups"][0]["label"] in page.inner_text("#cmp-table")
     screenshot(page, "compare")
 
     # std band, moving average, seeds off: redrawn from the API
@@ -470,7 +466,9 @@ def test_obstacle_task_safe_success_obstacle_and_risk_map(page, server) -> None:
 
     # compare: test success with the safe success dashed in the same panel
     page.goto(f"/#/compare?runs={run['id']}")
-    page.wait_for_function("() => document.querySelector('#cmp-plot').dataset.drawMs")
+    page.wait_for_function(
+        "() => (document.querySelector('#cmp-plot').data || []).some((t) => t.meta && t.meta.safe)"
+    )
     means = [t for t in plot_data(page, "#cmp-plot") if t["meta"] and t["meta"]["kind"] == "mean"]
     assert sorted(m["meta"]["safe"] for m in means) == [False, True]
     assert "safe success" in page.evaluate(

@@ -134,7 +134,9 @@ export async function mount(el, ctx) {
   }
 
   async function fetchCompare(metric) {
-    return api("/api/compare", { query: { runs: ids.join(","), metric, group_by: state.groupBy.join(","), smooth: state.smooth, band: state.band === "none" ? "ci" : state.band }, signal: abort.signal });
+    // group_by omitted: the API groups by the fields that differ; "," = one group of all runs
+    const groupBy = state.groupBy === null ? undefined : state.groupBy.length ? state.groupBy.join(",") : ",";
+    return api("/api/compare", { query: { runs: ids.join(","), metric, group_by: groupBy, smooth: state.smooth, band: state.band === "none" ? "ci" : state.band }, signal: abort.signal });
   }
 
   async function load() {
@@ -144,14 +146,22 @@ export async function mount(el, ctx) {
     msgEl.innerHTML = "";
     const t0 = performance.now();
     try {
-      const hasObstacle = [...state.runs.values()].some((r) => OBSTACLE_TASKS.has(r.config?.task));
-      const wantSafe = state.metric === "test_success" && hasObstacle;
-      const [data, safe] = await Promise.all([fetchCompare(state.metric), wantSafe ? fetchCompare("safe_success").catch(() => null) : Promise.resolve(null)]);
+      const data = await fetchCompare(state.metric);
       timings.lastFetchMs = performance.now() - t0;
+      plotEl.dataset.fetchMs = timings.lastFetchMs.toFixed(1);
       if (disposed) return;
+      if (state.groupBy === null) { state.groupBy = Array.isArray(data?.group_by) ? data.group_by : []; syncQuery(); if (state.runs.size) renderGroupBy(); }
       state.data = data;
-      state.safe = safe;
+      state.safe = null;
       draw();
+      // obstacle tasks: safe success drawn dashed in the same panels
+      const obstacle = (data?.groups || []).some((g) => OBSTACLE_TASKS.has(g.task ?? g.key?.task));
+      if (state.metric === "test_success" && obstacle) {
+        const safe = await fetchCompare("safe_success").catch(() => null);
+        if (disposed || state.data !== data) return;
+        state.safe = safe;
+        draw();
+      }
     } catch (err) {
       if (err.name === "AbortError" || disposed) return;
       if (plotlyReady()) Plotly.purge(plotEl);
@@ -279,15 +289,18 @@ export async function mount(el, ctx) {
     load();
   });
 
-  // ----- first load -----
-  try {
-    await loadRuns();
-  } catch (err) {
+  // ----- first load: the runs (table, chips) and the curves in parallel -----
+  const runsLoaded = loadRuns().then(() => null, (err) => err);
+  await load();
+  const runsErr = await runsLoaded;
+  if (runsErr) {
     el.querySelector("#cmp-controls").hidden = true;
+    if (plotlyReady()) Plotly.purge(plotEl);
     plotEl.style.display = "none";
-    msgEl.innerHTML = errorBox(errorMessage(err), `None of the runs ${esc(ids.join(", "))} could be loaded. Pick runs on the <a href="#/runs">Runs</a> page.`);
+    msgEl.innerHTML = errorBox(errorMessage(runsErr), `None of the runs ${esc(ids.join(", "))} could be loaded. Pick runs on the <a href="#/runs">Runs</a> page.`);
     runsEl.textContent = "";
-    return () => {};
+    tableEl.innerHTML = "";
+    return () => { disposed = true; };
   }
   if (state.groupBy === null) {
     // fields that vary, minus those that only restate an earlier one (e.g. goal_selection follows critic for nn)
@@ -301,7 +314,7 @@ export async function mount(el, ctx) {
   }
   renderGroupBy();
   renderRuns();
-  await load();
+  if (state.data) draw(); // colours and the empty-state hint know the runs now
 
   // live: refetch (throttled) while any of these runs changes
   const refetch = throttle(() => { if (!disposed) load(); }, 3000);
