@@ -25,8 +25,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import httpx
 import torch
@@ -102,14 +102,36 @@ class Server:
         self.log.close()
 
 
-def run_null(cfg: TrainConfig) -> float:
+def server_cpu(server: Server) -> float:
+    """CPU seconds (user + system) the server process used so far."""
+    fields = Path(f"/proc/{server.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@dataclass
+class Sample:
+    wall: float  # seconds, train() (+ final flush and finish for HTTP)
+    cpu: float  # CPU seconds of this process (all threads) over the same span
+    server_cpu: float = 0.0
+    stats: ReporterStats | None = None
+
+    @property
+    def reporter_cpu(self) -> float:
+        """CPU the reporter itself used: training-thread hand-overs + its two threads."""
+        s = self.stats
+        if s is None:
+            return 0.0
+        return s.enqueue_seconds + s.sender_cpu_seconds + s.heartbeat_cpu_seconds
+
+
+def run_null(cfg: TrainConfig) -> Sample:
     with tempfile.TemporaryDirectory() as tmp:
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         train(cfg, Path(tmp), NullReporter())
-        return time.perf_counter() - t
+        return Sample(time.perf_counter() - t, time.process_time() - c)
 
 
-def run_http(cfg: TrainConfig, server: Server) -> tuple[float, ReporterStats, dict[str, Any]]:
+def run_http(cfg: TrainConfig, server: Server) -> Sample:
     with httpx.Client(base_url=server.url + "/api", timeout=30) as api:
         resp = api.post("/runs", json={"config": cfg.model_dump(mode="json")})
         resp.raise_for_status()
@@ -119,17 +141,22 @@ def run_http(cfg: TrainConfig, server: Server) -> tuple[float, ReporterStats, di
         with tempfile.TemporaryDirectory() as tmp:
             # Default batching and heartbeat, exactly as `ugarl worker` uses them.
             rep = HttpReporter(server.url, run_id, WORKER, spool_dir=Path(tmp) / "spool")
+            sc = server_cpu(server)
+            c, t = time.process_time(), time.perf_counter()
             rep.start()
             try:
-                t = time.perf_counter()
                 train(cfg, Path(tmp) / "out", rep)
                 assert rep.finish("succeeded"), "finish not recorded"
-                wall = time.perf_counter() - t
+                wall, cpu = time.perf_counter() - t, time.process_time() - c
             finally:
-                rep.close()
+                rep.close()  # joins the threads, which records their CPU time
         run = api.get(f"/runs/{run_id}").json()
         assert run["status"] == "succeeded" and run["episodes"] == cfg.steps // 50, run
-        return wall, rep.stats, run
+        return Sample(wall, cpu, server_cpu(server) - sc, rep.stats)
+
+
+def _med(values: list[float]) -> float:
+    return statistics.median(values)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,12 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks_reporting.md")
     args = p.parse_args(argv)
 
-    # Checkpoints and grids as often as the defaults allow for a short run, so
-    # the uploads being measured include them.
+    # Checkpoints every 10 episodes (4 per run), so the uploads measured include them.
     cfg = TrainConfig(task=args.task, critic=args.critic, steps=args.steps, checkpoint_every=10)
     load_before = load()
-    times: dict[str, list[float]] = {"null": [], "http": []}
-    stats: list[ReporterStats] = []
+    samples: dict[str, list[Sample]] = {"null": [], "http": []}
     with tempfile.TemporaryDirectory() as tmp:
         server = Server(Path(tmp))
         try:
@@ -158,30 +183,48 @@ def main(argv: list[str] | None = None) -> int:
             for rep in range(args.reps):
                 order = ("null", "http") if rep % 2 == 0 else ("http", "null")
                 for mode in order:
-                    if mode == "null":
-                        wall = run_null(cfg)
-                    else:
-                        wall, st, _ = run_http(cfg, server)
-                        stats.append(st)
-                    times[mode].append(wall)
-                    print(f"  rep {rep} {mode}: {wall:.2f} s (load {load()})", flush=True)
+                    sample = run_null(cfg) if mode == "null" else run_http(cfg, server)
+                    samples[mode].append(sample)
+                    print(
+                        f"  rep {rep} {mode}: wall {sample.wall:.2f} s, cpu {sample.cpu:.2f} s, "
+                        f"reporter cpu {sample.reporter_cpu:.3f} s, server cpu "
+                        f"{sample.server_cpu:.2f} s (load {load()})",
+                        flush=True,
+                    )
         finally:
             server.close()
-    med = {m: statistics.median(v) for m, v in times.items()}
-    overhead = med["http"] / med["null"] - 1
-    st = stats[-1]
-    records = st.records
-    enqueue_ms = statistics.median(s.enqueue_seconds for s in stats) * 1e3
+    write_report(args, argv, cfg, samples, load_before)
+    return 0
+
+
+def write_report(
+    args: argparse.Namespace,
+    argv: list[str] | None,
+    cfg: TrainConfig,
+    samples: dict[str, list[Sample]],
+    load_before: str,
+) -> None:
+    wall = {m: _med([s.wall for s in v]) for m, v in samples.items()}
+    cpu = {m: _med([s.cpu for s in v]) for m, v in samples.items()}
+    http = samples["http"]
+    rep_cpu = _med([s.reporter_cpu for s in http])
+    srv_cpu = _med([s.server_cpu for s in http])
+    st = http[-1].stats
+    assert st is not None
+    enqueue_ms = _med([s.stats.enqueue_seconds for s in http if s.stats]) * 1e3
+    sender_ms = _med([s.stats.sender_cpu_seconds for s in http if s.stats]) * 1e3
+    beat_ms = _med([s.stats.heartbeat_cpu_seconds for s in http if s.stats]) * 1e3
     cmd = "python bench/bench_reporting.py " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = [
         "# Reporting overhead: `HttpReporter` vs `NullReporter`",
         "",
         "Generated by `bench/bench_reporting.py`; the issue's target is that streaming a run",
-        "to the API adds at most 3% to its wall time.",
+        "to the API adds at most 3% to its wall time compared with training alone.",
         "",
         f"- Command: `{cmd.strip()}`",
-        f"- Machine: {machine()}; load average {load_before} before, {load()} after",
-        "  (the machine is shared, so other processes add noise to both columns).",
+        f"- Machine: {machine()}; load average {load_before} before, {load()} after.",
+        "  The machine is shared with other engineers' jobs, so wall times carry their noise;",
+        "  CPU times are far less sensitive to it and are reported alongside.",
         f"- Config: `task={cfg.task}`, `critic={cfg.critic}`, `steps={cfg.steps}` "
         f"({cfg.steps // 50} episodes), `checkpoint_every={cfg.checkpoint_every}`, "
         "every other field at its default; same seed, so both variants do identical work.",
@@ -190,26 +233,32 @@ def main(argv: list[str] | None = None) -> int:
         "  flush and `finish`.",
         f"- Repetitions: {args.reps}, interleaved with alternating order; medians compared.",
         "",
-        "| reporter | median wall (s) | runs (s) |",
-        "| --- | ---: | --- |",
+        "| reporter | median wall (s) | wall per run (s) | median CPU (s) | CPU per run (s) |",
+        "| --- | ---: | --- | ---: | --- |",
     ]
     for m, label in (("null", "NullReporter"), ("http", "HttpReporter")):
-        lines.append(f"| {label} | {med[m]:.2f} | {', '.join(f'{t:.2f}' for t in times[m])} |")
+        runs = ", ".join(f"{s.wall:.1f}" for s in samples[m])
+        cpus = ", ".join(f"{s.cpu:.1f}" for s in samples[m])
+        lines.append(f"| {label} | {wall[m]:.1f} | {runs} | {cpu[m]:.1f} | {cpus} |")
     lines += [
         "",
-        f"**Overhead: {overhead:+.1%}** of the median wall time "
-        f"({med['http'] - med['null']:+.2f} s per run; target <= +3%).",
+        f"- Wall-time overhead (median vs median): **{wall['http'] / wall['null'] - 1:+.1%}**.",
+        f"- CPU-time overhead of the training process (median vs median): "
+        f"**{cpu['http'] / cpu['null'] - 1:+.1%}**.",
+        f"- CPU the reporter itself used per run (training-thread hand-overs {enqueue_ms:.1f} ms, "
+        f"sender thread {sender_ms:.0f} ms, heartbeat thread {beat_ms:.0f} ms): "
+        f"**{rep_cpu:.2f} s = {rep_cpu / wall['null']:.2%}** of the NullReporter median wall time;",
+        f"  the API server used {srv_cpu:.2f} s CPU per run "
+        f"({srv_cpu / wall['null']:.2%}) on the same cores.",
         "",
-        f"Per HTTP run: {records} records; {st.requests} requests (results, checkpoints, finish) "
-        f"plus {st.heartbeats} heartbeats, {st.checkpoints} checkpoint uploads "
-        f"({st.bytes_checkpoints / 1e6:.1f} MB); the training thread spent {enqueue_ms:.1f} ms "
-        "in total inside the reporter (record copies and queue appends; JSON and HTTP run on "
-        "the sender thread).",
+        f"Per HTTP run: {st.records} records; {st.requests} requests (results, checkpoints, "
+        f"finish) plus {st.heartbeats} heartbeats; {st.checkpoints} checkpoint uploads "
+        f"({st.bytes_checkpoints / 1e6:.1f} MB). JSON encoding and HTTP run on the sender thread;",
+        "the training thread only copies each record and appends it to a queue.",
         "",
     ]
     args.out.write_text("\n".join(lines))
     print("\n".join(lines))
-    return 0
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 Plain HTTP with httpx only (no ugarl imports), so it runs anywhere the API is
 reachable:
 
-    python examples/sweep.py --api http://127.0.0.1:8000 [--token T]
+    python examples/sweep.py --api http://127.0.0.1:8000 [--token T] [--steps 3000] [--seeds 3]
 
 Runs are trained by whatever workers serve the API (``ugarl serve`` starts
 some; ``ugarl worker --api URL`` adds more on other machines).
@@ -17,8 +17,8 @@ import time
 import httpx
 
 # A small planar reach problem that trains in a minute or two per run on a laptop.
-BASE = {"task": "reach_2d", "critic": "mc_dropout", "steps": 3000, "eval_every": 4}
-GRID = {"seed": [0, 1, 2], "dropout": [0.1, 0.3]}
+BASE = {"task": "reach_2d", "critic": "mc_dropout", "eval_every": 4}
+DROPOUTS = [0.1, 0.3]
 FINISHED = {"succeeded", "failed", "cancelled"}
 
 
@@ -26,13 +26,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--api", default="http://127.0.0.1:8000")
     ap.add_argument("--token", default=None)
+    ap.add_argument("--steps", type=int, default=3000, help="env steps per run")
+    ap.add_argument("--seeds", type=int, default=3, help="seeds per dropout rate")
     args = ap.parse_args()
+    base = {**BASE, "steps": args.steps}
+    grid = {"seed": list(range(args.seeds)), "dropout": DROPOUTS}
     headers = {"Authorization": f"Bearer {args.token}"} if args.token else {}
     api = httpx.Client(base_url=args.api.rstrip("/") + "/api", headers=headers, timeout=30)
 
     # 1. Submit: the API validates every combination and answers 422 naming the field.
     resp = api.post(
-        "/sweeps", json={"base": BASE, "grid": GRID, "name": "example: seeds x dropout"}
+        "/sweeps", json={"base": base, "grid": grid, "name": "example: seeds x dropout"}
     )
     if resp.status_code == 422:
         raise SystemExit(f"rejected: {resp.json()['detail']}")

@@ -123,6 +123,9 @@ def make_client(api: str, token: str | None, timeout: float = 30.0) -> httpx.Cli
         # The API is local or on a LAN; proxies from the environment would
         # only get in the way (and cannot reach 127.0.0.1).
         trust_env=False,
+        # Loading the CA bundle costs ~40 ms of CPU per client; a plain-http
+        # API never does TLS (redirects are not followed), so skip it there.
+        verify=not base.startswith("http://"),
     )
 
 
@@ -195,6 +198,8 @@ class ReporterStats:
     heartbeats: int = 0
     outage_seconds: float = 0.0
     enqueue_seconds: float = 0.0  # time spent on the training thread inside the reporter
+    sender_cpu_seconds: float = 0.0  # CPU time of the sender thread (set when it exits)
+    heartbeat_cpu_seconds: float = 0.0  # CPU time of the heartbeat thread (set when it exits)
     #: (checkpoint episode, episodes acknowledged when it was uploaded) per upload:
     #: the second is never smaller than the first (rows before checkpoints).
     checkpoint_acks: list[tuple[int, int]] = field(default_factory=list)
@@ -558,6 +563,12 @@ class HttpReporter:
             self._idle.notify_all()
 
     def _sender(self) -> None:
+        try:
+            self._sender_loop()
+        finally:
+            self.stats.sender_cpu_seconds = time.thread_time()
+
+    def _sender_loop(self) -> None:
         with make_client(self.api, self.token, self.timeout) as client:
             try:
                 while not self._aborted.is_set():
@@ -688,12 +699,15 @@ class HttpReporter:
         return data
 
     def _heartbeat(self) -> None:
-        with make_client(self.api, self.token, min(self.timeout, 10.0)) as client:
-            # A first beat right away: a run cancelled between claim and start
-            # stops before its first episode.
-            self._beat(client)
-            while not self._hb_stop.wait(self.heartbeat_seconds):
+        try:
+            with make_client(self.api, self.token, min(self.timeout, 10.0)) as client:
+                # A first beat right away: a run cancelled between claim and start
+                # stops before its first episode.
                 self._beat(client)
+                while not self._hb_stop.wait(self.heartbeat_seconds):
+                    self._beat(client)
+        finally:
+            self.stats.heartbeat_cpu_seconds = time.thread_time()
 
     def _beat(self, client: httpx.Client) -> None:
         try:
