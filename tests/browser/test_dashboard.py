@@ -475,3 +475,52 @@ def test_obstacle_task_safe_success_obstacle_and_risk_map(page, server) -> None:
         "() => document.querySelector('#cmp-plot').layout.annotations[0].text"
     )
     screenshot(page, "compare_obstacle")
+
+
+def test_pure_modules_in_the_browser(page, server) -> None:
+    """The small pure helpers the views rely on, run in the page as the views run them."""
+    page.goto("/#/runs")
+    page.wait_for_selector("#runs-body")
+    res = page.evaluate(
+        """async () => {
+             const u = await import('/static/js/util.js');
+             const r = await import('/static/js/riskmap.js');
+             const g = await import('/static/js/grids.js');
+             const err = (f) => { try { f(); return null; } catch (e) { return e.message; } };
+             const now = Date.parse('2026-01-01T00:10:00Z');
+             const run = {status: 'running', env_steps: 250, total_steps: 1000, started_at: '2026-01-01T00:00:00'};
+             // float32 [1, 2, 3, 4] little-endian, base64
+             const b64 = btoa(String.fromCharCode(...new Uint8Array(new Float32Array([1, 2, 3, 4]).buffer)));
+             const grid = g.normaliseGrid({episode: 3, shape: [2, 2], extent: [0, 1, 0, 1], values_b64: b64, initial_pos: [0.5, 0.5], goal: null, obstacle: null});
+             const rm = r.computeRiskMap(grid, [{goal: [0.9, 0.9, 0.4], collisions: 2}, {goal: [0.1, 0.1, 0.4], collisions: 0}, {goal: [1.0, 1.0, 0.4], collisions: 0}]);
+             return {
+               seeds: u.parseIntList('0-4'), mixed: u.parseIntList('1-3, 7,7'), bad: err(() => u.parseIntList('a')),
+               backwards: err(() => u.parseIntList('4-0')), floats: u.parseFloatList('0.05, 0.1,0.2'),
+               progress: u.runProgress(run, now), succeeded: u.runProgress({...run, status: 'succeeded'}, now).frac,
+               duration: u.fmtDuration(3725), ma: u.movingAverage([0, 1, 1, null, 1], 2),
+               grid: {z: grid.z, xs: grid.xs, min: grid.min, max: grid.max},
+               risk: {codes: rm.codes, visits: rm.visits, median: rm.median, used: rm.episodesUsed},
+               block: r.autoBlock([32, 32], 150), block1: r.autoBlock([8, 8], 1000),
+               labels: r.QUADRANTS.map((q) => q.label),
+             };
+           }"""
+    )
+    assert res["seeds"] == [0, 1, 2, 3, 4] and res["mixed"] == [1, 2, 3, 7]
+    assert "not an integer" in res["bad"] and "backwards" in res["backwards"]
+    assert res["floats"] == [0.05, 0.1, 0.2]
+    # 250 of 1000 steps in 600 s: 1800 s to go
+    assert res["progress"]["frac"] == 0.25 and abs(res["progress"]["eta"] - 1800) < 1e-6
+    assert res["succeeded"] == 1 and res["duration"] == "1h 02m"
+    assert res["ma"] == [0, 0.5, 1, 1, 1]
+    assert res["grid"]["z"] == [[1, 2], [3, 4]] and res["grid"]["xs"] == [0.25, 0.75]
+    assert (res["grid"]["min"], res["grid"]["max"]) == (1, 4)
+    # median 2.5: top row (y high) is high uncertainty; the goal at (0.9, 0.9) collided
+    assert res["risk"]["codes"] == [[0, 0], [2, 3]] and res["risk"]["median"] == 2.5
+    assert res["risk"]["visits"] == [[1, 0], [0, 2]] and res["risk"]["used"] == 3
+    assert res["block"] == 4 and res["block1"] == 1
+    assert res["labels"] == [
+        "Safe area",
+        "Avoided: low reward",
+        "Active exploration",
+        "Avoided: high uncertainty",
+    ]

@@ -111,7 +111,9 @@ export async function mount(el, ctx) {
   function renderGroupBy() {
     const vary = varyingFields();
     const fields = [...new Set([...CONFIG_GROUP_FIELDS.slice(0, 5), ...vary, ...(state.groupBy || [])])];
+    const allFields = [...new Set([...state.runs.values()].flatMap((r) => Object.keys(r.config || {})))].filter((f) => !fields.includes(f)).sort();
     groupEl.innerHTML = fields.map((f) => `<label class="chip${vary.includes(f) ? " varies" : ""}${state.groupBy.includes(f) ? " on" : ""}" title="${vary.includes(f) ? "differs between the selected runs" : "same for every selected run"}"><input type="checkbox" value="${esc(f)}"${state.groupBy.includes(f) ? " checked" : ""}>${esc(f)}</label>`).join("")
+      + (allFields.length ? `<select class="chip-more" aria-label="Group by another config field"><option value="">+ field…</option>${allFields.map((f) => `<option>${esc(f)}</option>`).join("")}</select>` : "")
       + `<span class="muted small" style="align-self:center;margin-left:6px">• differs between runs</span>`;
   }
 
@@ -283,7 +285,14 @@ export async function mount(el, ctx) {
     if (which === "smooth") { state.smooth = Number(b.dataset.value); load(); }
   });
   el.querySelector("#seeds-toggle").addEventListener("change", (e) => { state.seeds = e.target.checked; syncQuery(); if (state.data) draw(); });
-  groupEl.addEventListener("change", () => {
+  groupEl.addEventListener("change", (e) => {
+    if (e.target.classList.contains("chip-more")) {
+      if (!e.target.value) return;
+      state.groupBy = [...state.groupBy, e.target.value];
+      renderGroupBy();
+      load();
+      return;
+    }
     state.groupBy = [...groupEl.querySelectorAll("input:checked")].map((i) => i.value);
     for (const c of groupEl.querySelectorAll(".chip")) c.classList.toggle("on", c.querySelector("input").checked);
     load();
@@ -314,7 +323,8 @@ export async function mount(el, ctx) {
   }
   renderGroupBy();
   renderRuns();
-  if (state.data) draw(); // colours and the empty-state hint know the runs now
+  // the empty-state hint depends on the runs' status; curves themselves do not
+  if (state.data && !(state.data.groups || []).some((g) => (g.env_steps || []).length)) draw();
 
   // live: refetch (throttled) while any of these runs changes
   const refetch = throttle(() => { if (!disposed) load(); }, 3000);
