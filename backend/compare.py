@@ -22,6 +22,7 @@ answer in a few tens of milliseconds. The maths (``docs/api.md``):
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy.orm import Session
 
+from backend.db import raw_rows
 from backend.errors import Invalid, NotFound
 from backend.validation import CONFIG_FIELDS
 
@@ -92,7 +94,7 @@ def load_points(
         f"SELECT run_id, env_steps, {expr} AS v FROM {table} "
         f"WHERE run_id IN ({marks}) AND {expr} IS NOT NULL ORDER BY run_id, {order}"
     )
-    rows = session.connection().exec_driver_sql(sql, tuple(run_ids)).fetchall()
+    rows = raw_rows(session, sql, tuple(run_ids))
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {
         rid: (np.empty(0), np.empty(0)) for rid in run_ids
     }
@@ -150,8 +152,7 @@ def aggregate(
     hi = np.full(values.shape[1], np.nan)
     rng = np.random.default_rng(seed)
     if values.shape[1]:
-        patterns, inverse = np.unique(valid.T, axis=0, return_inverse=True)
-        inverse = np.asarray(inverse).ravel()
+        patterns, inverse = _unique_rows(valid.T)
         for p, pattern in enumerate(patterns):
             members = np.flatnonzero(pattern)
             k = members.size
@@ -159,9 +160,65 @@ def aggregate(
                 continue
             cols = np.flatnonzero(inverse == p)
             counts = rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot)
-            boot = counts @ values[np.ix_(members, cols)] / k
-            lo[cols], hi[cols] = np.percentile(boot, [2.5, 97.5], axis=0)
+            lo[cols], hi[cols] = bootstrap_percentiles(
+                counts, values[np.ix_(members, cols)], (2.5, 97.5)
+            )
     return {"mean": mean, "std": std, "ci_low": lo, "ci_high": hi, "n": n}
+
+
+def _unique_rows(a: np.ndarray, return_counts: bool = False) -> Any:
+    """``np.unique(a, axis=0, return_inverse=True[, return_counts])`` for small non-negative ints.
+
+    Rows are encoded as one int64 each (first column most significant, so the
+    order is numpy's lexicographic row order) and a 1-D unique replaces the
+    much slower row-wise one; wide rows fall back to numpy.
+    """
+    a = np.asarray(a, dtype=np.int64)
+    base = int(a.max(initial=0)) + 1
+    if a.ndim != 2 or a.shape[1] == 0 or a.shape[1] * math.log2(max(base, 2)) > 62:
+        out = np.unique(a, axis=0, return_inverse=True, return_counts=return_counts)
+        return (out[0], np.asarray(out[1]).ravel(), *out[2:])
+    weights = base ** np.arange(a.shape[1] - 1, -1, -1, dtype=np.int64)
+    codes = a @ weights
+    _, index, inverse, *counts = np.unique(
+        codes, return_index=True, return_inverse=True, return_counts=return_counts
+    )
+    rows = a[index]
+    return (rows, inverse.ravel(), *counts) if return_counts else (rows, inverse.ravel())
+
+
+def bootstrap_percentiles(
+    counts: np.ndarray, values: np.ndarray, qs: Sequence[float]
+) -> np.ndarray:
+    """``np.percentile(counts @ values / k, qs, axis=0)`` without materialising every draw.
+
+    counts [B, k] (multinomial draws), values [k, C] -> [len(qs), C]. With few
+    runs most of the B draws repeat (k = 5 seeds have only 126 distinct count
+    vectors), so the percentiles are read off the sorted distinct means with
+    their multiplicities: the same numbers as sorting all B means, at a
+    fraction of the cost. Many distinct draws fall back to numpy.
+    """
+    n_boot, k = counts.shape
+    if math.comb(2 * k - 1, k) > n_boot // 2:  # k >= 7: most draws are distinct
+        return np.percentile(counts @ values / k, qs, axis=0)
+    unique, _, mult = _unique_rows(counts, return_counts=True)
+    # Row-major [C, U]: each column's distinct means are contiguous for the sort.
+    means = values.T @ unique.T / k
+    order = np.argsort(means, axis=1, kind="stable")
+    sorted_means = np.take_along_axis(means, order, axis=1)
+    # cum[c, j]: how many of the B draws are <= the j-th smallest distinct mean of column c.
+    cum = np.cumsum(mult[order], axis=1)
+    rows = np.arange(values.shape[1])
+    out = np.empty((len(qs), values.shape[1]))
+    for i, q in enumerate(qs):
+        # numpy's default ("linear"): interpolate between ranks floor(pos) and floor(pos) + 1.
+        pos = q / 100 * (n_boot - 1)
+        r = int(np.floor(pos))
+        frac = pos - r
+        below = sorted_means[rows, (cum <= r).sum(axis=1)]  # the draw of rank r
+        above = sorted_means[rows, (cum <= min(r + 1, n_boot - 1)).sum(axis=1)]
+        out[i] = below + (above - below) * frac
+    return out
 
 
 def _key_json(value: Any) -> str:
@@ -196,12 +253,10 @@ def compare(
             raise Invalid.at(["query", "group_by"], f"unknown config field {field!r}")
     run_ids = list(dict.fromkeys(run_ids))
     marks = ",".join("?" * len(run_ids))
-    meta = (
-        session.connection()
-        .exec_driver_sql(
-            f"SELECT id, name, config FROM runs WHERE id IN ({marks}) ORDER BY id", tuple(run_ids)
-        )
-        .fetchall()
+    meta = raw_rows(
+        session,
+        f"SELECT id, name, config FROM runs WHERE id IN ({marks}) ORDER BY id",
+        tuple(run_ids),
     )
     found = {row[0] for row in meta}
     missing = [r for r in run_ids if r not in found]

@@ -125,6 +125,19 @@ class Database:
         self.read_engine.dispose()
 
 
+def raw_rows(session: Session, sql: str, params: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """Run ``sql`` on the session's sqlite3 connection and return plain tuples.
+
+    For the hot read paths (metrics, compare): SQLAlchemy's Row objects cost
+    microseconds each, and numpy probing them for the array protocol is slower
+    still; tuples straight from the driver avoid both. Same transaction as the
+    session, so the snapshot is consistent.
+    """
+    dbapi = session.connection().connection.driver_connection
+    assert dbapi is not None
+    return dbapi.execute(sql, params).fetchall()
+
+
 def alembic_config(url: str | None = None) -> Config:
     """An Alembic config pointing at ``backend/migrations`` (no ini file needed)."""
     cfg = Config()

@@ -149,10 +149,25 @@ class Run(Base):
     sweep: Mapped[Sweep | None] = relationship(back_populates="runs")
 
 
+#: The real metric columns of ``episode_metrics``, in the covering index's order.
+EPISODE_METRIC_COLUMNS = ("success", "return", "critic_loss", "q_mean", "sigma_mean", "collisions")
+
+
 class EpisodeMetric(Base):
     """One training episode's record (schema in ``worker/reporting.py``)."""
 
     __tablename__ = "episode_metrics"
+    __table_args__ = (
+        # Covering index for compare: a run's curve is read from index pages
+        # (~70 bytes a row) without touching the rows and their JSON.
+        Index(
+            "ix_episode_metrics_curves",
+            "run_id",
+            "episode",
+            "env_steps",
+            *EPISODE_METRIC_COLUMNS,
+        ),
+    )
 
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
     episode: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -171,7 +186,19 @@ class EvalMetric(Base):
     """One evaluation epoch's record."""
 
     __tablename__ = "eval_metrics"
-    __table_args__ = (Index("ix_eval_metrics_run_episode", "run_id", "episode"),)
+    __table_args__ = (
+        Index("ix_eval_metrics_run_episode", "run_id", "episode"),
+        # Covering index for compare (see EpisodeMetric).
+        Index(
+            "ix_eval_metrics_curves",
+            "run_id",
+            "epoch",
+            "env_steps",
+            "test_success",
+            "safe_success",
+            "test_return",
+        ),
+    )
 
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
     epoch: Mapped[int] = mapped_column(Integer, primary_key=True)

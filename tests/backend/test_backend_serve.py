@@ -54,7 +54,7 @@ def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
         assert server.db_path.exists()
         with sqlite3.connect(server.db_path) as conn:
             assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0001"
+            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0002"
         assert server.data_dir.is_dir()
     finally:
         assert server.stop(signal.SIGINT) == 0  # Ctrl-C is a clean stop
@@ -161,3 +161,17 @@ def test_serve_starts_and_stops_local_workers(tmp_path: Path) -> None:
         code = server.stop(signal.SIGTERM, timeout=60)
     assert code == 0
     assert not children[0].is_running() or children[0].status() == psutil.STATUS_ZOMBIE
+
+
+def test_bound_socket_is_tcp_so_responses_are_not_delayed() -> None:
+    """asyncio only sets TCP_NODELAY on sockets whose proto is TCP; without it every
+    keep-alive response waited ~40 ms for a delayed ACK."""
+    import socket
+
+    from backend.serve import _bind
+
+    sock = _bind("127.0.0.1", 0)
+    try:
+        assert sock.proto == socket.IPPROTO_TCP
+    finally:
+        sock.close()

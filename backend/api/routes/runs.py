@@ -21,6 +21,7 @@ from backend.api.deps import (
     SessionDep,
     SettingsDep,
 )
+from backend.db import raw_rows
 from backend.errors import Invalid, NotFound
 from backend.models import RUN_STATUSES, Grid, Run
 from backend.schemas import RunCreate, run_out
@@ -130,15 +131,16 @@ def get_metrics(
     one indexed range scan and a string join.
     """
     _require_run(session, run_id)
-    conn = session.connection()
-    episodes = conn.exec_driver_sql(
+    episodes = raw_rows(
+        session,
         "SELECT data FROM episode_metrics WHERE run_id = ? AND episode >= ? ORDER BY episode",
         (run_id, since),
-    ).fetchall()
-    evaluations = conn.exec_driver_sql(
+    )
+    evaluations = raw_rows(
+        session,
         "SELECT data FROM eval_metrics WHERE run_id = ? AND episode >= ? ORDER BY epoch",
         (run_id, since),
-    ).fetchall()
+    )
     body = (
         '{"episodes":['
         + ",".join(r[0] for r in episodes)
@@ -185,15 +187,12 @@ def metrics_csv(
         ("episode_metrics", "episode") if kind == "episodes" else ("eval_metrics", "epoch")
     )
     marks = ",".join("?" * len(run_ids))
-    rows = (
-        session.connection()
-        .exec_driver_sql(
-            f"SELECT run_id, data FROM {table} WHERE run_id IN ({marks}) ORDER BY run_id, {order}",
-            tuple(run_ids),
-        )
-        .fetchall()
+    rows = raw_rows(
+        session,
+        f"SELECT run_id, data FROM {table} WHERE run_id IN ({marks}) ORDER BY run_id, {order}",
+        tuple(run_ids),
     )
-    return _csv_rows([(r[0], r[1]) for r in rows], prefix)
+    return _csv_rows(rows, prefix)
 
 
 def csv_response(text: str, filename: str) -> Response:
