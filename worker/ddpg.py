@@ -114,6 +114,22 @@ class Policy:
         _, var = predictive(q)
         return var.sqrt().numpy()
 
+    def export_state(self) -> dict[str, Any]:
+        """Weights (as numpy, cheap to pickle) and normaliser statistics."""
+        return {
+            "actor": {k: v.detach().numpy().copy() for k, v in self.actor.state_dict().items()},
+            "critic": {k: v.detach().numpy().copy() for k, v in self.critic.state_dict().items()},
+            "o_norm": self.o_norm.state_dict(),
+            "g_norm": self.g_norm.state_dict(),
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict({k: torch.from_numpy(v) for k, v in state["actor"].items()})
+        self.critic.load_state_dict({k: torch.from_numpy(v) for k, v in state["critic"].items()})
+        self.o_norm.load_state_dict(state["o_norm"])
+        self.g_norm.load_state_dict(state["g_norm"])
+        self._np_actor = None
+
     def copy_from(self, other: Policy) -> None:
         """Copy weights and normaliser statistics in place (no allocation)."""
         with torch.no_grad():

@@ -2,11 +2,12 @@
 
 One *cycle* is ``episodes_per_cycle`` rollouts followed by ``updates_per_cycle``
 gradient steps and one Polyak update. With ``pipeline`` on (the default) the
-learner's burst for cycle c runs on the main thread while a collector thread
-rolls out cycle c + 1 with a snapshot of the policy taken before that burst,
-so the simulator and the learner use both cores. The snapshot, the collector's
-own random generators and the fixed join point per cycle keep runs
-bit-for-bit deterministic regardless of thread timing.
+learner's burst for cycle c runs in this process while the collector process
+(``worker.collector``) rolls out cycle c + 1 with a copy of the policy taken
+before that burst, so the simulator and the learner use both cores. The copy,
+the collector's own random generators and the fixed hand-over point per cycle
+keep runs bit-for-bit deterministic regardless of timing; ``pipeline=False``
+runs the same collector inline, collect then learn.
 
 At every training episode's reset the collector scores ``n_candidates`` goals
 by the critic's predictive sigma and picks one with ``goal_selection``
@@ -17,24 +18,19 @@ from __future__ import annotations
 
 import json
 import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
 from worker.checkpoint import load_checkpoint, save_checkpoint
-from worker.config import UNCERTAIN_CRITICS, TrainConfig
-from worker.ddpg import DDPG, Dims, Policy
+from worker.collector import Collected, make_collector, task_dims
+from worker.config import TrainConfig
+from worker.ddpg import DDPG
 from worker.envs import Task, make_task
-from worker.goal_selection import score_summary, select_goal
-from worker.grids import uncertainty_grid
-from worker.replay import Episode, HERBuffer
-from worker.reporting import NullReporter, Record, Reporter
-
-EVAL_SEED_OFFSET = 1_000_003
+from worker.replay import HERBuffer
+from worker.reporting import NullReporter, Reporter
 
 
 class CheckpointMismatch(ValueError):
@@ -54,16 +50,6 @@ class TrainResult:
     final_test_success: float | None
 
 
-@dataclass
-class Collected:
-    """What one collection step produced, reported by the main thread in order."""
-
-    episodes: list[tuple[Episode, Record]] = field(default_factory=list)
-    evaluations: list[Record] = field(default_factory=list)
-    grids: list[Record] = field(default_factory=list)
-    stopped: bool = False
-
-
 def _horizon_reward_max(cfg: TrainConfig) -> float:
     """Largest per-step penalty: 1 for the Fetch tasks, alpha1 + alpha2 for eq. 10."""
     return cfg.alpha1 + cfg.alpha2 if cfg.has_obstacle else 1.0
@@ -74,18 +60,13 @@ class Trainer:
         self.cfg = cfg
         self.out = out
         self.reporter = reporter
-        self.task: Task = make_task(cfg)
-        self.eval_task: Task = make_task(cfg)
-        obs, _ = self.task.env.reset(seed=cfg.seed)
-        self.eval_task.env.reset(seed=cfg.seed + EVAL_SEED_OFFSET)
-        self.dims = Dims(
-            obs=obs["observation"].shape[0],
-            goal=obs["desired_goal"].shape[0],
-            act=self.task.env.action_space.shape[0],
-        )
+        # Start the collector first: its process builds its environments while
+        # this one builds the networks.
+        self.collector = make_collector(cfg)
+        self.task: Task = make_task(cfg)  # for the reward and shapes; never stepped here
+        self.dims = task_dims(self.task)
         torch.manual_seed(cfg.seed)  # network initialisation
         self.agent = DDPG(cfg, self.dims, _horizon_reward_max(cfg), seed=cfg.seed)
-        self.snapshot = Policy(cfg, self.dims)
         self.buffer = HERBuffer(
             cfg.buffer_size,
             self.task.max_steps,
@@ -95,8 +76,6 @@ class Trainer:
             cfg.her_k,
             self.task.reward,
         )
-        self.collect_rng = np.random.default_rng([cfg.seed, 1])
-        self.collect_gen = torch.Generator().manual_seed(cfg.seed + 1)
         self.episodes = 0
         self.env_steps = 0
         self.epoch = 0
@@ -109,124 +88,20 @@ class Trainer:
         self.last_test_success: float | None = None
         self.elapsed_before = 0.0
         self.t0 = time.perf_counter()
-        self.uncertain = cfg.critic in UNCERTAIN_CRITICS
 
     # --- time -------------------------------------------------------------------
     def wall_time(self) -> float:
         return self.elapsed_before + time.perf_counter() - self.t0
 
-    # --- rollouts (collector thread) -------------------------------------------------
-    def _rollout(
-        self, task: Task, obs: dict[str, np.ndarray], explore: bool
-    ) -> tuple[Episode, dict]:
-        T, d = task.max_steps, self.dims
-        o = np.empty((T + 1, d.obs), np.float32)
-        ag = np.empty((T + 1, d.goal), np.float32)
-        u = np.empty((T, d.act), np.float32)
-        collision = np.zeros(T, bool)
-        g = obs["desired_goal"].astype(np.float32)
-        o[0], ag[0] = obs["observation"], obs["achieved_goal"]
-        ret = 0.0
-        info: dict[str, Any] = {}
-        rng = self.collect_rng if explore else None
-        for t in range(T):
-            u[t] = self.snapshot.act(o[t], g, rng)
-            obs, r, _, _, info = task.env.step(u[t])
-            o[t + 1], ag[t + 1] = obs["observation"], obs["achieved_goal"]
-            collision[t] = bool(info.get("collision", False))
-            ret += float(r)
-        ep = Episode(
-            obs=o, ag=ag, g=np.broadcast_to(g, (T, d.goal)).copy(), u=u, collision=collision
-        )
-        summary = {
-            "success": float(info.get("is_success", 0.0)),
-            "safe_success": float(info["is_safe_success"]) if "is_safe_success" in info else None,
-            "return": ret,
-            "collisions": int(collision.sum()),
-        }
-        return ep, summary
-
-    def _training_episode(self, index: int, out: Collected) -> int:
-        """Reset, choose the goal from the candidates (IV-A), roll out; returns steps."""
-        cfg, task = self.cfg, self.task
-        obs, _ = task.env.reset()
-        o0 = obs["observation"]
-        initial = obs["achieved_goal"].astype(np.float64)
-        scores_rec: dict[str, float | None] = dict.fromkeys(
-            ("score_mean", "score_std", "score_min", "score_max", "score_chosen")
-        )
-        if self.uncertain:
-            candidates = task.sample_goals(cfg.n_candidates, self.collect_rng)
-            scores = self.snapshot.goal_uncertainty(o0, candidates, self.collect_gen)
-            chosen = select_goal(scores, cfg.goal_selection, self.collect_rng)
-            scores_rec = score_summary(scores, chosen)
-            obs = task.set_goal(candidates[chosen])
-        goal = obs["desired_goal"].astype(np.float64)
-        if self.uncertain and self._grid_due(index):
-            out.grids.append(
-                uncertainty_grid(
-                    self.snapshot, task, cfg, o0, initial, goal, index, self.collect_gen
-                )
-            )
-        ep, summary = self._rollout(task, obs, explore=True)
-        record: Record = {
-            "episode": index,
-            "success": summary["success"],
-            "return": summary["return"],
-            "collisions": summary["collisions"],
-            "initial_pos": initial.tolist(),
-            "goal": goal.tolist(),
-            **scores_rec,
-        }
-        out.episodes.append((ep, record))
-        return task.max_steps
-
-    def _grid_due(self, index: int) -> bool:
-        if self.cfg.planar:
-            return True
-        return self.cfg.grid_every > 0 and index % self.cfg.grid_every == 0
-
-    def _evaluate(self, episodes_done: int, env_steps: int) -> Record:
-        """``eval_episodes`` deterministic episodes on the environment's uniform goals."""
-        succ, safe, rets = [], [], []
-        for _ in range(self.cfg.eval_episodes):
-            obs, _ = self.eval_task.env.reset()
-            _, s = self._rollout(self.eval_task, obs, explore=False)
-            succ.append(s["success"])
-            rets.append(s["return"])
-            if s["safe_success"] is not None:
-                safe.append(s["safe_success"])
-        return {
-            "epoch": episodes_done // self.cfg.eval_every - 1,
-            "episode": episodes_done,
-            "env_steps": env_steps,
-            "test_success": float(np.mean(succ)),
-            "safe_success": float(np.mean(safe)) if self.cfg.has_obstacle else None,
-            "test_return": float(np.mean(rets)),
-        }
-
-    def collect(self) -> Collected:
-        """One cycle of training episodes (plus the evaluations that fall due)."""
-        out = Collected()
-        episodes, steps = self.episodes, self.env_steps
-        for _ in range(self.cfg.episodes_per_cycle):
-            if steps >= self.cfg.steps:
-                break
-            if self.reporter.should_stop():
-                out.stopped = True
-                break
-            steps += self._training_episode(episodes, out)
-            out.episodes[-1][1]["env_steps"] = steps
-            episodes += 1
-            if episodes % self.cfg.eval_every == 0:
-                out.evaluations.append(self._evaluate(episodes, steps))
-        return out
-
     # --- learning (main thread) ---------------------------------------------------------
     def learn(self) -> dict[str, float | None]:
         if self.cfg.updates_per_cycle == 0:
             return self.last_update
-        losses = [self.agent.update(self.buffer) for _ in range(self.cfg.updates_per_cycle)]
+        losses = []
+        for _ in range(self.cfg.updates_per_cycle):
+            losses.append(self.agent.update(self.buffer))
+            if self.reporter.should_stop():  # reaches the collector before its next episode
+                self.collector.stop.set()
         self.agent.update_targets()
         metrics: dict[str, float | None] = {
             k: float(np.mean([m[k] for m in losses])) for k in losses[0]
@@ -266,10 +141,7 @@ class Trainer:
             "config": self.cfg.model_dump(mode="json"),
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
-            "collect_rng": self.collect_rng.bit_generator.state,
-            "collect_gen": self.collect_gen.get_state(),
-            "env_rng": self.task.env.unwrapped.np_random.bit_generator.state,
-            "eval_env_rng": self.eval_task.env.unwrapped.np_random.bit_generator.state,
+            "collector": self.collector.state_dict(),
             "episodes": self.episodes,
             "env_steps": self.env_steps,
             "epoch": self.epoch,
@@ -292,10 +164,7 @@ class Trainer:
             )
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
-        self.collect_rng.bit_generator.state = state["collect_rng"]
-        self.collect_gen.set_state(state["collect_gen"])
-        self.task.env.unwrapped.np_random.bit_generator.state = state["env_rng"]
-        self.eval_task.env.unwrapped.np_random.bit_generator.state = state["eval_env_rng"]
+        self.collector.load_state_dict(state["collector"])
         self.episodes = state["episodes"]
         self.env_steps = state["env_steps"]
         self.epoch = state["epoch"]
@@ -317,35 +186,36 @@ class Trainer:
         next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         got: Collected | None = None
         if not resumed:
-            self.snapshot.copy_from(self.agent.policy)
-            got = self.collect()  # the first cycle has nothing to learn from yet
+            got = self._collect()  # the first cycle has nothing to learn from yet
         elif self.env_steps >= cfg.steps:
             return self._result(stopped=False)
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="collector") as pool:
-            while True:
-                if got is not None:
-                    self.absorb(got)
-                    stopped = got.stopped
-                    done = stopped or self.env_steps >= cfg.steps
-                    if self.episodes >= next_ckpt or done:
-                        self.checkpoint()
-                        next_ckpt = (
-                            self.episodes // cfg.checkpoint_every + 1
-                        ) * cfg.checkpoint_every
-                    if done:
-                        break
-                if cfg.pipeline:
-                    self.snapshot.copy_from(self.agent.policy)
-                    future = pool.submit(self.collect)
-                    try:
-                        self.last_update = self.learn()
-                    finally:
-                        got = future.result()
-                else:
-                    self.last_update = self.learn()
-                    self.snapshot.copy_from(self.agent.policy)
-                    got = self.collect()
+        while True:
+            if got is not None:
+                self.absorb(got)
+                stopped = got.stopped
+                done = stopped or self.env_steps >= cfg.steps
+                if self.episodes >= next_ckpt or done:
+                    self.checkpoint()
+                    next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                if done:
+                    break
+            if cfg.pipeline:
+                self._submit()
+                self.last_update = self.learn()  # while the collector steps MuJoCo
+                got = self.collector.result()
+            else:
+                self.last_update = self.learn()
+                got = self._collect()
         return self._result(stopped)
+
+    def _submit(self) -> None:
+        if self.reporter.should_stop():
+            self.collector.stop.set()
+        self.collector.submit(self.agent.policy.export_state(), self.episodes, self.env_steps)
+
+    def _collect(self) -> Collected:
+        self._submit()
+        return self.collector.result()
 
     def _result(self, stopped: bool) -> TrainResult:
         return TrainResult(
@@ -357,8 +227,8 @@ class Trainer:
         )
 
     def close(self) -> None:
-        self.task.env.close()
-        self.eval_task.env.close()
+        self.collector.close()
+        self.task.close()
 
 
 def train(

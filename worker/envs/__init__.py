@@ -18,11 +18,17 @@ variants are :class:`worker.envs.fetch_variants.FetchReachVariantEnv`.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from dataclasses import dataclass, field
 
 import gymnasium as gym
-import gymnasium_robotics
 import numpy as np
+
+# gymnasium-robotics prints a notice about its Adroit environments (which this
+# project does not use) to stderr at import; keep it out of every run's log.
+with contextlib.redirect_stderr(io.StringIO()):
+    import gymnasium_robotics
 
 from worker.config import TrainConfig
 from worker.envs.fetch_variants import FetchReachVariantEnv, obstacle_xml

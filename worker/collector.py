@@ -1,0 +1,366 @@
+"""Rollouts: training episodes with uncertainty-based goals, evaluation, grids.
+
+The :class:`Collector` owns everything a rollout touches: the training and
+evaluation environments, a snapshot of the policy and its own random
+generators. The learner never shares mutable state with it: each cycle the
+trainer hands it a copy of the policy's weights and gets back whole episodes.
+
+That makes two interchangeable drivers possible:
+
+- :class:`InlineCollector` runs the collector in the trainer's process
+  (``pipeline=False``): collect, then learn, one after the other.
+- :class:`ProcessCollector` runs it in a child process (``pipeline=True``), so
+  MuJoCo steps on one core while the learner's update burst runs on the other.
+  A process and not a thread: both sides are Python-heavy, and two threads
+  fighting over the GIL were measured slower than no overlap at all.
+
+Both give bit-identical results for the same seed because the collector only
+ever sees the weights it was handed and its own generators.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import signal
+import traceback
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+import torch
+
+from worker.config import UNCERTAIN_CRITICS, TrainConfig
+from worker.ddpg import Dims, Policy
+from worker.envs import Task, make_task
+from worker.goal_selection import score_summary, select_goal
+from worker.grids import uncertainty_grid
+from worker.replay import Episode
+from worker.reporting import Record
+
+EVAL_SEED_OFFSET = 1_000_003
+SCORE_KEYS = ("score_mean", "score_std", "score_min", "score_max", "score_chosen")
+
+
+@dataclass
+class Collected:
+    """What one collection step produced; the trainer stores and reports it in order."""
+
+    episodes: list[tuple[Episode, Record]] = field(default_factory=list)
+    evaluations: list[Record] = field(default_factory=list)
+    grids: list[Record] = field(default_factory=list)
+    stopped: bool = False
+
+
+def task_dims(task: Task) -> Dims:
+    space = task.env.observation_space
+    return Dims(
+        obs=space["observation"].shape[0],
+        goal=space["desired_goal"].shape[0],
+        act=task.env.action_space.shape[0],
+    )
+
+
+class Collector:
+    """Rolls out episodes with a policy snapshot; see the module docstring."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        self.cfg = cfg
+        self.task = make_task(cfg)
+        self.eval_task = make_task(cfg)
+        self.task.env.reset(seed=cfg.seed)
+        self.eval_task.env.reset(seed=cfg.seed + EVAL_SEED_OFFSET)
+        self.dims = task_dims(self.task)
+        self.policy = Policy(cfg, self.dims)
+        self.rng = np.random.default_rng([cfg.seed, 1])
+        self.generator = torch.Generator().manual_seed(cfg.seed + 1)
+        self.uncertain = cfg.critic in UNCERTAIN_CRITICS
+
+    # --- one cycle -------------------------------------------------------------
+    def collect(self, episodes: int, env_steps: int, stop: Any = None) -> Collected:
+        """Up to ``episodes_per_cycle`` training episodes and the evaluations due.
+
+        ``stop`` (an object with ``is_set()``) is checked before every episode,
+        so cancellation takes effect within one episode.
+        """
+        cfg = self.cfg
+        out = Collected()
+        for _ in range(cfg.episodes_per_cycle):
+            if env_steps >= cfg.steps:
+                break
+            if stop is not None and stop.is_set():
+                out.stopped = True
+                break
+            env_steps += self._training_episode(episodes, out)
+            out.episodes[-1][1]["env_steps"] = env_steps
+            episodes += 1
+            if episodes % cfg.eval_every == 0:
+                out.evaluations.append(self._evaluate(episodes, env_steps))
+        return out
+
+    def _rollout(
+        self, task: Task, obs: dict[str, np.ndarray], explore: bool
+    ) -> tuple[Episode, dict[str, Any]]:
+        T, d = task.max_steps, self.dims
+        o = np.empty((T + 1, d.obs), np.float32)
+        ag = np.empty((T + 1, d.goal), np.float32)
+        u = np.empty((T, d.act), np.float32)
+        collision = np.zeros(T, bool)
+        g = obs["desired_goal"].astype(np.float32)
+        o[0], ag[0] = obs["observation"], obs["achieved_goal"]
+        ret = 0.0
+        info: dict[str, Any] = {}
+        rng = self.rng if explore else None
+        step, act = task.env.step, self.policy.act
+        for t in range(T):
+            u[t] = act(o[t], g, rng)
+            obs, r, _, _, info = step(u[t])
+            o[t + 1], ag[t + 1] = obs["observation"], obs["achieved_goal"]
+            collision[t] = bool(info.get("collision", False))
+            ret += float(r)
+        ep = Episode(
+            obs=o, ag=ag, g=np.broadcast_to(g, (T, d.goal)).copy(), u=u, collision=collision
+        )
+        summary = {
+            "success": float(info.get("is_success", 0.0)),
+            "safe_success": float(info["is_safe_success"]) if "is_safe_success" in info else None,
+            "return": ret,
+            "collisions": int(collision.sum()),
+        }
+        return ep, summary
+
+    def _training_episode(self, index: int, out: Collected) -> int:
+        """Reset, choose the goal among the candidates (IV-A), roll out; returns steps."""
+        cfg, task = self.cfg, self.task
+        obs, _ = task.env.reset()
+        o0 = obs["observation"]
+        initial = obs["achieved_goal"].astype(np.float64)
+        scores: dict[str, float | None] = dict.fromkeys(SCORE_KEYS)
+        if self.uncertain:
+            candidates = task.sample_goals(cfg.n_candidates, self.rng)
+            sigma = self.policy.goal_uncertainty(o0, candidates, self.generator)
+            chosen = select_goal(sigma, cfg.goal_selection, self.rng)
+            scores = score_summary(sigma, chosen)
+            obs = task.set_goal(candidates[chosen])
+        goal = obs["desired_goal"].astype(np.float64)
+        if self.uncertain and self._grid_due(index):
+            out.grids.append(
+                uncertainty_grid(self.policy, task, cfg, o0, initial, goal, index, self.generator)
+            )
+        ep, summary = self._rollout(task, obs, explore=True)
+        record: Record = {
+            "episode": index,
+            "success": summary["success"],
+            "return": summary["return"],
+            "collisions": summary["collisions"],
+            "initial_pos": initial.tolist(),
+            "goal": goal.tolist(),
+            **scores,
+        }
+        out.episodes.append((ep, record))
+        return task.max_steps
+
+    def _grid_due(self, index: int) -> bool:
+        if self.cfg.planar:
+            return True
+        return self.cfg.grid_every > 0 and index % self.cfg.grid_every == 0
+
+    def _evaluate(self, episodes_done: int, env_steps: int) -> Record:
+        """``eval_episodes`` deterministic episodes on the environment's uniform goals."""
+        succ, safe, rets = [], [], []
+        for _ in range(self.cfg.eval_episodes):
+            obs, _ = self.eval_task.env.reset()
+            _, s = self._rollout(self.eval_task, obs, explore=False)
+            succ.append(s["success"])
+            rets.append(s["return"])
+            if s["safe_success"] is not None:
+                safe.append(s["safe_success"])
+        return {
+            "epoch": episodes_done // self.cfg.eval_every - 1,
+            "episode": episodes_done,
+            "env_steps": env_steps,
+            "test_success": float(np.mean(succ)),
+            "safe_success": float(np.mean(safe)) if self.cfg.has_obstacle else None,
+            "test_return": float(np.mean(rets)),
+        }
+
+    # --- state ------------------------------------------------------------------
+    def load_policy(self, state: dict[str, Any]) -> None:
+        self.policy.load_state(state)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(),
+            "env_rng": self.task.env.unwrapped.np_random.bit_generator.state,
+            "eval_env_rng": self.eval_task.env.unwrapped.np_random.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+        self.task.env.unwrapped.np_random.bit_generator.state = state["env_rng"]
+        self.eval_task.env.unwrapped.np_random.bit_generator.state = state["eval_env_rng"]
+
+    def close(self) -> None:
+        self.task.close()
+        self.eval_task.close()
+
+
+class _Flag:
+    """A plain stop flag with the ``is_set`` interface of ``multiprocessing.Event``."""
+
+    def __init__(self) -> None:
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+
+class InlineCollector:
+    """Runs the collector in this process (``pipeline=False``)."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        self.collector = Collector(cfg)
+        self.stop = _Flag()
+        self._pending: Collected | None = None
+
+    def submit(self, policy: dict[str, Any], episodes: int, env_steps: int) -> None:
+        self.collector.load_policy(policy)
+        self._pending = self.collector.collect(episodes, env_steps, self.stop)
+
+    def result(self) -> Collected:
+        assert self._pending is not None, "result() without submit()"
+        got, self._pending = self._pending, None
+        return got
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.collector.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.collector.load_state_dict(state)
+
+    def close(self) -> None:
+        self.collector.close()
+
+
+def _serve(cfg_json: dict[str, Any], conn: Connection, stop: Any) -> None:
+    """The child process: answer requests until ``close`` or the parent goes away."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    torch.set_num_threads(1)
+    collector: Collector | None = None
+    try:
+        collector = Collector(TrainConfig(**cfg_json))
+        conn.send(("ok", None))
+        while True:
+            try:
+                op, arg = conn.recv()
+            except EOFError:  # the parent died
+                return
+            if op == "close":
+                return
+            if op == "collect":
+                policy, episodes, env_steps = arg
+                collector.load_policy(policy)
+                conn.send(("ok", collector.collect(episodes, env_steps, stop)))
+            elif op == "state":
+                conn.send(("ok", collector.state_dict()))
+            elif op == "load_state":
+                collector.load_state_dict(arg)
+                conn.send(("ok", None))
+    except Exception:
+        with contextlib.suppress(BrokenPipeError, OSError):
+            conn.send(("error", traceback.format_exc()))
+    finally:
+        if collector is not None:
+            collector.close()
+
+
+class CollectorDied(RuntimeError):
+    """The collector process raised or exited."""
+
+
+class ProcessCollector:
+    """Runs the collector in a child process (``pipeline=True``).
+
+    The child is forked: it starts in milliseconds with the learning core
+    already imported, and unlike ``spawn``/``forkserver`` it never re-imports
+    the user's ``__main__`` (a script calling ``train()`` at top level would
+    otherwise start training again in the child). It runs only numpy, torch
+    and MuJoCo code, none of which needs a lock that the parent's other
+    threads (the worker runner's HTTP threads) could hold at fork time.
+    """
+
+    _context: Any = None
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        ctx = self._get_context()
+        self.stop = ctx.Event()
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_serve,
+            args=(cfg.model_dump(mode="json"), child, self.stop),
+            name="ugarl-collector",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._busy = False
+        self._call_result()  # wait until the environments are built
+
+    @classmethod
+    def _get_context(cls) -> Any:
+        if cls._context is None:
+            cls._context = mp.get_context("fork")
+        return cls._context
+
+    def _call_result(self) -> Any:
+        try:
+            status, payload = self._conn.recv()
+        except (EOFError, OSError) as exc:
+            raise CollectorDied(
+                f"the collector process exited (exit code {self._proc.exitcode})"
+            ) from exc
+        if status == "error":
+            raise CollectorDied(f"the collector process raised:\n{payload}")
+        return payload
+
+    def _call(self, op: str, arg: Any = None) -> Any:
+        self._conn.send((op, arg))
+        return self._call_result()
+
+    def submit(self, policy: dict[str, Any], episodes: int, env_steps: int) -> None:
+        self._conn.send(("collect", (policy, episodes, env_steps)))
+        self._busy = True
+
+    def result(self) -> Collected:
+        self._busy = False
+        return self._call_result()
+
+    def state_dict(self) -> dict[str, Any]:
+        return self._call("state")
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._call("load_state", state)
+
+    def close(self) -> None:
+        try:
+            if self._busy:
+                self.stop.set()
+                self._call_result()
+            self._conn.send(("close", None))
+        except (BrokenPipeError, OSError, CollectorDied):
+            pass
+        self._proc.join(timeout=10)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+        self._conn.close()
+
+
+def make_collector(cfg: TrainConfig) -> InlineCollector | ProcessCollector:
+    return ProcessCollector(cfg) if cfg.pipeline else InlineCollector(cfg)
