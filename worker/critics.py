@@ -33,9 +33,22 @@ The interface (``docs/architecture.md``), with these refinements:
   ``[M, B, in]``: member m gets its own batch ``x[m]`` (the paper trains each member on its
   own shuffled batch). To train the members *independently*, sum the members' losses
   (``((q - y) ** 2).mean(1).sum()``), so each member's gradient is that of its own loss.
-* ``mean_var(x, samples=None)`` and ``sigma(x, samples=None)``: no-grad inference helpers
-  (``torch.inference_mode``) with ``cfg.mc_samples`` passes by default, chunked so that huge
-  candidate sets or grids never build more than ``MAX_ROWS`` activation rows at once.
+* ``forward(..., shared_masks=True)`` (dropout critics, opt-in): masks per (sample, unit),
+  shared by all rows, i.e. N sampled networks theta_n as eqs. 5/6 write it. Each row's
+  predictive mean/variance has the same distribution as with the default per-(sample, row,
+  unit) masks; rows are evaluated with common random numbers. Much cheaper inference
+  (no S*B*units random draws); meant for candidate scoring and grids, not for training.
+* ``mean_var(x, samples=None, generator=None, shared_masks=False)`` and ``sigma(...)``:
+  no-grad inference helpers (``torch.inference_mode``) with ``cfg.mc_samples`` passes by
+  default, chunked so that huge candidate sets or grids never build more than ``MAX_ROWS``
+  activation rows at once.
+* ``sample_noise(samples, batch, generator=None)``: the random draws of one forward.
+
+Not done, and why: bfloat16 GEMMs (AMX) are ~6x faster here, but Q ~ -20 with sigma ~ 0.03
+gave a median relative error of ~45% on sigma: the predictive spread is a small difference
+of large values, so inference stays float32. ``torch.compile`` took ~37 s to compile one
+dropout layer and its Inductor RNG was slower than eager. Use ``Adam(fused=True)`` for the
+critic: the default for-loop Adam step is ~6 ms of the ensemble's update (1 ms fused).
 
 Performance (see ``bench/bench_critics.py`` and ``docs/benchmarks_critics.md``): the S passes
 of a dropout critic are ONE batched forward. Weights are shared across samples, so the input
