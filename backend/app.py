@@ -25,6 +25,7 @@ from sqlalchemy.exc import OperationalError
 from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+import backend.blas  # noqa: F401 - must run before numpy is imported
 from backend import crud
 from backend.api.main import api_router
 from backend.db import Database

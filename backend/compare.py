@@ -190,33 +190,45 @@ def _unique_rows(a: np.ndarray, return_counts: bool = False) -> Any:
 def bootstrap_percentiles(
     counts: np.ndarray, values: np.ndarray, qs: Sequence[float]
 ) -> np.ndarray:
-    """``np.percentile(counts @ values / k, qs, axis=0)`` without materialising every draw.
+    """``np.percentile(counts @ values / k, qs, axis=0)``, faster.
 
     counts [B, k] (multinomial draws), values [k, C] -> [len(qs), C]. With few
     runs most of the B draws repeat (k = 5 seeds have only 126 distinct count
     vectors), so the percentiles are read off the sorted distinct means with
-    their multiplicities: the same numbers as sorting all B means, at a
-    fraction of the cost. Many distinct draws fall back to numpy.
+    their multiplicities: the same numbers as sorting all B means. With many
+    runs all B means are sorted per column (numpy's SIMD sort beats
+    ``np.percentile``'s partition here). Float matmuls throughout: an integer
+    operand would leave BLAS.
     """
     n_boot, k = counts.shape
-    if math.comb(2 * k - 1, k) > n_boot // 2:  # k >= 7: most draws are distinct
-        return np.percentile(counts @ values / k, qs, axis=0)
-    unique, _, mult = _unique_rows(counts, return_counts=True)
-    # Row-major [C, U]: each column's distinct means are contiguous for the sort.
-    means = values.T @ unique.T / k
-    order = np.argsort(means, axis=1, kind="stable")
-    sorted_means = np.take_along_axis(means, order, axis=1)
-    # cum[c, j]: how many of the B draws are <= the j-th smallest distinct mean of column c.
-    cum = np.cumsum(mult[order], axis=1)
-    rows = np.arange(values.shape[1])
-    out = np.empty((len(qs), values.shape[1]))
+    cols = values.shape[1]
+    rows = np.arange(cols)
+    # Distinct count vectors of k draws: C(2k - 1, k) = 126 for k = 5, 462 for k = 6.
+    if math.comb(2 * k - 1, k) > n_boot // 4:
+        draws = values.T @ counts.T.astype(np.float64) / k  # [C, B], each column's draws contiguous
+        draws.sort(axis=1)
+
+        def rank(r: int) -> np.ndarray:
+            return draws[:, r]
+
+    else:
+        unique, _, mult = _unique_rows(counts, return_counts=True)
+        means = values.T @ unique.T.astype(np.float64) / k  # [C, U]
+        order = np.argsort(means, axis=1)  # ties are equal values: any order gives the same result
+        sorted_means = np.take_along_axis(means, order, axis=1)
+        # cum[c, j]: how many of the B draws are <= the j-th smallest distinct mean of column c.
+        cum = np.cumsum(mult[order], axis=1)
+
+        def rank(r: int) -> np.ndarray:
+            return sorted_means[rows, (cum <= r).sum(axis=1)]
+
+    out = np.empty((len(qs), cols))
     for i, q in enumerate(qs):
         # numpy's default ("linear"): interpolate between ranks floor(pos) and floor(pos) + 1.
         pos = q / 100 * (n_boot - 1)
         r = int(np.floor(pos))
         frac = pos - r
-        below = sorted_means[rows, (cum <= r).sum(axis=1)]  # the draw of rank r
-        above = sorted_means[rows, (cum <= min(r + 1, n_boot - 1)).sum(axis=1)]
+        below, above = rank(r), rank(min(r + 1, n_boot - 1))
         out[i] = below + (above - below) * frac
     return out
 

@@ -126,6 +126,10 @@ class WorkerPool:
 
     def _spawn(self, i: int) -> None:
         env = dict(os.environ)
+        from backend import blas
+
+        if blas.SET_HERE:  # the server's setting, not the user's: workers get the default
+            env.pop(blas.VAR, None)
         if self.token:
             env["UGARL_TOKEN"] = self.token
         # Make `worker` importable even without an editable install.

@@ -198,6 +198,16 @@ def main() -> int:
                     ),
                     (
                         "compare",
+                        "compare, same 20 runs as one group (`group_by=`): CI over 20 seeds",
+                        timeit(
+                            api,
+                            "/compare",
+                            {"runs": ids, "metric": "success", "group_by": ""},
+                            args.repeats,
+                        ),
+                    ),
+                    (
+                        "compare",
                         "compare, 20 runs x 1000 evaluations, `metric=test_success`",
                         timeit(
                             api, "/compare", {"runs": ids, "metric": "test_success"}, args.repeats
