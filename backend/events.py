@@ -40,6 +40,10 @@ class Event:
     rev: int | None = None
 
 
+#: Tells a stream to end (see Broadcaster.close_streams).
+CLOSE = Event("close", "")
+
+
 @dataclass(eq=False)
 class Subscriber:
     queue: asyncio.Queue[Event] = field(default_factory=lambda: asyncio.Queue(QUEUE_SIZE))
@@ -56,6 +60,7 @@ class Broadcaster:
         self.last_rev = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task[None] | None = None
+        self.closing = False
 
     # --- lifecycle (app lifespan) ------------------------------------------------
 
@@ -114,6 +119,17 @@ class Broadcaster:
             except asyncio.QueueFull:
                 sub.overflowed = True
                 self.subscribers.discard(sub)
+
+    def close_streams(self) -> None:
+        """End every SSE stream (server shutdown); callable from any thread or a signal handler.
+
+        Open event streams would otherwise hold the graceful shutdown until
+        its timeout; browsers reconnect (with Last-Event-ID) to the next server.
+        """
+        self.closing = True
+        if self._loop is None or self._loop.is_closed():
+            return
+        self._loop.call_soon_threadsafe(self._fan_out, CLOSE)
 
     def publish(self, event: str, payload: dict[str, object]) -> None:
         """Send an event from any thread (route handlers run in a thread pool)."""

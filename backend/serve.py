@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from types import FrameType
 
 import uvicorn
@@ -213,13 +214,18 @@ class WorkerPool:
 class Server(uvicorn.Server):
     """uvicorn that stops the workers before it stops serving them."""
 
-    def __init__(self, config: uvicorn.Config, pool: WorkerPool | None) -> None:
+    def __init__(
+        self, config: uvicorn.Config, pool: WorkerPool | None, close_streams: Callable[[], None]
+    ) -> None:
         super().__init__(config)
         self.pool = pool
+        self.close_streams = close_streams
         self._stopping = False
 
     def handle_exit(self, sig: int, frame: FrameType | None) -> None:
         if self.pool is None or not any(self.pool.procs):
+            # End SSE streams first, or they hold the graceful shutdown to its timeout.
+            self.close_streams()
             super().handle_exit(sig, frame)
             return
         if self._stopping:  # second signal: no more waiting
@@ -233,6 +239,7 @@ class Server(uvicorn.Server):
         def stop_then_exit() -> None:
             assert self.pool is not None
             self.pool.stop(wait=True)
+            self.close_streams()
             self.should_exit = True
 
         threading.Thread(target=stop_then_exit, name="ugarl-stop", daemon=True).start()
@@ -270,13 +277,14 @@ def serve(settings: Settings, access_log: bool = False) -> int:
         else:
             pool = WorkerPool(n, url, settings.token)
 
+    app = create_app(settings)
     config = uvicorn.Config(
-        create_app(settings),
+        app,
         log_level="info",
         access_log=access_log,
         timeout_graceful_shutdown=5,
     )
-    server = Server(config, pool)
+    server = Server(config, pool, app.state.broadcaster.close_streams)
     print(f"ugarl: serving on {url} with {n if pool else 0} workers", file=sys.stderr, flush=True)
     # uvicorn re-raises the signal that stopped it once it is done; keep
     # handlers installed that ignore that echo so the exit is clean.

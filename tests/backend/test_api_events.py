@@ -124,3 +124,17 @@ def test_reconnect_with_last_event_id_catches_up(server: Server) -> None:
             assert int(replay["id"]) > int(ev["id"])
         finally:
             second.close()
+
+
+def test_open_streams_do_not_hold_the_shutdown(tmp_path_factory: pytest.TempPathFactory) -> None:
+    server = Server(tmp_path_factory.mktemp("events-stop"))
+    server.start()
+    streams = [Stream(server.url + "/api/events") for _ in range(3)]
+    t0 = time.monotonic()
+    code = server.stop()
+    elapsed = time.monotonic() - t0
+    for s in streams:
+        s.close()
+    assert code == 0
+    # The graceful-shutdown timeout is 5 s; closing the streams first ends well before.
+    assert elapsed < 4.0, elapsed

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Header
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from backend.api.deps import BroadcasterDep
+from backend.events import CLOSE
 
 router = APIRouter(tags=["events"])
 
@@ -38,8 +39,10 @@ async def events(
                 for ev in batch:
                     seen = max(seen, ev.rev or 0)
                     yield ServerSentEvent(raw_data=ev.data, event=ev.event, id=str(ev.rev))
-        while not sub.overflowed:
+        while not sub.overflowed and not broadcaster.closing:
             ev = await sub.queue.get()
+            if ev is CLOSE:
+                break
             if ev.rev is not None and ev.rev <= seen:
                 continue  # already sent by the catch-up above
             yield ServerSentEvent(
