@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import fcntl
 import hmac
 import importlib.metadata
 import logging
+import os
 import re
 import subprocess
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 import anyio
 from fastapi import FastAPI, Request
@@ -92,6 +95,41 @@ class BodyLimitMiddleware:
             await self.small(scope, receive, send)
 
 
+class ServerLock:
+    """An exclusive ``flock`` on ``<database>-server.lock`` for the server's lifetime.
+
+    One server per database: a second one would requeue the first one's
+    running runs at its start. The kernel drops the lock when the process
+    dies, so a crash never leaves a stale lock.
+    """
+
+    def __init__(self, fd: int, path: Path) -> None:
+        self.fd = fd
+        self.path = path
+
+    @classmethod
+    def acquire(cls, db_path: Path) -> ServerLock:
+        path = db_path.with_name(db_path.name + "-server.lock")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise RuntimeError(
+                f"another ugarl server is already using {db_path} (lock {path}); "
+                "stop it or set DATABASE_URL to another file"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        return cls(fd, path)
+
+    def release(self) -> None:
+        with contextlib.suppress(OSError):
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+
+
 def code_version() -> str:
     """The git sha of the source tree (``-dirty`` if modified), else the package version."""
     try:
@@ -132,7 +170,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             crud.expire_leases(s, settings)
             s.commit()
 
+    lock: list[ServerLock] = []
+
     def _startup() -> None:
+        if settings.sqlite_path is not None:
+            # Before requeueing "interrupted" runs: they may be another server's live runs.
+            lock.append(ServerLock.acquire(settings.sqlite_path))
         db.migrate()
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         with db.write() as s:
@@ -153,6 +196,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 await lease_task
             await broadcaster.stop()
             db.dispose()
+            for held in lock:
+                held.release()
 
     version = code_version()
     app = FastAPI(

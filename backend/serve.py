@@ -252,14 +252,20 @@ def serve(settings: Settings, access_log: bool = False) -> int:
     except SettingsError as exc:
         print(f"ugarl serve: {exc}", file=sys.stderr)
         return 2
-    # Fail early (before binding) on a broken or too-new database.
+    from backend.app import ServerLock, create_app
+
+    # Fail early (before binding) on a database in use, broken or too new.
+    if settings.sqlite_path is not None:
+        try:
+            ServerLock.acquire(settings.sqlite_path).release()  # the app takes it for real
+        except RuntimeError as exc:
+            print(f"ugarl serve: {exc}", file=sys.stderr)
+            return 2
     db = Database.open(settings.database_url)
     try:
         db.migrate()
     finally:
         db.dispose()
-
-    from backend.app import create_app
 
     try:
         sock = _bind(settings.host, settings.port)

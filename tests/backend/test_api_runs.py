@@ -141,3 +141,18 @@ def test_ui_and_plotly_are_served(shared_server) -> None:
     assert len(plotly.content) > 1_000_000  # the real bundle, not a stub
     assert httpx.get(shared_server.url + "/static/../backend/db.py").status_code == 404
     assert httpx.get(shared_server.url + "/static/%2e%2e/backend/db.py").status_code == 404
+
+
+def test_openapi_and_docs_render(shared_server) -> None:
+    spec = httpx.get(shared_server.url + "/openapi.json")
+    assert spec.status_code == 200
+    paths = spec.json()["paths"]
+    for path in (
+        "/api/runs",
+        "/api/compare",
+        "/api/events",
+        "/api/worker/claim",
+        "/api/sweeps/preview",
+    ):
+        assert path in paths
+    assert httpx.get(shared_server.url + "/docs").status_code == 200

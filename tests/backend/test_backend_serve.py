@@ -175,3 +175,21 @@ def test_bound_socket_is_tcp_so_responses_are_not_delayed() -> None:
         assert sock.proto == socket.IPPROTO_TCP
     finally:
         sock.close()
+
+
+def test_second_server_on_the_same_database_is_refused(tmp_path: Path) -> None:
+    first = Server(tmp_path / "one", db_path=tmp_path / "shared.db").start()
+    try:
+        env = {**first.env, "UGARL_DATA_DIR": str(tmp_path / "two")}
+        out = subprocess.run(
+            [sys.executable, "-m", "backend.cli", "serve", "--port", "0", "--workers", "0"],
+            cwd=REPO, env=env, capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert out.returncode == 2
+        assert "another ugarl server is already using" in out.stderr
+        assert httpx.get(first.url + "/api/health").status_code == 200
+    finally:
+        first.stop()
+    # The lock goes with the process: a restart works.
+    first.start()
+    first.stop()
