@@ -190,6 +190,4 @@ def test_second_server_on_the_same_database_is_refused(tmp_path: Path) -> None:
         assert httpx.get(first.url + "/api/health").status_code == 200
     finally:
         first.stop()
-    # The lock goes with the process: a restart works.
-    first.start()
-    first.stop()
+    # (The lock goes with the process: test_restart_requeues_running_runs restarts on one file.)
