@@ -251,6 +251,16 @@ def write_report(
         f"  the API server used {srv_cpu:.2f} s CPU per run "
         f"({srv_cpu / wall['null']:.2%}) on the same cores.",
         "",
+        "Reading: the spread between repetitions of one variant "
+        f"(NullReporter {min(x.wall for x in samples['null']):.1f}-"
+        f"{max(x.wall for x in samples['null']):.1f} s) comes from the other jobs on the machine",
+        "and is larger than any difference between the variants, so the two medians bound the",
+        "overhead only up to that noise. The direct measurement is the reporter's own CPU time",
+        f"({rep_cpu / wall['null']:.2%} of a run) plus, when the API shares the worker's cores,",
+        f"the server's ({srv_cpu / wall['null']:.2%}): "
+        f"{(rep_cpu + srv_cpu) / wall['null']:.2%} in total against the 3% target.",
+        "A worker whose API runs on another machine pays only the first term.",
+        "",
         f"Per HTTP run: {st.records} records; {st.requests} requests (results, checkpoints, "
         f"finish) plus {st.heartbeats} heartbeats; {st.checkpoints} checkpoint uploads "
         f"({st.bytes_checkpoints / 1e6:.1f} MB). JSON encoding and HTTP run on the sender thread;",

@@ -269,10 +269,6 @@ class HttpReporter:
         #: Training episodes the reporter had seen when it learnt about the
         #: cancellation or lost lease (training stops within one more episode).
         self.stop_ack_episodes: int | None = None
-        #: Episodes training had started (should_stop() said False) at that moment.
-        self.stop_ack_started: int | None = None
-        self.episodes_started = episodes
-        self._poll_lock = threading.Lock()
         self.fatal: str | None = None  # set when the API rejected an upload for good
         self.episodes = episodes  # training progress as emitted (for heartbeats)
         self.env_steps = env_steps
@@ -354,22 +350,12 @@ class HttpReporter:
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def should_stop(self) -> bool:
-        """True once cancelled, lost, rejected or signalled.
-
-        The training loop polls this right before it starts each episode, so the
-        number of False answers is the number of episodes started. With the
-        pipelined loop that can run up to one cycle ahead of the episodes
-        reported; it is what "stops within one episode" is measured against.
-        """
-        with self._poll_lock:
-            if self._stop.is_set():
-                return True
-            self.episodes_started += 1
-            return False
+        """True once cancelled, lost, rejected or signalled (an Event read: train() polls often)."""
+        return self._stop.is_set()
 
     @property
     def stopping(self) -> bool:
-        """What should_stop() would answer, without counting a poll (for the runner and tests)."""
+        """The same as :meth:`should_stop`, for the runner and tests."""
         return self._stop.is_set()
 
     # ------------------------------------------------------------------ runner API
@@ -479,12 +465,9 @@ class HttpReporter:
             return  # a finished run is not ours any more; that is expected
         if not self.lost:
             log.warning("run %s: lease lost (%s); stopping without finishing", self.run_id, why)
-        with self._poll_lock:
-            self.lost = True
-            if self.stop_ack_episodes is None:
-                self.stop_ack_episodes = self.episodes
-                self.stop_ack_started = self.episodes_started
-            self._stop.set()
+        self.lost = True
+        if self.stop_ack_episodes is None:
+            self.stop_ack_episodes = self.episodes
         self.abort()
 
     def _sleep(self, seconds: float) -> None:
@@ -683,17 +666,13 @@ class HttpReporter:
         if data.get("lost"):
             self._mark_lost("heartbeat says lost")
         elif data.get("cancelled") and not self.cancelled:
-            # Under the poll lock: no episode can start between the count and the stop.
-            with self._poll_lock:
-                self.cancelled = True
-                self.stop_ack_episodes = self.episodes
-                self.stop_ack_started = self.episodes_started
-                self._stop.set()
+            self.cancelled = True
+            self.stop_ack_episodes = self.episodes
+            self._stop.set()
             log.info(
-                "run %s: cancellation received after %d episodes (%d started, %d env steps)",
+                "run %s: cancellation received after %d episodes (%d env steps)",
                 self.run_id,
                 self.episodes,
-                self.episodes_started,
                 self.env_steps,
             )
         return data
@@ -717,6 +696,16 @@ class HttpReporter:
 
 
 # --------------------------------------------------------------------------- runner
+
+
+def error_text(exc: BaseException) -> str:
+    """``Type: message`` in one line for the run's ``error`` (the traceback has the rest).
+
+    A multi-line message (e.g. a child process's traceback wrapped by the
+    collector) is summarised by its last line, which names the original error.
+    """
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
 
 
 @dataclass
@@ -867,7 +856,7 @@ class Worker:
         except _Aborted:
             pass
         except Exception as exc:
-            error = f"{type(exc).__name__}: {exc}"
+            error = error_text(exc)
             tb = traceback.format_exc()
             log.error("run %s failed: %s", rep.run_id, error)
 

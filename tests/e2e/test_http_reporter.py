@@ -217,7 +217,7 @@ def test_cancellation_reaches_should_stop(
         assert api.post(f"/runs/{claimed}/cancel").status_code == 200
         wait_until(lambda: rep.stopping, 5, 0.05, "should_stop() after the cancel")
         assert rep.cancelled and not rep.lost
-        assert rep.stop_ack_episodes == 5 and rep.stop_ack_started == 5
+        assert rep.stop_ack_episodes == 5
         assert rep.finish("cancelled")
     run = get_run(api, claimed)
     assert run["status"] == "cancelled" and run["episodes"] == 5

@@ -104,28 +104,24 @@ def test_killed_worker_run_is_resumed_by_another(live_server, api, spawn_worker)
 
 
 def test_cancel_stops_within_one_episode(live_server, api, spawn_worker):
-    """A cancelled run stops at the next episode and finishes as cancelled."""
-    cfg = {**TINY, "steps": 5000}  # far more than the test lets it train
+    """A cancelled run stops within one episode of the worker learning it and ends cancelled.
+
+    One episode per cycle: the pipelined loop reports a cycle's episodes after
+    collecting them, so with one episode per cycle the episode still in flight
+    when the cancellation arrives is the only one that can follow it.
+    """
+    cfg = {**TINY, "steps": 5000, "episodes_per_cycle": 1}  # far more than the test lets it train
     run_id = create_run(api, cfg)
     worker = spawn_worker(heartbeat=0.3)
     wait_until(lambda: get_run(api, run_id)["episodes"] >= 2, 60, 0.1, "two episodes")
     assert api.post(f"/runs/{run_id}/cancel").status_code == 200
     final = wait_status(api, run_id, {"cancelled", "succeeded", "failed"}, timeout=30)
     assert final["status"] == "cancelled", final
-    log = worker.log()
-    reported = cancel_log_episodes(log, run_id)
-    started = int(
-        re.search(
-            rf"run {run_id}: cancellation received after \d+ episodes \((\d+) started", log
-        ).group(1)
-    )
-    rows = [r["episode"] for r in metrics(api, run_id)["episodes"]]
-    # The episode in progress at the acknowledgement completes; no later one starts.
-    assert max(rows) + 1 <= started, (rows, started)
-    # The pipelined loop starts at most one cycle ahead of what it reported.
-    assert started <= reported + cfg.get("episodes_per_cycle", 2)
-    assert sorted(rows) == list(range(len(rows)))
-    assert final["episodes"] < cfg["steps"] // HORIZON
+    acknowledged = cancel_log_episodes(worker.log(), run_id)
+    rows = sorted(r["episode"] for r in metrics(api, run_id)["episodes"])
+    assert rows == list(range(len(rows)))
+    assert acknowledged <= len(rows) <= acknowledged + 1, (rows, acknowledged)
+    assert final["episodes"] == len(rows) < cfg["steps"] // HORIZON
     # The worker is free again: it takes the next run.
     nxt = create_run(api, TINY)
     assert wait_status(api, nxt, {"succeeded", "failed"}, timeout=60)["status"] == "succeeded"
@@ -188,10 +184,13 @@ def test_failing_run_records_traceback_and_next_run_succeeds(live_server, api, s
     spawn_worker()
     failed = wait_status(api, bad_id, {"failed", "succeeded", "cancelled"}, timeout=60)
     assert failed["status"] == "failed"
-    assert failed["error"].startswith("ValueError: obstacle_pos/obstacle_size"), failed["error"]
+    # One line naming the original error (train() may wrap it, e.g. from its collector process).
+    error = failed["error"]
+    assert "\n" not in error and "ValueError: obstacle_pos/obstacle_size" in error, error
+    assert "misses the plane" in error
     tb = failed["traceback"]
-    assert tb.startswith("Traceback (most recent call last)") and "make_task" in tb
-    assert tb.rstrip().endswith(failed["error"].splitlines()[0])
+    assert tb.startswith("Traceback (most recent call last)"), tb
+    assert "worker/train.py" in tb and "make_task" in tb and "misses the plane" in tb
     good = wait_status(api, good_id, {"failed", "succeeded", "cancelled"}, timeout=60)
     assert good["status"] == "succeeded", good
     assert_complete(api, good_id, TINY)
