@@ -260,6 +260,17 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
             f"tr[data-id='{rid}'][data-status='succeeded']", timeout=RUN_TIMEOUT_MS
         )
     assert page.locator(".runs-table tbody tr").count() == 2
+    # the sweep banner: its grid, live status counts, sweep-wide actions
+    page.wait_for_function(
+        "() => /2 succeeded/.test(document.querySelector('#sweep-banner').textContent)",
+        timeout=30_000,
+    )
+    assert f"Sweep #{body['sweep']['id']}" in page.inner_text("#sweep-banner")
+    assert (
+        page.get_attribute("#sweep-banner a:has-text('Compare all')", "href")
+        == f"#/compare?runs={ids[0]},{ids[1]}"
+    )
+    screenshot(page, "runs_sweep")
     page.check("#check-all")
     assert page.inner_text("#compare-btn") == "Compare 2 runs"
     page.click("#compare-btn")
@@ -385,7 +396,11 @@ def test_live_progress_cancel_retry_delete(page, server) -> None:
     page.wait_for_selector(f"tr[data-id='{rid}'][data-status='cancelled']", timeout=60_000)
     page.once("dialog", lambda d: d.accept())
     page.click(f"tr[data-id='{rid}'] button[data-act='delete']")
-    page.wait_for_selector(f"tr[data-id='{rid}']", state="detached")
+    page.wait_for_function(
+        f"() => !document.querySelector(\"tr[data-id='{rid}']\") || document.querySelector('.toast-error')",
+        timeout=30_000,
+    )
+    assert not page.locator(".toast-error").count(), page.inner_text(".toast-error")
     page.wait_for_selector(".empty-state")
     assert "No runs match these filters" in page.inner_text(".empty-state")
     with server.api() as api:

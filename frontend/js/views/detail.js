@@ -98,33 +98,34 @@ export async function mount(el, ctx) {
   const $ = (s) => el.querySelector(s);
 
   // ------------------------------------------------------------ header
+  function setHtml(node, html) { if (node && node.__html !== html) { node.__html = html; node.innerHTML = html; } }
   function renderHeader() {
     const r = S.run;
     const c = r.config || {};
-    $("#d-title").innerHTML = `#${r.id} <span class="run-title-name">${esc(r.name || `${c.task}/${c.critic}`)}</span> ${statusBadge(r.status)}`;
+    setHtml($("#d-title"), `#${r.id} <span class="run-title-name">${esc(r.name || `${c.task}/${c.critic}`)}</span> ${statusBadge(r.status)}`);
     const el2 = runElapsed(r);
-    $("#d-meta").innerHTML = [
+    setHtml($("#d-meta"), [
       `task <strong>${esc(c.task)}</strong>`, `critic <strong>${esc(c.critic)}</strong>`, `seed ${esc(c.seed)}`,
       r.sweep_id ? `<a href="#/runs?sweep=${r.sweep_id}">sweep #${r.sweep_id}</a>` : null,
       `created ${fmtTime(r.created_at)}`, r.started_at ? `ran ${fmtDuration(el2)}` : null,
       r.worker ? `worker ${esc(r.worker)}` : null, r.attempts ? `attempt ${r.attempts}` : null,
       r.code_version ? `code ${esc(String(r.code_version).slice(0, 10))}` : null,
       (r.tags || []).length ? r.tags.map((t) => `<span class="tag">${esc(t)}</span>`).join("") : null,
-    ].filter(Boolean).map((x) => `<span>${x}</span>`).join("");
+    ].filter(Boolean).map((x) => `<span>${x}</span>`).join(""));
     const { frac, eta, done, total } = runProgress(r);
-    $("#d-progress").innerHTML = `<div class="progress" role="progressbar" aria-valuemin="0" aria-valuemax="100" aria-valuenow="${Math.round(frac * 100)}" aria-label="Progress"><div class="progress-bar status-${esc(r.status)}" style="width:${(frac * 100).toFixed(1)}%"></div></div>
-      <div class="progress-text"><span>${fmtSteps(done)} / ${fmtSteps(total)} env steps · ${r.episodes ?? 0} episodes</span><span>${r.status === "running" ? (eta !== null ? `ETA ${fmtDuration(eta)}` : "starting…") : ""}</span></div>`;
+    setHtml($("#d-progress"), `<div class="progress" role="progressbar" aria-valuemin="0" aria-valuemax="100" aria-valuenow="${Math.round(frac * 100)}" aria-label="Progress"><div class="progress-bar status-${esc(r.status)}" style="width:${(frac * 100).toFixed(1)}%"></div></div>
+      <div class="progress-text"><span>${fmtSteps(done)} / ${fmtSteps(total)} env steps · ${r.episodes ?? 0} episodes</span><span>${r.status === "running" ? (eta !== null ? `ETA ${fmtDuration(eta)}` : "starting…") : ""}</span></div>`);
     const canCancel = r.status === "queued" || r.status === "running";
     const canRetry = r.status === "failed" || r.status === "cancelled";
-    $("#d-actions").innerHTML = `
+    setHtml($("#d-actions"), `
       ${canCancel ? `<button type="button" class="btn" data-act="cancel"${r.cancel_requested ? " disabled" : ""}>${r.cancel_requested ? "Cancelling…" : "Cancel"}</button>` : ""}
       ${canRetry ? `<button type="button" class="btn" data-act="retry">Retry</button>` : ""}
       <a class="btn" href="#/new?from=${r.id}">Clone…</a>
       <a class="btn" href="/api/runs/${r.id}/metrics.csv" download>CSV</a>
-      ${r.status !== "running" || r.cancel_requested ? `<button type="button" class="btn btn-danger-ghost" data-act="delete">Delete</button>` : ""}`;
-    $("#d-error").innerHTML = r.error || r.traceback
+      ${r.status !== "running" || r.cancel_requested ? `<button type="button" class="btn btn-danger-ghost" data-act="delete">Delete</button>` : ""}`);
+    setHtml($("#d-error"), r.error || r.traceback
       ? `<div class="error-box" role="alert"><strong>Run failed:</strong> <span>${esc(r.error || "")}</span>${r.traceback ? `<details><summary>Traceback</summary><pre class="error-pre">${esc(r.traceback)}</pre></details>` : ""}</div>`
-      : "";
+      : "");
   }
   $("#d-actions").addEventListener("click", async (e) => {
     const b = e.target.closest("button[data-act]");

@@ -3,7 +3,7 @@ import { api, errorMessage, getSchema } from "../api.js";
 import { onRun } from "../sse.js";
 import {
   esc, fmtDuration, fmtNum, fmtPct, fmtSteps, runElapsed, runProgress, statusBadge,
-  STATUSES, toast, errorBox, emptyState, debounce,
+  STATUSES, toast, errorBox, emptyState, debounce, throttle,
 } from "../util.js";
 
 const FALLBACK_TASKS = ["reach", "push", "slide", "pick_and_place", "reach_2d", "reach_obstacle", "reach_obstacle_2d"];
@@ -84,6 +84,7 @@ export async function mount(el, ctx) {
     <span class="muted small" id="sel-count"></span>
     <button type="button" class="btn" id="compare-btn" disabled>Compare selected</button>
   </form>
+  <div id="sweep-banner"></div>
   <div id="runs-body"><p class="loading">Loading runs…</p></div>`;
 
   const form = el.querySelector("#filters");
@@ -91,6 +92,49 @@ export async function mount(el, ctx) {
   const summary = el.querySelector("#runs-summary");
   const compareBtn = el.querySelector("#compare-btn");
   const selCount = el.querySelector("#sel-count");
+  const banner = el.querySelector("#sweep-banner");
+
+  // a sweep filter shows the sweep: its grid, status counts and sweep-wide actions
+  let sweepRunIds = [];
+  async function loadSweep() {
+    const sid = state.filters.sweep;
+    if (!sid) { banner.innerHTML = ""; return; }
+    try {
+      const sw = await api(`/api/sweeps/${encodeURIComponent(sid)}`);
+      if (state.filters.sweep !== sid) return;
+      sweepRunIds = (sw.runs || []).map((r) => r.id);
+      const counts = sw.counts || {};
+      const grid = Object.entries(sw.grid || {}).map(([k, v]) => `<code>${esc(k)}</code> ${esc((v || []).join(", "))}`).join(" · ");
+      const active = (counts.queued || 0) + (counts.running || 0);
+      banner.innerHTML = `<div class="card card-pad sweep-banner">
+        <div><h2>Sweep #${esc(sw.id)}${sw.name ? ` · ${esc(sw.name)}` : ""}</h2>
+          <div class="muted small">${grid || "no grid"} · ${sw.total ?? sweepRunIds.length} runs${STATUSES.filter((x) => counts[x]).map((x) => ` · <span class="count count-${x}">${counts[x]} ${x}</span>`).join("")}</div></div>
+        <div class="page-actions">
+          <a class="btn btn-sm" href="#/compare?runs=${sweepRunIds.join(",")}">Compare all</a>
+          <a class="btn btn-sm" href="/api/sweeps/${esc(sw.id)}/metrics.csv" download>CSV</a>
+          ${active ? `<button type="button" class="btn btn-sm" data-sweep-act="cancel">Cancel sweep</button>` : ""}
+          ${active ? "" : `<button type="button" class="btn btn-sm btn-danger-ghost" data-sweep-act="delete">Delete sweep</button>`}
+        </div></div>`;
+    } catch (err) {
+      banner.innerHTML = err.status === 404 ? `<div class="notice">Sweep #${esc(sid)} does not exist (any more).</div>` : "";
+    }
+  }
+  banner.addEventListener("click", async (e) => {
+    const b = e.target.closest("button[data-sweep-act]");
+    if (!b) return;
+    const sid = state.filters.sweep;
+    const act = b.dataset.sweepAct;
+    if (act === "delete" && !confirm(`Delete sweep #${sid} and all its runs?`)) return;
+    b.disabled = true;
+    try {
+      if (act === "cancel") { await api(`/api/sweeps/${sid}/cancel`, { method: "POST" }); toast(`Cancel requested for sweep #${sid}`, "ok"); }
+      else { await api(`/api/sweeps/${sid}`, { method: "DELETE" }); toast(`Sweep #${sid} deleted`, "ok"); state.filters.sweep = ""; form.elements.sweep.value = ""; syncQuery(); }
+      load();
+    } catch (err) {
+      toast(`${act} sweep #${sid}: ${errorMessage(err)}`, "error", 8000);
+      b.disabled = false;
+    }
+  });
 
   // enums from the schema (keeps the filter lists in step with worker/config.py)
   getSchema().then((schema) => {
@@ -182,6 +226,7 @@ export async function mount(el, ctx) {
   }
 
   async function load() {
+    loadSweep();
     if (abort) abort.abort();
     abort = new AbortController();
     const f = state.filters;
@@ -239,11 +284,17 @@ export async function mount(el, ctx) {
     }
   });
 
+  // rows are rewritten only when what they show changed (heartbeats touch fields
+  // the table does not show; rewriting would replace a button under the pointer)
+  const shown = new WeakMap();
   function updateRow(run) {
     const tr = body.querySelector(`tr[data-id="${run.id}"]`);
     if (!tr) return;
+    const html = cellsHtml(run, state.selected.has(run.id));
+    if (shown.get(tr) === html) return;
+    shown.set(tr, html);
     tr.dataset.status = run.status;
-    tr.innerHTML = cellsHtml(run, state.selected.has(run.id));
+    tr.innerHTML = html;
   }
 
   async function act(id, action, btn) {
@@ -329,7 +380,10 @@ export async function mount(el, ctx) {
     }
     renderSummary();
   };
+  const sweepRefresh = throttle(loadSweep, 2000);
+  disposers.push(sweepRefresh.cancel);
   disposers.push(onRun((run) => {
+    if (state.filters.sweep && String(run.sweep_id) === String(state.filters.sweep)) sweepRefresh();
     pending.set(run.id, run);
     if (!raf && !state.loading) raf = requestAnimationFrame(flush);
   }));
@@ -338,7 +392,7 @@ export async function mount(el, ctx) {
   const tick = setInterval(() => {
     for (const tr of body.querySelectorAll('tr[data-status="running"]')) {
       const run = state.runs.get(Number(tr.dataset.id));
-      if (run) tr.innerHTML = cellsHtml(run, state.selected.has(run.id));
+      if (run) updateRow(run);
     }
   }, 2000);
   disposers.push(() => clearInterval(tick));
