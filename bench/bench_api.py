@@ -255,6 +255,11 @@ def main() -> int:
         )
     lines += [
         "",
+        "The machine is shared: the load average above is the other engineers' training and",
+        "tests. The medians include that contention; `min` is closer to an idle machine.",
+        "`actor_loss` and the other `score_*` metrics are read with `json_extract` from the",
+        "stored rows, so they miss the covering index of the real columns.",
+        "",
         "Seeding 21 runs (30,000 episode rows, 21,000 evaluation rows) through the API took "
         f"{seeding:.1f} s.",
         "",
