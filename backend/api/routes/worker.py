@@ -66,7 +66,7 @@ async def put_checkpoint(
     """Store the raw body as the run's latest checkpoint (streamed to disk, size-limited)."""
 
     def check() -> None:
-        with db.write() as s:
+        with db.read() as s:  # checked again under the write lock when storing
             crud.check_checkpoint_upload(s, run_id, worker, episode)
 
     # Refuse before reading a large body for a run that cannot take it.
