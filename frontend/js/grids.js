@@ -74,25 +74,16 @@ export function loadGrids(runId, { refresh = false } = {}) {
 }
 
 /**
- * Bring a cached set up to date while a run trains: list the grid episodes and
- * fetch only the missing ones (or everything again when many are missing).
+ * Bring a cached set up to date while a run trains: one request for the grids
+ * after the last cached episode (`grids?full=1&since=E`).
  */
 export async function updateGrids(runId) {
   const set = await (cache.get(runId) || loadGrids(runId));
-  const listing = await api(`/api/runs/${runId}/grids`);
-  const eps = (Array.isArray(listing) ? listing : listing?.grids || []).map((g) => g.episode);
+  const since = set.episodes.length ? set.episodes[set.episodes.length - 1] + 1 : 0;
+  const data = await api(`/api/runs/${runId}/grids`, { query: { full: 1, since } });
   const have = new Set(set.episodes);
-  const missing = eps.filter((e) => !have.has(e));
-  if (!missing.length) return { set, added: 0 };
-  if (missing.length > 40) {
-    const fresh = await loadGrids(runId, { refresh: true });
-    return { set: fresh, added: missing.length };
-  }
-  const recs = [];
-  for (let i = 0; i < missing.length; i += 6) {
-    const part = await Promise.all(missing.slice(i, i + 6).map((e) => api(`/api/runs/${runId}/grids/${e}`).catch(() => null)));
-    recs.push(...part.filter(Boolean));
-  }
+  const recs = (Array.isArray(data) ? data : data?.grids || []).filter((g) => g && !have.has(g.episode));
+  if (!recs.length) return { set, added: 0 };
   const merged = summarise([...set.grids, ...recs.filter((g) => g.values || g.values_b64).map(normaliseGrid)]);
   merged.runId = runId;
   cache.set(runId, Promise.resolve(merged));

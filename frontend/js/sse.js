@@ -4,6 +4,7 @@
 // server answers; a CLOSED source is replaced here).
 
 const listeners = new Set();
+const deleteListeners = new Set();
 const statusListeners = new Set();
 let source = null;
 let retryMs = 1000;
@@ -40,6 +41,11 @@ function connect() {
     try { run = JSON.parse(ev.data); } catch { return; }
     if (run && typeof run === "object" && run.id !== undefined) dispatch(run);
   });
+  es.addEventListener("run_deleted", (ev) => {
+    let msg;
+    try { msg = JSON.parse(ev.data); } catch { return; }
+    for (const fn of deleteListeners) { try { fn(msg.id); } catch (e) { console.error(e); } }
+  });
   es.onerror = () => {
     if (es.readyState === EventSource.CLOSED) { setState("offline"); scheduleReconnect(); }
     else setState("connecting");
@@ -65,6 +71,12 @@ export function startEvents() {
 export function onRun(fn) {
   listeners.add(fn);
   return () => listeners.delete(fn);
+}
+
+/** Subscribe to run deletions (`event: run_deleted`, data {id}); returns an unsubscribe function. */
+export function onRunDeleted(fn) {
+  deleteListeners.add(fn);
+  return () => deleteListeners.delete(fn);
 }
 
 /** Subscribe to connection state ("connecting" | "live" | "offline"). */

@@ -539,3 +539,23 @@ def test_pure_modules_in_the_browser(page, server) -> None:
         "Active exploration",
         "Avoided: high uncertainty",
     ]
+
+
+def test_run_deleted_elsewhere_disappears_live(page, server) -> None:
+    with server.api() as api:
+        run = api.post(
+            "/runs", json={"config": {**TINY, "steps": 50}, "tags": ["ui-deleted"]}
+        ).json()["runs"][0]
+        api.post(f"/runs/{run['id']}/cancel")
+        page.goto("/#/runs?tag=ui-deleted")
+        page.wait_for_selector(f"tr[data-id='{run['id']}']")
+        page.evaluate("window.__noReload = true")
+        # wait until cancelled or finished (a tiny run may finish first), then delete it from "another client"
+        page.wait_for_selector(
+            f"tr[data-id='{run['id']}']:is([data-status='cancelled'], [data-status='succeeded'])",
+            timeout=RUN_TIMEOUT_MS,
+        )
+        assert api.delete(f"/runs/{run['id']}").status_code == 204
+    page.wait_for_selector(f"tr[data-id='{run['id']}']", state="detached")
+    assert page.evaluate("window.__noReload") is True
+    assert "No runs match these filters" in page.inner_text(".empty-state")

@@ -2,12 +2,12 @@
 // via metrics?since=), the 2-D uncertainty heatmap with an episode slider
 // (paper Fig. 3a / 5a), a second run side by side, and Table II as a map.
 import { api, errorMessage, getSchema } from "../api.js";
-import { onRun, eventsState } from "../sse.js";
+import { onRun, onRunDeleted, eventsState } from "../sse.js";
 import {
   esc, fmtDuration, fmtNum, fmtPct, fmtSteps, fmtTime, runElapsed, runProgress, statusBadge,
   toast, errorBox, emptyState, movingAverage, PLOT_CONFIG, baseLayout, throttle, OBSTACLE_TASKS, plotlyReady,
 } from "../util.js";
-import { loadGrids, updateGrids, frameAtEpisode } from "../grids.js";
+import { loadGrids, updateGrids, forgetGrids, frameAtEpisode } from "../grids.js";
 import { computeRiskMap, autoBlock, QUADRANTS } from "../riskmap.js";
 
 export const timings = { lastFrameMs: null, frames: [] };
@@ -578,8 +578,19 @@ export async function mount(el, ctx) {
     const prev = S.run;
     S.run = { ...S.run, ...r };
     renderHeader();
-    if (r.status === "queued" && prev.status !== "queued") { S.episodes.clear(); S.evals.clear(); S.nextSince = 0; }
+    if (r.status === "queued" && prev.status !== "queued") {
+      // retried: rows after the checkpoint are rewritten, so start from scratch
+      S.episodes.clear(); S.evals.clear(); S.nextSince = 0;
+      forgetGrids(runId);
+      initGrids();
+    }
     if (r.episodes !== prev.episodes || r.env_steps !== prev.env_steps || r.status !== prev.status) refreshSoon();
+  }));
+  disposers.push(onRunDeleted((id) => {
+    if (id !== runId) return;
+    S.run = { ...S.run, status: "deleted" };
+    $("#d-error").innerHTML = `<div class="notice" role="status">This run was deleted (from another tab or by a sweep deletion). <a href="#/runs">Back to the runs</a>.</div>`;
+    $("#d-actions").innerHTML = `<a class="btn" href="#/runs">← Runs</a>`;
   }));
   // fallback poll while the run is active and SSE is not connected
   const poll = setInterval(async () => {

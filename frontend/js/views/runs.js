@@ -1,6 +1,6 @@
 // Runs view (#/runs): filterable table of runs, live via SSE, bulk compare.
 import { api, errorMessage, getSchema } from "../api.js";
-import { onRun } from "../sse.js";
+import { onRun, onRunDeleted } from "../sse.js";
 import {
   esc, fmtDuration, fmtNum, fmtPct, fmtSteps, runElapsed, runProgress, statusBadge,
   STATUSES, toast, errorBox, emptyState, debounce, throttle,
@@ -307,13 +307,7 @@ export async function mount(el, ctx) {
     try {
       if (action === "delete") {
         await api(`/api/runs/${id}`, { method: "DELETE" });
-        state.runs.delete(id);
-        state.order = state.order.filter((x) => x !== id);
-        state.selected.delete(id);
-        state.total = Math.max(0, state.total - 1);
-        const tr = body.querySelector(`tr[data-id="${id}"]`);
-        if (tr) tr.remove();
-        if (!state.order.length) renderTable(); else { renderSummary(); updateSelectionUi(); }
+        dropRow(id);
         toast(`Run #${id} deleted`, "ok");
       } else {
         const res = await api(`/api/runs/${id}/${action}`, { method: "POST" });
@@ -380,6 +374,17 @@ export async function mount(el, ctx) {
     }
     renderSummary();
   };
+  function dropRow(id) {
+    if (!state.runs.has(id)) return;
+    state.runs.delete(id);
+    state.order = state.order.filter((x) => x !== id);
+    state.selected.delete(id);
+    state.total = Math.max(0, state.total - 1);
+    const tr = body.querySelector(`tr[data-id="${id}"]`);
+    if (tr) tr.remove();
+    if (!state.order.length) renderTable(); else { renderSummary(); updateSelectionUi(); }
+  }
+  disposers.push(onRunDeleted((id) => { pending.delete(id); dropRow(id); }));
   const sweepRefresh = throttle(loadSweep, 2000);
   disposers.push(sweepRefresh.cancel);
   disposers.push(onRun((run) => {
