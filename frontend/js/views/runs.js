@@ -70,7 +70,7 @@ export async function mount(el, ctx) {
   el.innerHTML = `
   <div class="page-head">
     <div><h1>Runs</h1><p class="muted" id="runs-summary" aria-live="polite"></p></div>
-    <div class="page-actions"><a class="btn btn-primary" href="#/new">+ New run / sweep</a></div>
+    <div class="page-actions"><span class="muted small" id="sel-count"></span><button type="button" class="btn" id="compare-btn" disabled title="Tick runs in the table first">Compare selected</button><a class="btn btn-primary" href="#/new">+ New run / sweep</a></div>
   </div>
   <form class="filters card" id="filters" role="search" aria-label="Filter runs">
     <label>Status<select name="status">${options(STATUSES, state.filters.status, "any")}</select></label>
@@ -79,10 +79,7 @@ export async function mount(el, ctx) {
     <label>Tag<input name="tag" type="search" value="${esc(state.filters.tag)}" placeholder="tag" size="10"></label>
     <label>Sweep<select name="sweep">${options(state.filters.sweep ? [{ value: state.filters.sweep, label: `#${state.filters.sweep}` }] : [], state.filters.sweep, "any")}</select></label>
     <label>Per page<select name="limit">${PAGE_SIZES.map((n) => `<option${n === state.limit ? " selected" : ""}>${n}</option>`).join("")}</select></label>
-    <button type="button" class="btn btn-ghost" id="clear-filters">Clear</button>
-    <span class="spacer"></span>
-    <span class="muted small" id="sel-count"></span>
-    <button type="button" class="btn" id="compare-btn" disabled>Compare selected</button>
+    <button type="button" class="btn btn-ghost" id="clear-filters">Clear filters</button>
   </form>
   <div id="sweep-banner"></div>
   <div id="runs-body"><p class="loading">Loading runs…</p></div>`;
