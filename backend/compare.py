@@ -40,13 +40,13 @@ EPISODE_METRICS: dict[str, str] = {
     "success": "success",
     "return": '"return"',
     "critic_loss": "critic_loss",
+    "actor_loss": "actor_loss",
     "q_mean": "q_mean",
     "sigma_mean": "sigma_mean",
     "collisions": "collisions",
     **{
         key: f"json_extract(data, '$.{key}')"
         for key in (
-            "actor_loss",
             "score_mean",
             "score_std",
             "score_min",

@@ -515,6 +515,7 @@ def upload_results(
                 "success": _num(r.success),
                 "return": _num(r.return_),
                 "critic_loss": _num(r.critic_loss),
+                "actor_loss": _num(r.actor_loss),
                 "q_mean": _num(r.q_mean),
                 "sigma_mean": _num(r.sigma_mean),
                 "collisions": r.collisions,

@@ -150,7 +150,15 @@ class Run(Base):
 
 
 #: The real metric columns of ``episode_metrics``, in the covering index's order.
-EPISODE_METRIC_COLUMNS = ("success", "return", "critic_loss", "q_mean", "sigma_mean", "collisions")
+EPISODE_METRIC_COLUMNS = (
+    "success",
+    "return",
+    "critic_loss",
+    "actor_loss",
+    "q_mean",
+    "sigma_mean",
+    "collisions",
+)
 
 
 class EpisodeMetric(Base):
@@ -175,6 +183,7 @@ class EpisodeMetric(Base):
     success: Mapped[float | None] = mapped_column(Float)
     return_: Mapped[float | None] = mapped_column("return", Float)
     critic_loss: Mapped[float | None] = mapped_column(Float)
+    actor_loss: Mapped[float | None] = mapped_column(Float)
     q_mean: Mapped[float | None] = mapped_column(Float)
     sigma_mean: Mapped[float | None] = mapped_column(Float)
     collisions: Mapped[int | None] = mapped_column(Integer)

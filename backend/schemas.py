@@ -104,6 +104,7 @@ class EpisodeRecord(BaseModel):
     success: OptFloat = None
     return_: OptFloat = Field(None, alias="return")
     critic_loss: OptFloat = None
+    actor_loss: OptFloat = None
     q_mean: OptFloat = None
     sigma_mean: OptFloat = None
     collisions: int | None = Field(None, ge=0)

@@ -215,9 +215,9 @@ def main() -> int:
                     ),
                     (
                         "compare",
-                        "compare, 20 runs, `metric=actor_loss` (read from the stored JSON)",
+                        "compare, 20 runs, `metric=score_chosen` (read from the stored JSON)",
                         timeit(
-                            api, "/compare", {"runs": ids, "metric": "actor_loss"}, args.repeats
+                            api, "/compare", {"runs": ids, "metric": "score_chosen"}, args.repeats
                         ),
                     ),
                     (
@@ -257,8 +257,9 @@ def main() -> int:
         "",
         "The machine is shared: the load average above is the other engineers' training and",
         "tests. The medians include that contention; `min` is closer to an idle machine.",
-        "`actor_loss` and the other `score_*` metrics are read with `json_extract` from the",
-        "stored rows, so they miss the covering index of the real columns.",
+        "`score_*` and `wall_time` are read with `json_extract` from the stored rows, so they",
+        "miss the covering index of the real columns (`success`, `return`, `critic_loss`,",
+        "`actor_loss`, `q_mean`, `sigma_mean`, `collisions` and the evaluation metrics).",
         "",
         "Seeding 21 runs (30,000 episode rows, 21,000 evaluation rows) through the API took "
         f"{seeding:.1f} s.",

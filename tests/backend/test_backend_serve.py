@@ -54,7 +54,7 @@ def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
         assert server.db_path.exists()
         with sqlite3.connect(server.db_path) as conn:
             assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0002"
+            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0003"
         assert server.data_dir.is_dir()
     finally:
         assert server.stop(signal.SIGINT) == 0  # Ctrl-C is a clean stop
@@ -191,3 +191,28 @@ def test_second_server_on_the_same_database_is_refused(tmp_path: Path) -> None:
     finally:
         first.stop()
     # (The lock goes with the process: test_restart_requeues_running_runs restarts on one file.)
+
+
+def test_upgrade_backfills_actor_loss(tmp_path: Path) -> None:
+    """Rows stored under revision 0002 get their actor_loss column from their JSON."""
+    db = Database.open(f"sqlite:///{tmp_path}/old.db")
+    try:
+        with db.write_engine.connect() as conn:
+            cfg = alembic_config()
+            cfg.attributes["connection"] = conn
+            command.upgrade(cfg, "0002")
+            conn.exec_driver_sql(
+                "INSERT INTO runs (id, name, tags, config, task, critic, seed, status, attempts, "
+                "cancel_requested, env_steps, total_steps, episodes, created_at, updated_at, rev) "
+                "VALUES (1, 'r', '[]', '{}', 'reach', 'nn', 0, 'queued', 0, 0, 0, 10, 0, "
+                "'2026-01-01 00:00:00.000000', '2026-01-01 00:00:00.000000', 1)"
+            )
+            conn.exec_driver_sql(
+                "INSERT INTO episode_metrics (run_id, episode, env_steps, data) "
+                """VALUES (1, 0, 50, '{"episode": 0, "env_steps": 50, "actor_loss": -1.5}')"""
+            )
+            conn.commit()
+            command.upgrade(cfg, "head")
+            assert conn.exec_driver_sql("SELECT actor_loss FROM episode_metrics").scalar() == -1.5
+    finally:
+        db.dispose()
