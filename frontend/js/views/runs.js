@@ -28,7 +28,7 @@ function cellsHtml(run, checked) {
   const etaText = live ? (eta !== null ? `ETA ${fmtDuration(eta)}` : "starting…") : run.status === "queued" ? "waiting" : "";
   const title = run.error ? ` title="${esc(run.error)}"` : "";
   return `<td class="col-check"><input type="checkbox" class="row-check" aria-label="Select run ${run.id}"${checked ? " checked" : ""}></td>
-<td class="col-id"><a href="#/runs/${run.id}" class="run-link">#${run.id}</a><div class="run-name" title="${esc(run.name || "")}">${esc(run.name || "")}</div>${tags ? `<div class="tags">${tags}</div>` : ""}</td>
+<td class="col-id"><a href="#/runs/${run.id}" class="run-link">#${run.id}</a><div class="run-name" title="${esc(run.name || "")}">${esc(run.name || "")}${tags ? ` ${tags}` : ""}</div></td>
 <td class="col-status"${title}>${statusBadge(run.status)}${run.cancel_requested && run.status === "running" ? '<span class="muted small"> cancelling…</span>' : ""}${run.attempts > 1 ? `<span class="muted small" title="attempts"> ×${run.attempts}</span>` : ""}</td>
 <td class="col-progress"><div class="progress" role="progressbar" aria-valuemin="0" aria-valuemax="100" aria-valuenow="${pct}" aria-label="Progress of run ${run.id}"><div class="progress-bar status-${esc(run.status)}" style="width:${pct}%"></div></div><div class="progress-text"><span>${fmtSteps(done)} / ${fmtSteps(total)}</span><span class="eta">${etaText}</span></div></td>
 <td>${esc(cfg.task ?? "–")}</td>
