@@ -54,9 +54,10 @@ function summarise(list) {
   list.sort((a, b) => a.episode - b.episode);
   let zmin = Infinity, zmax = -Infinity;
   for (const g of list) { if (g.min < zmin) zmin = g.min; if (g.max > zmax) zmax = g.max; }
-  if (!Number.isFinite(zmin)) { zmin = 0; zmax = 1; }
+  const finite = Number.isFinite(zmin);
+  if (!finite) { zmin = 0; zmax = 1; }
   if (zmax <= zmin) zmax = zmin + 1e-9;
-  return { runId: null, grids: list, zmin, zmax, episodes: list.map((g) => g.episode) };
+  return { runId: null, grids: list, zmin, zmax, finite, episodes: list.map((g) => g.episode) };
 }
 
 /** All grids of a run (cached). */

@@ -201,9 +201,9 @@ export async function mount(el, ctx) {
     const line = (x, y, name, color, extra = {}) => ({ type: "scatter", mode: x.length < 3 ? "lines+markers" : "lines", x, y, name, line: { color, width: 2 }, ...extra });
     const L = (extra) => baseLayout({ margin: { l: 50, r: 14, t: 8, b: 34 }, legend: { orientation: "h", y: -0.24, x: 0, font: { size: 11 } }, xaxis: { title: { text: "env steps", font: { size: 11 } }, gridcolor: "#eef0f4", zeroline: false }, uirevision: "keep", ...extra });
     const finite = (t) => (t.y || []).some((v) => v !== null && v !== undefined && Number.isFinite(v));
-    const react = (div, traces, layout) => {
+    const react = (div, traces, layout, emptyText = "no values yet: recorded once the first gradient updates ran") => {
       const empty = !traces.some(finite);
-      layout.annotations = empty ? [{ text: "no values yet: recorded once the first gradient updates ran", xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false, font: { color: "#6b7280", size: 12 } }] : [];
+      layout.annotations = empty ? [{ text: emptyText, xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false, font: { color: "#6b7280", size: 12 } }] : [];
       Plotly.react(div, traces, layout, PLOT_CONFIG);
     };
     $("#curves-note").textContent = `${eps.length} episodes · ${evs.length} evaluation epochs · train curves are moving averages over ${win} episode${win === 1 ? "" : "s"}`;
@@ -227,7 +227,7 @@ export async function mount(el, ctx) {
       line(ex, eps.map((r) => r.sigma_mean), "σ of Q (training batch)", "#7c3aed"),
       line(ex, eps.map((r) => r.score_chosen), "σ of the chosen goal", "#dc2626", { mode: "markers", marker: { size: 3 } }),
       line(ex, eps.map((r) => r.score_mean), "mean σ of the candidates", "#64748b", { line: { color: "#64748b", width: 1.5, dash: "dot" } }),
-    ], L());
+    ], L(), cfg.critic === "nn" ? "the nn critic has no predictive σ" : undefined);
     react($("#p-coll"), [
       { type: "bar", x: ex, y: eps.map((r) => r.collisions ?? 0), name: "collision steps", marker: { color: "rgba(220,38,38,0.45)" } },
       line(ex, movingAverage(eps.map((r) => ((r.collisions || 0) > 0 ? 1 : 0)), win), `episodes with a collision (MA ${win})`, "#7f1d1d", { yaxis: "y2" }),
@@ -336,11 +336,16 @@ export async function mount(el, ctx) {
     if (!set || !set.grids.length) {
       const c = S.run.config || {};
       const planar = String(c.task).endsWith("_2d");
+      if (c.critic === "nn") {
+        heatBody.innerHTML = emptyState("No uncertainty for the nn critic", `<p>A plain MLP critic has no predictive variance, so this run records no σ grids. Launch the same config with <code>mc_dropout</code>, <code>ensemble</code> or <code>concrete_dropout</code> (<a href="#/new?from=${runId}">clone it</a>) to see the map.</p>`);
+        heatEl = heatEl2 = null;
+        return;
+      }
       heatBody.innerHTML = emptyState("No uncertainty grids yet", `<p>${c.grid_every === 0 && !planar ? "This run has <code>grid_every = 0</code>, so it records no grids. Launch a run with <code>grid_every &gt; 0</code> (or a 2-D task) to see the map." : planar ? "2-D tasks record one grid per training episode; the first appears when the first episode ends." : `3-D tasks record a grid every <code>grid_every</code> = ${esc(c.grid_every)} episodes.`}${S.run.status === "queued" ? " The run is still queued." : ""}</p>`);
       heatEl = heatEl2 = null;
       return;
     }
-    const flat = set.zmax - set.zmin < 1e-8;
+    const flat = !set.finite || set.zmax - set.zmin < 1e-8;
     heatBody.innerHTML = `
       <div class="card player" role="group" aria-label="Episode player">
         <button type="button" class="btn btn-sm" id="play-btn" aria-label="Play">▶ Play</button>
@@ -348,7 +353,7 @@ export async function mount(el, ctx) {
         <span class="ep-label" id="ep-label"></span>
         <label class="small muted">speed <select id="play-speed"><option value="400">slow</option><option value="150" selected>normal</option><option value="50">fast</option></select></label>
       </div>
-      ${flat ? `<p class="notice small">σ is the same everywhere in these grids (${fmtNum(set.zmin)}). ${S.run.config?.critic === "nn" ? "The plain nn critic has no predictive variance; use mc_dropout, ensemble or concrete_dropout." : ""}</p>` : ""}
+      ${flat ? `<p class="notice small">${set.finite ? `σ is the same everywhere in these grids (${fmtNum(set.zmin)}).` : "These grids hold no finite σ values."} ${S.run.config?.critic === "nn" ? "The plain nn critic has no predictive variance; use mc_dropout, ensemble or concrete_dropout." : ""}</p>` : ""}
       <div class="heat-wrap">
         <div class="card heat-panel"><div class="heat-box" style="width:${heatWidth(set.grids[0])}px"><div class="heat-plot" id="heat-1" role="img" aria-label="Uncertainty heatmap of run ${runId}"></div><span class="marker m-init" hidden></span><span class="marker m-goal" hidden></span></div>${MARKER_LEGEND}</div>
         <div class="card heat-panel" id="heat-2-panel" hidden><div class="heat-box" style="width:${heatWidth(set.grids[0])}px"><div class="heat-plot" id="heat-2" role="img" aria-label="Uncertainty heatmap of the second run"></div><span class="marker m-init" hidden></span><span class="marker m-goal" hidden></span></div>${MARKER_LEGEND}</div>
@@ -507,7 +512,9 @@ export async function mount(el, ctx) {
     if (!set || !set.grids.length || !eps.length) {
       if (riskEl && plotlyReady()) Plotly.purge(riskEl);
       riskEl = null;
-      riskBody.innerHTML = emptyState("Not enough training yet", `<p>The map needs an uncertainty grid and training episodes with their chosen goals: every cell is classified by the latest grid's σ (split at the median) and by the collision rate of the episodes whose goal fell in it. It appears once the run has trained${set && !set.grids.length ? " and recorded a grid" : ""}.</p>`);
+      riskBody.innerHTML = S.run.config?.critic === "nn"
+        ? emptyState("No risk map for the nn critic", `<p>The map splits cells by the critic's σ; the plain nn critic has none. Use a Bayesian critic.</p>`)
+        : emptyState("Not enough training yet", `<p>The map needs an uncertainty grid and training episodes with their chosen goals: every cell is classified by the latest grid's σ (split at the median) and by the collision rate of the episodes whose goal fell in it. It appears once the run has trained${set && !set.grids.length ? " and recorded a grid" : ""}.</p>`);
       return;
     }
     const g = set.grids[set.grids.length - 1];
