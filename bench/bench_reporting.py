@@ -111,7 +111,7 @@ def server_cpu(server: Server) -> float:
 @dataclass
 class Sample:
     wall: float  # seconds, train() (+ final flush and finish for HTTP)
-    cpu: float  # CPU seconds of this process (all threads) over the same span
+    cpu: float  # CPU seconds of the learner process (all threads) and its collector child
     server_cpu: float = 0.0
     stats: ReporterStats | None = None
 
@@ -124,11 +124,17 @@ class Sample:
         return s.enqueue_seconds + s.sender_cpu_seconds + s.heartbeat_cpu_seconds
 
 
+def cpu_now() -> float:
+    """CPU seconds of this process plus its waited-for children (train() joins its collector)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def run_null(cfg: TrainConfig) -> Sample:
     with tempfile.TemporaryDirectory() as tmp:
-        c, t = time.process_time(), time.perf_counter()
+        c, t = cpu_now(), time.perf_counter()
         train(cfg, Path(tmp), NullReporter())
-        return Sample(time.perf_counter() - t, time.process_time() - c)
+        return Sample(time.perf_counter() - t, cpu_now() - c)
 
 
 def run_http(cfg: TrainConfig, server: Server) -> Sample:
@@ -142,12 +148,12 @@ def run_http(cfg: TrainConfig, server: Server) -> Sample:
             # Default batching and heartbeat, exactly as `ugarl worker` uses them.
             rep = HttpReporter(server.url, run_id, WORKER, spool_dir=Path(tmp) / "spool")
             sc = server_cpu(server)
-            c, t = time.process_time(), time.perf_counter()
+            c, t = cpu_now(), time.perf_counter()
             rep.start()
             try:
                 train(cfg, Path(tmp) / "out", rep)
                 assert rep.finish("succeeded"), "finish not recorded"
-                wall, cpu = time.perf_counter() - t, time.process_time() - c
+                wall, cpu = time.perf_counter() - t, cpu_now() - c
             finally:
                 rep.close()  # joins the threads, which records their CPU time
         run = api.get(f"/runs/{run_id}").json()
@@ -206,6 +212,7 @@ def write_report(
 ) -> None:
     wall = {m: _med([s.wall for s in v]) for m, v in samples.items()}
     cpu = {m: _med([s.cpu for s in v]) for m, v in samples.items()}
+    total_http = _med([s.cpu + s.server_cpu for s in samples["http"]])
     http = samples["http"]
     rep_cpu = _med([s.reporter_cpu for s in http])
     srv_cpu = _med([s.server_cpu for s in http])
@@ -243,8 +250,9 @@ def write_report(
     lines += [
         "",
         f"- Wall-time overhead (median vs median): **{wall['http'] / wall['null'] - 1:+.1%}**.",
-        f"- CPU-time overhead of the training process (median vs median): "
-        f"**{cpu['http'] / cpu['null'] - 1:+.1%}**.",
+        f"- CPU-time overhead of training (learner process with all its threads, and the "
+        f"collector child; median vs median): **{cpu['http'] / cpu['null'] - 1:+.1%}**; "
+        f"counting the API server's CPU too: **{total_http / cpu['null'] - 1:+.1%}**.",
         f"- CPU the reporter itself used per run (training-thread hand-overs {enqueue_ms:.1f} ms, "
         f"sender thread {sender_ms:.0f} ms, heartbeat thread {beat_ms:.0f} ms): "
         f"**{rep_cpu:.2f} s = {rep_cpu / wall['null']:.2%}** of the NullReporter median wall time;",
