@@ -10,6 +10,7 @@ Screenshots of each view go to artifacts/screenshots/ (git-ignored).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
@@ -74,10 +75,9 @@ class Server:
         return self.log.read_text(errors="replace")[-4000:]
 
 
-@pytest.fixture(scope="session")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    """`ugarl serve --port <free> --workers 1` on a fresh database."""
-    tmp = tmp_path_factory.mktemp("ugarl-ui")
+@contextlib.contextmanager
+def run_server(tmp: Path, workers: int, token: str | None = None) -> Iterator[Server]:
+    """`ugarl serve --port <free> --workers N [--token T]` on a fresh database in ``tmp``."""
     port = _free_port()
     env = {
         **os.environ,
@@ -86,27 +86,28 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         "UGARL_EVENTS_POLL_SECONDS": "0.5",
     }
     env.pop("UGARL_TOKEN", None)
+    args = ["serve", "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers)]
+    if token:
+        args += ["--token", token]
     log = tmp / "serve.log"
     with log.open("wb") as f:
         proc = subprocess.Popen(
-            [*_ugarl(), "serve", "--host", "127.0.0.1", "--port", str(port), "--workers", "1"],
-            cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT,
-        )  # fmt: skip
+            [*_ugarl(), *args], cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT
+        )
     srv = Server(f"http://127.0.0.1:{port}", proc, log)
-    deadline = time.monotonic() + 60
-    while True:
-        if proc.poll() is not None:
-            pytest.fail(f"ugarl serve exited with {proc.returncode}:\n{srv.log_text()}")
-        try:
-            if httpx.get(srv.url + "/api/schema", timeout=2).status_code == 200:
-                break
-        except httpx.TransportError:
-            pass
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"ugarl serve did not come up:\n{srv.log_text()}")
-        time.sleep(0.2)
     try:
+        deadline = time.monotonic() + 60
+        while True:
+            if proc.poll() is not None:
+                pytest.fail(f"ugarl serve exited with {proc.returncode}:\n{srv.log_text()}")
+            try:
+                if httpx.get(srv.url + "/api/schema", timeout=2).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                pytest.fail(f"ugarl serve did not come up:\n{srv.log_text()}")
+            time.sleep(0.2)
         yield srv
     finally:
         proc.terminate()  # SIGTERM: the worker gets its grace period
@@ -115,6 +116,13 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(10)
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """The shared server: API + UI + one real training worker."""
+    with run_server(tmp_path_factory.mktemp("ugarl-ui"), workers=1) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="session")

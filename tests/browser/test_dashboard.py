@@ -559,3 +559,34 @@ def test_run_deleted_elsewhere_disappears_live(page, server) -> None:
     page.wait_for_selector(f"tr[data-id='{run['id']}']", state="detached")
     assert page.evaluate("window.__noReload") is True
     assert "No runs match these filters" in page.inner_text(".empty-state")
+
+
+def test_api_token_from_the_settings_box(browser, tmp_path) -> None:
+    """With a token on the server, mutations fail readably until the token is set in Settings."""
+    from .conftest import run_server
+
+    with run_server(tmp_path, workers=0, token="ui-secret") as srv:
+        ctx = browser.new_context(viewport={"width": 1440, "height": 900}, base_url=srv.url)
+        page = ctx.new_page()
+        page.set_default_timeout(20_000)
+        try:
+            page.goto("/#/new")
+            page.wait_for_selector("#run-form")
+            page.click("button[data-preset='tiny']")
+            page.click("#submit-btn")
+            page.wait_for_selector("#form-error:not([hidden])")
+            assert "API token in Settings" in page.inner_text("#form-error")
+            page.click("#settings-btn")
+            page.fill("#token-input", "ui-secret")
+            page.click("#token-save")
+            assert page.evaluate("localStorage.getItem('ugarl.token')") == "ui-secret"
+            with page.expect_response(
+                lambda r: r.url.endswith("/api/runs") and r.request.method == "POST"
+            ) as resp:
+                page.click("#submit-btn")
+            assert resp.value.status == 201
+            assert resp.value.request.headers["authorization"] == "Bearer ui-secret"
+            page.wait_for_url(re.compile(r".*#/runs/\d+$"))
+            page.wait_for_selector("#d-title .badge[data-status='queued']")
+        finally:
+            ctx.close()
