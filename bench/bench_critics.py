@@ -228,8 +228,9 @@ def main() -> None:
         for title, text in sections:
             print(f"\n{title}\n\n{text}\n\n{load}\n", flush=True)
             parts += [title, "", text, "", load, ""]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(parts))
+        # Written after every thread count, so a long run keeps what it measured.
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text("\n".join(parts))
     print(f"wrote {args.out}")
 
 
