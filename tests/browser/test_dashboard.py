@@ -271,6 +271,24 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
         == f"#/compare?runs={ids[0]},{ids[1]}"
     )
     screenshot(page, "runs_sweep")
+
+    # sortable headers reorder the rows shown
+    def order():
+        return [
+            int(x)
+            for x in page.eval_on_selector_all(
+                ".runs-table tbody tr", "rs => rs.map((r) => r.dataset.id)"
+            )
+        ]
+
+    assert order() == [ids[1], ids[0]]  # newest first
+    page.click("th[data-sort='seed']")
+    assert (
+        order() == [ids[0], ids[1]]
+        and page.get_attribute("th[data-sort='seed']", "aria-sort") == "ascending"
+    )
+    page.click("th[data-sort='seed']")
+    assert order() == [ids[1], ids[0]]
     page.check("#check-all")
     assert page.inner_text("#compare-btn") == "Compare 2 runs"
     page.click("#compare-btn")

@@ -14,6 +14,26 @@ const FILTER_KEYS = ["status", "task", "critic", "tag", "sweep"];
 
 export const timings = { lastRenderMs: null, rows: 0 };
 
+// [sort key, header, class, title]; sorting reorders the rows of the page shown
+const SORTS = [
+  ["id", "Run", "", ""], ["status", "Status", "", ""], ["progress", "Progress", "", ""], ["task", "Task", "", ""],
+  ["critic", "Critic", "", ""], ["dropout", "Dropout", "num", ""], ["goal_selection", "Goal sel.", "", ""],
+  ["seed", "Seed", "num", ""], ["success", "Test succ.", "num", "Latest test success rate"], ["duration", "Duration", "num", ""],
+  [null, '<span class="sr-only">Actions</span>', "", ""],
+];
+function sortValue(run, key) {
+  const c = run.config || {};
+  switch (key) {
+    case "id": return run.id;
+    case "status": return STATUSES.indexOf(run.status);
+    case "progress": return runProgress(run).frac;
+    case "success": return run.latest_test_success ?? -1;
+    case "duration": return runElapsed(run) ?? -1;
+    case "task": case "critic": case "goal_selection": return String(c[key] ?? "");
+    default: return c[key] ?? -Infinity;
+  }
+}
+
 function cellsHtml(run, checked) {
   const cfg = run.config || {};
   const { frac, eta, done, total } = runProgress(run);
@@ -61,6 +81,7 @@ export async function mount(el, ctx) {
     total: 0,
     selected: new Set((q.get("selected") || "").split(",").filter(Boolean).map(Number)),
     loading: false,
+    sort: { key: "id", dir: -1 },
   };
   const disposers = [];
   let abort = null;
@@ -192,6 +213,19 @@ export async function mount(el, ctx) {
     summary.innerHTML = `${state.total ? `${from}–${to} of ${state.total} runs` : "No runs"}${parts.length ? ` · ${parts.join(" · ")}` : ""}`;
   }
 
+  function applySort() {
+    const { key, dir } = state.sort;
+    state.order.sort((a, b) => {
+      const va = sortValue(state.runs.get(a), key), vb = sortValue(state.runs.get(b), key);
+      const c = typeof va === "string" ? va.localeCompare(vb) : va - vb;
+      return c * dir || (b - a);
+    });
+  }
+  function onSort(key) {
+    state.sort = state.sort.key === key ? { key, dir: -state.sort.dir } : { key, dir: key === "id" || key === "success" || key === "progress" || key === "duration" ? -1 : 1 };
+    renderTable();
+  }
+
   function renderTable() {
     const t0 = performance.now();
     const anyFilter = FILTER_KEYS.some((k) => state.filters[k]);
@@ -206,13 +240,14 @@ export async function mount(el, ctx) {
       updateSelectionUi();
       return;
     }
+    applySort();
     let rows = "";
     for (const id of state.order) rows += rowHtml(state.runs.get(id), state.selected.has(id));
     const pages = state.total > state.limit;
     body.innerHTML = `<div class="table-wrap card"><table class="runs-table" aria-label="Runs">
       <thead><tr>
         <th class="col-check"><input type="checkbox" id="check-all" aria-label="Select all runs on this page"></th>
-        <th>Run</th><th>Status</th><th>Progress</th><th>Task</th><th>Critic</th><th class="num">Dropout</th><th>Goal sel.</th><th class="num">Seed</th><th class="num" title="Latest test success rate">Test succ.</th><th class="num">Duration</th><th><span class="sr-only">Actions</span></th>
+        ${SORTS.map(([key, label, cls, title]) => `<th class="${cls}${key ? " sortable" : ""}"${key ? ` data-sort="${key}" aria-sort="${state.sort.key === key ? (state.sort.dir > 0 ? "ascending" : "descending") : "none"}" tabindex="0"` : ""}${title ? ` title="${title}"` : ""}>${label}${state.sort.key === key ? `<span class="sort-ind" aria-hidden="true">${state.sort.dir > 0 ? " ▲" : " ▼"}</span>` : ""}</th>`).join("")}
       </tr></thead><tbody>${rows}</tbody></table></div>
       ${pages ? `<nav class="pager" aria-label="Pages"><button type="button" class="btn btn-sm" id="prev"${state.offset === 0 ? " disabled" : ""}>← Newer</button><span class="muted">${state.offset + 1}–${state.offset + state.order.length} of ${state.total}</span><button type="button" class="btn btn-sm" id="next"${state.offset + state.limit >= state.total ? " disabled" : ""}>Older →</button></nav>` : ""}`;
     timings.lastRenderMs = performance.now() - t0;
@@ -318,8 +353,14 @@ export async function mount(el, ctx) {
     }
   }
 
+  body.addEventListener("keydown", (e) => {
+    const th = e.target.closest("th[data-sort]");
+    if (th && (e.key === "Enter" || e.key === " ")) { e.preventDefault(); onSort(th.dataset.sort); }
+  });
   body.addEventListener("click", (e) => {
     const t = e.target;
+    const th = t.closest("th[data-sort]");
+    if (th) { onSort(th.dataset.sort); return; }
     if (t.id === "prev") { state.offset = Math.max(0, state.offset - state.limit); syncQuery(); load(); return; }
     if (t.id === "next") { state.offset += state.limit; syncQuery(); load(); return; }
     const btn = t.closest("button[data-act]");
