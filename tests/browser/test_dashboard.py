@@ -268,7 +268,7 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     assert f"Sweep #{body['sweep']['id']}" in page.inner_text("#sweep-banner")
     assert (
         page.get_attribute("#sweep-banner a:has-text('Compare all')", "href")
-        == f"#/compare?runs={ids[0]},{ids[1]}"
+        == f"#/compare?sweep={body['sweep']['id']}"
     )
     screenshot(page, "runs_sweep")
 
@@ -326,6 +326,16 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     page.uncheck("#seeds-toggle")
     page.wait_for_function(
         "() => ![...document.querySelector('#cmp-plot').data].some((t) => t.meta && t.meta.kind === 'seed')"
+    )
+    # the whole sweep by id
+    page.goto(f"/#/compare?sweep={body['sweep']['id']}")
+    page.wait_for_function(
+        "() => document.querySelector('#cmp-plot') && document.querySelector('#cmp-plot').dataset.drawMs"
+    )
+    assert "Compare 2 runs" in page.inner_text("h1")
+    page.goto(f"/#/compare?runs={ids[0]},{ids[1]}&seeds=0")
+    page.wait_for_function(
+        "() => document.querySelector('#cmp-plot') && document.querySelector('#cmp-plot').dataset.drawMs"
     )
     # group by seed: one group per run
     page.click("label.chip:has(input[value='seed'])")

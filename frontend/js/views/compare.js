@@ -32,7 +32,20 @@ function seg(name, items, value) {
 
 export async function mount(el, ctx) {
   const q = ctx.query;
-  const ids = parseIds(q.get("runs"));
+  let ids = parseIds(q.get("runs"));
+  const sweepId = q.get("sweep");
+  let sweepName = "";
+  if (!ids.length && sweepId) {
+    // #/compare?sweep=N: every run of the sweep (short URLs for big sweeps)
+    try {
+      const sw = await api(`/api/sweeps/${encodeURIComponent(sweepId)}`);
+      ids = (sw.runs || []).map((r) => r.id);
+      sweepName = `sweep #${sw.id}${sw.name ? ` ${sw.name}` : ""}`;
+    } catch (err) {
+      el.innerHTML = `<div class="page-head"><div><h1>Compare</h1></div></div>${errorBox(errorMessage(err), `Pick runs on the <a href="#/runs">Runs</a> page.`)}`;
+      return () => {};
+    }
+  }
   if (!ids.length) {
     el.innerHTML = `<div class="page-head"><div><h1>Compare</h1><p class="muted">Learning curves of several runs, grouped by any config field.</p></div></div>
       ${emptyState("No runs selected", `<p>Tick runs on the <a href="#/runs">Runs</a> page and press <strong>Compare</strong>, or type run ids here:</p>
@@ -64,7 +77,7 @@ export async function mount(el, ctx) {
 
   el.innerHTML = `
   <div class="page-head">
-    <div><h1>Compare ${ids.length} run${ids.length === 1 ? "" : "s"}</h1><p class="muted" id="cmp-sub">Mean across seeds with a band, aligned on env steps by the API.</p></div>
+    <div><h1>Compare ${ids.length} run${ids.length === 1 ? "" : "s"}${sweepName ? ` <span class="muted">· ${esc(sweepName)}</span>` : ""}</h1><p class="muted" id="cmp-sub">Mean across seeds with a band, aligned on env steps by the API.</p></div>
     <div class="page-actions"><a class="btn" href="#/runs">← Runs</a></div>
   </div>
   <div class="card controls" id="cmp-controls">
@@ -88,7 +101,7 @@ export async function mount(el, ctx) {
 
   function syncQuery() {
     const qs = new URLSearchParams();
-    qs.set("runs", ids.join(","));
+    if (sweepId && !q.get("runs")) qs.set("sweep", sweepId); else qs.set("runs", ids.join(","));
     if (state.metric !== "test_success") qs.set("metric", state.metric);
     if (state.groupBy) qs.set("group_by", state.groupBy.join(","));
     if (state.band !== "ci") qs.set("band", state.band);

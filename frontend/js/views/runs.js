@@ -128,7 +128,7 @@ export async function mount(el, ctx) {
         <div><h2>Sweep #${esc(sw.id)}${sw.name ? ` · ${esc(sw.name)}` : ""}</h2>
           <div class="muted small">${grid || "no grid"} · ${sw.total ?? sweepRunIds.length} runs${STATUSES.filter((x) => counts[x]).map((x) => ` · <span class="count count-${x}">${counts[x]} ${x}</span>`).join("")}</div></div>
         <div class="page-actions">
-          <a class="btn btn-sm" href="#/compare?runs=${sweepRunIds.join(",")}">Compare all</a>
+          <a class="btn btn-sm" href="#/compare?sweep=${esc(sw.id)}">Compare all</a>
           <a class="btn btn-sm" href="/api/sweeps/${esc(sw.id)}/metrics.csv" download>CSV</a>
           ${active ? `<button type="button" class="btn btn-sm" data-sweep-act="cancel">Cancel sweep</button>` : ""}
           ${active ? "" : `<button type="button" class="btn btn-sm btn-danger-ghost" data-sweep-act="delete">Delete sweep</button>`}
