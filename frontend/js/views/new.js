@@ -38,6 +38,8 @@ export const PRESETS = {
   tiny: { label: "Tiny smoke test", title: "reach_2d, 300 steps: finishes in well under a minute", values: { task: "reach_2d", critic: "mc_dropout", steps: 300, eval_every: 2, eval_episodes: 2, n_candidates: 64, grid_size: 16, batch_size: 64, hidden: 64 } },
   fig3: { label: "Fig. 3 (2-D reach)", title: "reach_2d with MC Dropout, 10k steps, argmax goals", values: { task: "reach_2d", critic: "mc_dropout", steps: 10000, goal_selection: "argmax" } },
   fig5: { label: "Fig. 5 (2-D obstacle)", title: "reach_obstacle_2d with MC Dropout, 10k steps", values: { task: "reach_obstacle_2d", critic: "mc_dropout", steps: 10000 } },
+  fig4: { label: "Fig. 4 sweep (dropout rates)", title: "Sweep: MC Dropout p in 0.05-0.5 on push, 5 seeds", values: { task: "push", critic: "mc_dropout" }, grid: { seed: "0-4", dropout: "0.05, 0.1, 0.2, 0.5" } },
+  critics: { label: "Critics sweep", title: "Sweep: nn vs MC Dropout vs Deep Ensemble on reach_2d, 3 seeds", values: { task: "reach_2d", steps: 10000 }, grid: { seed: "0-2", critic: ["nn", "mc_dropout", "ensemble"], goal_selection: [] } },
 };
 
 // sweep dimensions: which config field each grid input sets
@@ -223,7 +225,8 @@ export async function mount(el, ctx) {
     if (t.kind === "boolean") return input.checked;
     if (t.kind === "enum") return input.value === "" && t.nullable ? null : input.value;
     if (t.kind === "integer" || t.kind === "number") {
-      if (input.value.trim() === "") return t.nullable ? null : input.value === "" && input.validity && input.validity.badInput ? NaN : "";
+      if (input.validity && input.validity.badInput) return NaN; // text that is not a number
+      if (input.value.trim() === "") return t.nullable ? null : "";
       return Number(input.value);
     }
     return input.value;
@@ -249,9 +252,7 @@ export async function mount(el, ctx) {
       const v = getField(name);
       const t = describeType(props[name]);
       if ((t.kind === "integer" || t.kind === "number") && (v === "" || Number.isNaN(v))) {
-        const input = form.elements[name];
-        if (input && input.validity && input.validity.badInput) bad[name] = "Not a number";
-        else if (!t.nullable) bad[name] = "A value is required";
+        bad[name] = Number.isNaN(v) ? "Not a number" : "A value is required";
         continue;
       }
       if (t.kind === "tuple" && v.some((x) => x === null || Number.isNaN(x))) { bad[name] = "Fill in every component"; continue; }
@@ -395,7 +396,17 @@ export async function mount(el, ctx) {
 
   function applyPreset(key) {
     for (const name of Object.keys(props)) setField(name, props[name].default);
-    if (key !== "defaults" && PRESETS[key]) for (const [k, v] of Object.entries(PRESETS[key].values)) setField(k, v);
+    const preset = PRESETS[key];
+    if (key !== "defaults" && preset) for (const [k, v] of Object.entries(preset.values)) setField(k, v);
+    // sweep presets also fill the grid and switch to sweep mode
+    for (const i of form.querySelectorAll("[name^='grid-']")) { if (i.type === "checkbox") i.checked = false; else i.value = ""; }
+    if (preset && preset.grid) {
+      for (const [k, v] of Object.entries(preset.grid)) {
+        if (Array.isArray(v)) for (const val of v) { const cb = form.querySelector(`input[name="grid-${k}"][value="${val}"]`); if (cb) cb.checked = true; }
+        else if (form.elements[`grid-${k}`]) form.elements[`grid-${k}`].value = v;
+      }
+      if (mode !== "sweep") { setMode("sweep"); return; }
+    }
     clearErrors();
     refresh();
   }
