@@ -1,7 +1,7 @@
 // Entry point: hash router, navigation, settings dialog, live-status pill.
 import { getToken, setToken, errorMessage } from "./api.js";
 import { startEvents, onStatus } from "./sse.js";
-import { errorBox, esc } from "./util.js";
+import { errorBox, esc, toast } from "./util.js";
 import * as runsView from "./views/runs.js";
 import * as newView from "./views/new.js";
 import * as compareView from "./views/compare.js";
@@ -99,6 +99,16 @@ function setupLiveStatus() {
     label.textContent = s === "live" ? "live" : s === "offline" ? "offline · retrying" : "connecting…";
   });
 }
+
+// last line of defence: a bug in a handler shows a message instead of failing silently
+window.addEventListener("unhandledrejection", (e) => {
+  const err = e.reason;
+  if (err && err.name === "AbortError") { e.preventDefault(); return; }
+  toast(errorMessage(err), "error", 8000);
+});
+window.addEventListener("error", (e) => {
+  if (e.message) toast(`Unexpected error: ${e.message}`, "error", 8000);
+});
 
 let started = false;
 function init() {
