@@ -50,7 +50,13 @@ export async function mount(el, ctx) {
     el.innerHTML = `<div class="page-head"><div><h1>Compare</h1><p class="muted">Learning curves of several runs, grouped by any config field.</p></div></div>
       ${emptyState("No runs selected", `<p>Tick runs on the <a href="#/runs">Runs</a> page and press <strong>Compare</strong>, or type run ids here:</p>
       <form id="ids-form" class="inline-form"><label class="sr-only" for="ids-input">Run ids</label><input id="ids-input" placeholder="e.g. 1-4, 9" size="18"> <button class="btn btn-primary" type="submit">Compare</button></form>
-      <p class="muted small">Tip: a sweep's runs share a filter on the Runs page (<em>Sweep</em>), so “select all” then Compare gives the paper's Fig. 4 for that sweep.</p>`)}`;
+      <div id="recent-sweeps"></div>
+      <p class="muted small">Tip: filter the Runs page by a sweep and press <em>Compare all</em> in its banner (paper Fig. 4 for a dropout sweep).</p>`)}`;
+    api("/api/sweeps").then((data) => {
+      const list = (data?.sweeps || []).slice(0, 6);
+      if (!list.length) return;
+      el.querySelector("#recent-sweeps").innerHTML = `<p>Or compare a recent sweep: ${list.map((sw) => `<a class="btn btn-sm" href="#/compare?sweep=${sw.id}">#${sw.id}${sw.name ? ` ${esc(sw.name)}` : ""} <span class="muted">(${sw.total ?? "?"} runs)</span></a>`).join(" ")}</p>`;
+    }).catch(() => { /* the id box still works */ });
     el.querySelector("#ids-form").addEventListener("submit", (e) => {
       e.preventDefault();
       const v = el.querySelector("#ids-input").value;
