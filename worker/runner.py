@@ -708,6 +708,15 @@ def error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
 
 
+_AT_FORK_REGISTERED = False
+
+
+def _default_signals() -> None:
+    """In a forked child: SIGTERM and SIGINT back to their default actions."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @dataclass
 class WorkerOptions:
     api: str
@@ -734,8 +743,15 @@ class Worker:
     # -- signals ---------------------------------------------------------------
 
     def install_signal_handlers(self) -> None:
+        global _AT_FORK_REGISTERED
         signal.signal(signal.SIGTERM, self._on_signal)
         signal.signal(signal.SIGINT, self._on_signal)
+        if not _AT_FORK_REGISTERED:
+            # train() forks its collector process; inheriting these handlers would
+            # make the child swallow SIGTERM (it would only set flags in its copy
+            # of this object), so an orphaned child could only be SIGKILLed.
+            os.register_at_fork(after_in_child=_default_signals)
+            _AT_FORK_REGISTERED = True
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self._signals += 1

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -51,6 +48,4 @@ def spawn_worker(live_server: LiveServer, tmp_path: Path) -> Iterator[Callable[.
 
     yield spawn
     for w in started:
-        w.signal(signal.SIGKILL)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            w.wait(10)
+        w.kill_group()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -158,11 +159,33 @@ class WorkerProc:
                 [sys.executable, "-m", "worker.runner", "--api", api or server.url,
                  "--token", server.token or "", *args],
                 cwd=REPO, env=server.env, stdout=f, stderr=subprocess.STDOUT,
+                # Own process group: teardown can reap the worker's children
+                # (train()'s collector process) even after the worker was killed.
+                start_new_session=True,
             )  # fmt: skip
         self.pid = self.proc.pid
 
     def log(self) -> str:
         return self.log_path.read_text(errors="replace")
+
+    def kill_group(self) -> None:
+        """SIGKILL the worker and whatever it forked (test teardown)."""
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(10)
+
+    def group_alive(self) -> list[int]:
+        """Pids still alive in the worker's process group (the worker and its children)."""
+        alive = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == self.pid and fields[0] != "Z":  # pgrp, not a zombie
+                alive.append(int(stat.parent.name))
+        return alive
 
     def signal(self, sig: int) -> None:
         if self.proc.poll() is None:

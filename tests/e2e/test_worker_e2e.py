@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import signal
 import subprocess
@@ -101,6 +102,11 @@ def test_killed_worker_run_is_resumed_by_another(live_server, api, spawn_worker)
     assert m, survivor.log()
     assert int(m.group(1)) >= ckpt
     assert_complete(api, run_id, cfg)
+    # The killed worker's collector child (forked by train()) may outlive it; a
+    # plain SIGTERM must still end it (the runner's handlers are reset at fork).
+    for pid in victim.group_alive():
+        os.kill(pid, signal.SIGTERM)
+    wait_until(lambda: not victim.group_alive(), 10, 0.1, "orphans to exit on SIGTERM")
 
 
 def test_cancel_stops_within_one_episode(live_server, api, spawn_worker):
@@ -168,8 +174,7 @@ def test_network_outage_is_buffered_without_requeue(live_server: LiveServer, api
         assert_complete(api, run_id, cfg)
         assert "API reachable again" in worker.log()
     finally:
-        worker.signal(signal.SIGKILL)
-        worker.wait(10)
+        worker.kill_group()
         gate.close()
 
 
@@ -211,3 +216,5 @@ def test_sigterm_flushes_and_leaves_run_for_requeue(live_server, api, spawn_work
     # The final checkpoint covers every row: a resume re-creates nothing twice.
     assert checkpoint_episode(api, run_id) == len(rows)
     assert "left for requeue (flushed)" in worker.log()
+    # Nothing left behind: train() closed its collector process before the worker exited.
+    wait_until(lambda: not worker.group_alive(), 10, 0.1, "the worker's children to exit")
