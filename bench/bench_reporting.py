@@ -3,7 +3,7 @@
 The same ``train()`` call (same config and seed, so bit-for-bit the same work)
 is timed with ``NullReporter`` and with ``worker.runner.HttpReporter`` talking
 to a live API server (a ``uvicorn backend.app:create_app`` subprocess on a
-temporary SQLite file), repetitions interleaved (the order alternates) so
+temporary SQLite file), repetitions interleaved (the order rotates) so
 machine noise hits both alike; medians are compared. The HTTP time includes
 the final flush and the ``finish`` call, i.e. everything a worker's run pays
 for reporting beyond the claim. The server runs on the same machine and so
@@ -11,7 +11,7 @@ competes for the same cores, which makes this an upper bound for a worker
 whose API lives elsewhere.
 
 Usage: ``python bench/bench_reporting.py [--reps 3] [--steps 2000] [--task reach]
-[--critic mc_dropout]``; writes ``docs/benchmarks_reporting.md``.
+[--critic mc_dropout] [--batch-seconds 1,3]``; writes ``docs/benchmarks_reporting.md``.
 """
 
 from __future__ import annotations
@@ -36,7 +36,12 @@ sys.path.insert(0, str(ROOT))
 
 from worker.config import TrainConfig  # noqa: E402
 from worker.reporting import NullReporter  # noqa: E402
-from worker.runner import HttpReporter, ReporterStats  # noqa: E402
+from worker.runner import (  # noqa: E402
+    DEFAULT_BATCH_SECONDS,
+    DEFAULT_HEARTBEAT,
+    HttpReporter,
+    ReporterStats,
+)
 from worker.train import train  # noqa: E402
 
 WORKER = f"bench:{os.getpid()}"
@@ -137,7 +142,9 @@ def run_null(cfg: TrainConfig) -> Sample:
         return Sample(time.perf_counter() - t, cpu_now() - c)
 
 
-def run_http(cfg: TrainConfig, server: Server) -> Sample:
+def run_http(
+    cfg: TrainConfig, server: Server, batch_seconds: float = DEFAULT_BATCH_SECONDS
+) -> Sample:
     with httpx.Client(base_url=server.url + "/api", timeout=30) as api:
         resp = api.post("/runs", json={"config": cfg.model_dump(mode="json")})
         resp.raise_for_status()
@@ -145,8 +152,14 @@ def run_http(cfg: TrainConfig, server: Server) -> Sample:
         claim = api.post("/worker/claim", json={"worker": WORKER})
         assert claim.status_code == 200 and claim.json()["run"]["id"] == run_id, claim.text
         with tempfile.TemporaryDirectory() as tmp:
-            # Default batching and heartbeat, exactly as `ugarl worker` uses them.
-            rep = HttpReporter(server.url, run_id, WORKER, spool_dir=Path(tmp) / "spool")
+            # Heartbeat and batch size as `ugarl worker` uses them.
+            rep = HttpReporter(
+                server.url,
+                run_id,
+                WORKER,
+                spool_dir=Path(tmp) / "spool",
+                batch_seconds=batch_seconds,
+            )
             sc = server_cpu(server)
             c, t = cpu_now(), time.perf_counter()
             rep.start()
@@ -171,13 +184,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--task", default="reach")
     p.add_argument("--critic", default="mc_dropout")
+    p.add_argument(
+        "--batch-seconds",
+        default=f"{DEFAULT_BATCH_SECONDS:g}",
+        help="comma-separated batch intervals to measure, e.g. 1,3 (default: the worker's)",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks_reporting.md")
     args = p.parse_args(argv)
+    batches = [float(b) for b in args.batch_seconds.split(",")]
 
     # Checkpoints every 10 episodes (4 per run), so the uploads measured include them.
     cfg = TrainConfig(task=args.task, critic=args.critic, steps=args.steps, checkpoint_every=10)
+    modes = ["null", *(f"http@{b:g}s" for b in batches)]
     load_before = load()
-    samples: dict[str, list[Sample]] = {"null": [], "http": []}
+    samples: dict[str, list[Sample]] = {m: [] for m in modes}
     with tempfile.TemporaryDirectory() as tmp:
         server = Server(Path(tmp))
         try:
@@ -187,9 +207,13 @@ def main(argv: list[str] | None = None) -> int:
             run_null(warm)
             run_http(warm, server)
             for rep in range(args.reps):
-                order = ("null", "http") if rep % 2 == 0 else ("http", "null")
+                # Rotate the order so no variant always runs first or last.
+                order = modes[rep % len(modes) :] + modes[: rep % len(modes)]
                 for mode in order:
-                    sample = run_null(cfg) if mode == "null" else run_http(cfg, server)
+                    if mode == "null":
+                        sample = run_null(cfg)
+                    else:
+                        sample = run_http(cfg, server, batches[modes.index(mode) - 1])
                     samples[mode].append(sample)
                     print(
                         f"  rep {rep} {mode}: wall {sample.wall:.2f} s, cpu {sample.cpu:.2f} s, "
@@ -212,15 +236,7 @@ def write_report(
 ) -> None:
     wall = {m: _med([s.wall for s in v]) for m, v in samples.items()}
     cpu = {m: _med([s.cpu for s in v]) for m, v in samples.items()}
-    total_http = _med([s.cpu + s.server_cpu for s in samples["http"]])
-    http = samples["http"]
-    rep_cpu = _med([s.reporter_cpu for s in http])
-    srv_cpu = _med([s.server_cpu for s in http])
-    st = http[-1].stats
-    assert st is not None
-    enqueue_ms = _med([s.stats.enqueue_seconds for s in http if s.stats]) * 1e3
-    sender_ms = _med([s.stats.sender_cpu_seconds for s in http if s.stats]) * 1e3
-    beat_ms = _med([s.stats.heartbeat_cpu_seconds for s in http if s.stats]) * 1e3
+    base = wall["null"]
     cmd = "python bench/bench_reporting.py " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = [
         "# Reporting overhead: `HttpReporter` vs `NullReporter`",
@@ -229,50 +245,55 @@ def write_report(
         "to the API adds at most 3% to its wall time compared with training alone.",
         "",
         f"- Command: `{cmd.strip()}`",
-        f"- Machine: {machine()}; load average {load_before} before, {load()} after.",
-        "  The machine is shared with other engineers' jobs, so wall times carry their noise;",
-        "  CPU times are far less sensitive to it and are reported alongside.",
+        f"- Machine: {machine()}; load average {load_before} before, {load()} after",
+        "  (the machine is shared with other engineers' jobs).",
         f"- Config: `task={cfg.task}`, `critic={cfg.critic}`, `steps={cfg.steps}` "
         f"({cfg.steps // 50} episodes), `checkpoint_every={cfg.checkpoint_every}`, "
-        "every other field at its default; same seed, so both variants do identical work.",
+        "every other field at its default; same seed, so every variant does identical work",
+        "  (training saturates both cores: the learner and its forked collector process).",
         "- HTTP: a live `uvicorn backend.app:create_app` server on the same machine (SQLite file),",
-        "  default batching (1 s or 50 records) and heartbeat (10 s); the time includes the final",
-        "  flush and `finish`.",
-        f"- Repetitions: {args.reps}, interleaved with alternating order; medians compared.",
+        f"  heartbeat every {DEFAULT_HEARTBEAT:g} s, uploads when 50 records are queued, at a "
+        "checkpoint, or after `http@Ns` seconds",
+        f"  (the worker's default is {DEFAULT_BATCH_SECONDS:g} s); the time includes the final "
+        "flush and `finish`.",
+        f"- Repetitions: {args.reps}, interleaved with rotating order; medians compared.",
+        "- CPU: the learner process (all threads) plus its collector child; the server's CPU is",
+        "  listed apart (it shares the cores here; on a separate API host it would not).",
         "",
-        "| reporter | median wall (s) | wall per run (s) | median CPU (s) | CPU per run (s) |",
-        "| --- | ---: | --- | ---: | --- |",
+        "| variant | median wall (s) | wall vs null | wall per run (s) | median CPU (s) "
+        "| reporter CPU (s) | server CPU (s) | requests |",
+        "| --- | ---: | ---: | --- | ---: | ---: | ---: | ---: |",
     ]
-    for m, label in (("null", "NullReporter"), ("http", "HttpReporter")):
-        runs = ", ".join(f"{s.wall:.1f}" for s in samples[m])
-        cpus = ", ".join(f"{s.cpu:.1f}" for s in samples[m])
-        lines.append(f"| {label} | {wall[m]:.1f} | {runs} | {cpu[m]:.1f} | {cpus} |")
+    for m, v in samples.items():
+        runs = ", ".join(f"{s.wall:.1f}" for s in v)
+        if m == "null":
+            lines.append(f"| NullReporter | {wall[m]:.2f} | | {runs} | {cpu[m]:.1f} | | | |")
+            continue
+        rep_cpu = _med([s.reporter_cpu for s in v])
+        srv = _med([s.server_cpu for s in v])
+        reqs = _med([float(s.stats.requests + s.stats.heartbeats) for s in v if s.stats])
+        lines.append(
+            f"| HttpReporter {m[5:]} | {wall[m]:.2f} | **{wall[m] / base - 1:+.1%}** | {runs} "
+            f"| {cpu[m]:.1f} | {rep_cpu:.2f} ({rep_cpu / base:.2%}) | {srv:.2f} ({srv / base:.2%}) "
+            f"| {reqs:.0f} |"
+        )
+    http = [s for m, v in samples.items() if m != "null" for s in v]
+    st = http[-1].stats
+    assert st is not None
+    enqueue_ms = _med([s.stats.enqueue_seconds for s in http if s.stats]) * 1e3
     lines += [
         "",
-        f"- Wall-time overhead (median vs median): **{wall['http'] / wall['null'] - 1:+.1%}**.",
-        f"- CPU-time overhead of training (learner process with all its threads, and the "
-        f"collector child; median vs median): **{cpu['http'] / cpu['null'] - 1:+.1%}**; "
-        f"counting the API server's CPU too: **{total_http / cpu['null'] - 1:+.1%}**.",
-        f"- CPU the reporter itself used per run (training-thread hand-overs {enqueue_ms:.1f} ms, "
-        f"sender thread {sender_ms:.0f} ms, heartbeat thread {beat_ms:.0f} ms): "
-        f"**{rep_cpu:.2f} s = {rep_cpu / wall['null']:.2%}** of the NullReporter median wall time;",
-        f"  the API server used {srv_cpu:.2f} s CPU per run "
-        f"({srv_cpu / wall['null']:.2%}) on the same cores.",
+        "Columns: *reporter CPU* is what `HttpReporter` itself used (training-thread hand-overs,",
+        "median "
+        f"{enqueue_ms:.1f} ms per run, plus its sender and heartbeat threads); *server CPU* is the",
+        "API process during the run; both also as a share of the NullReporter median wall time.",
+        "*requests* counts result uploads, checkpoint uploads, `finish` and heartbeats.",
         "",
-        "Reading: the spread between repetitions of one variant "
-        f"(NullReporter {min(x.wall for x in samples['null']):.1f}-"
-        f"{max(x.wall for x in samples['null']):.1f} s) comes from the other jobs on the machine",
-        "and is larger than any difference between the variants, so the two medians bound the",
-        "overhead only up to that noise. The direct measurement is the reporter's own CPU time",
-        f"({rep_cpu / wall['null']:.2%} of a run) plus, when the API shares the worker's cores,",
-        f"the server's ({srv_cpu / wall['null']:.2%}): "
-        f"{(rep_cpu + srv_cpu) / wall['null']:.2%} in total against the 3% target.",
-        "A worker whose API runs on another machine pays only the first term.",
-        "",
-        f"Per HTTP run: {st.records} records; {st.requests} requests (results, checkpoints, "
-        f"finish) plus {st.heartbeats} heartbeats; {st.checkpoints} checkpoint uploads "
-        f"({st.bytes_checkpoints / 1e6:.1f} MB). JSON encoding and HTTP run on the sender thread;",
-        "the training thread only copies each record and appends it to a queue.",
+        f"Per HTTP run: {st.records} records, {st.checkpoints} checkpoint uploads "
+        f"({st.bytes_checkpoints / 1e6:.1f} MB). The training thread only copies each record",
+        "and appends it to a queue; JSON encoding and HTTP run on the sender thread. The cost",
+        "that remains is per request on the API side (~15 ms CPU each), which competes with",
+        "training when the API shares the worker's cores; fewer, larger batches reduce it.",
         "",
     ]
     args.out.write_text("\n".join(lines))

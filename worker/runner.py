@@ -65,6 +65,12 @@ log = logging.getLogger("ugarl.worker")
 DEFAULT_HEARTBEAT = float(os.environ.get("UGARL_HEARTBEAT_SECONDS", "10"))
 #: Default seconds between claims while the queue is empty.
 DEFAULT_POLL = float(os.environ.get("UGARL_POLL_SECONDS", "2"))
+#: Default longest wait before queued records are uploaded. Each upload costs
+#: the API ~15 ms of CPU whatever its size (docs/benchmarks_reporting.md); at
+#: 1 s a short run on a 2-core box with a co-located API measured ~+5% wall
+#: time, at 3 s within the 3% target. Checkpoints and full batches
+#: (batch_records) go at once regardless.
+DEFAULT_BATCH_SECONDS = float(os.environ.get("UGARL_BATCH_SECONDS", "3"))
 
 #: Limits of the finish call's text fields (docs/api.md, backend FinishIn), with margin.
 MAX_ERROR_CHARS = 10_000
@@ -222,7 +228,7 @@ class HttpReporter:
         worker: str | None = None,
         token: str | None = None,
         *,
-        batch_seconds: float = 1.0,
+        batch_seconds: float = DEFAULT_BATCH_SECONDS,
         batch_records: int = 50,
         max_request_records: int = 500,
         max_request_grids: int = 32,
@@ -724,6 +730,7 @@ class WorkerOptions:
     once: bool = False
     poll: float = DEFAULT_POLL
     heartbeat: float = DEFAULT_HEARTBEAT
+    batch_seconds: float = DEFAULT_BATCH_SECONDS
     work_dir: Path | None = None
     keep_work: bool = False
     shutdown_flush_timeout: float = 30.0
@@ -825,6 +832,7 @@ class Worker:
             self.id,
             self.opts.token,
             heartbeat_seconds=self.opts.heartbeat,
+            batch_seconds=self.opts.batch_seconds,
             shutdown_flush_timeout=self.opts.shutdown_flush_timeout,
             spool_dir=work / "spool",
             env_steps=int(run.get("env_steps") or 0),
@@ -968,6 +976,15 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
         "heartbeat plus one episode (default %(default)s, env UGARL_HEARTBEAT_SECONDS)",
     )
     p.add_argument(
+        "--batch-seconds",
+        type=float,
+        default=DEFAULT_BATCH_SECONDS,
+        metavar="SECONDS",
+        help="longest wait before records are uploaded (sooner after 50 records or a "
+        "checkpoint); lower is livelier, higher costs the API less "
+        "(default %(default)s, env UGARL_BATCH_SECONDS)",
+    )
+    p.add_argument(
         "--work-dir",
         type=Path,
         default=None,
@@ -1012,6 +1029,7 @@ def _run_from_args(args: argparse.Namespace) -> int:
             once=args.once,
             poll=args.poll,
             heartbeat=args.heartbeat,
+            batch_seconds=args.batch_seconds,
             work_dir=args.work_dir,
             keep_work=args.keep_work,
         )
