@@ -90,6 +90,12 @@ class TrainConfig(BaseModel):
     concrete_dropout_reg: float = Field(
         1e-5, ge=0, le=1.0, description="Concrete Dropout entropy regulariser (2 / tau N)."
     )
+    actor_q: Literal["sample", "mean"] = Field(
+        "sample",
+        description="Q the actor maximises: 'sample' = one dropout pass or one random ensemble "
+        "member per update (an unbiased estimate of the predictive mean's gradient at 1/N or "
+        "1/M of the cost); 'mean' = the mean over mc_samples passes or all M members.",
+    )
     ucb_rho: float = Field(
         0.0,
         ge=0,

@@ -559,6 +559,21 @@ class EnsembleCritic(Critic):
                 mods.append(nn.ReLU())
         return nn.Sequential(*mods)
 
+    def forward_member(self, x: Tensor, m: int) -> Tensor:
+        """Q of member m alone ``[1, B]`` for ``x`` ``[B, in]``: 1/M of the full forward.
+
+        Used for the actor's loss, where the gradient of one uniformly drawn member is an
+        unbiased estimate of the gradient of the ensemble's predictive mean (eq. 8).
+        """
+        _check_input(x, self.in_dim)
+        h = x
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = torch.addmm(b[m], h, w[m])
+            if k < last:
+                h = F.relu(h)
+        return h.view(1, -1)
+
     def forward(
         self,
         x: Tensor,

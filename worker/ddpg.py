@@ -18,9 +18,11 @@ Which TD error each critic is trained with:
 Targets are clipped to ``[-r_max / (1 - gamma), 0]``, the range of the
 discounted return of the task's non-positive rewards.
 
-The actor maximises the critic's predictive mean (eqs. 5, 8): one stochastic
-pass for dropout critics (an unbiased estimate of the mean and its gradient),
-the mean over members for the ensemble.
+The actor maximises the critic's predictive mean (eqs. 5, 8). By default
+(``actor_q='sample'``) each update uses one stochastic pass of a dropout
+critic or one uniformly drawn ensemble member: either's gradient is an
+unbiased estimate of the gradient of the mean, at 1/N or 1/M of the cost;
+``actor_q='mean'`` averages all passes or members.
 """
 
 from __future__ import annotations
@@ -211,6 +213,23 @@ class DDPG:
         sigma = torch.sqrt(var + 1e-12)  # eps keeps d sigma / d var finite at 0
         return (mean + self.cfg.ucb_rho * sigma)[None], sigma
 
+    def actor_q(self, xa: torch.Tensor) -> torch.Tensor:
+        """What the actor maximises: the predictive mean (eqs. 5, 8) or a sample of it.
+
+        ``actor_q='sample'``: one stochastic pass, or one ensemble member drawn
+        uniformly; either's gradient is an unbiased estimate of the mean's.
+        ``'mean'``: ``mc_samples`` passes or all M members.
+        """
+        if self.ensemble:
+            if self.cfg.actor_q == "sample":
+                m = int(self.rng.integers(self.cfg.ensemble_size))
+                return self.critic.forward_member(xa, m)  # type: ignore[attr-defined]
+            return self.critic(xa).mean(0, keepdim=True)
+        samples = (
+            self.cfg.mc_samples if self.cfg.actor_q == "mean" and self.critic.stochastic else 1
+        )
+        return self.critic(xa, samples=samples, generator=self.generator).mean(0, keepdim=True)
+
     def update(self, buffer: HERBuffer) -> dict[str, float]:
         b = self._batch(buffer)
         y = self.td_target(b["r"], b["x2"])
@@ -226,8 +245,8 @@ class DDPG:
         x = b["x"][0]
         self.critic.requires_grad_(False)
         a = self.actor(x)
-        q = self.critic(torch.cat([x, a], -1), samples=1, generator=self.generator)
-        actor_loss = -q.mean() + self.cfg.action_l2 * a.pow(2).mean()
+        actor_loss = -self.actor_q(torch.cat([x, a], -1)).mean()
+        actor_loss = actor_loss + self.cfg.action_l2 * a.pow(2).mean()
         self.opt_actor.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.opt_actor.step()

@@ -142,3 +142,25 @@ def test_numpy_acting_matches_the_torch_actor() -> None:
     assert np.allclose(snap.act(o, g, None), ref2, atol=1e-5)
     noisy = snap.act(o, g, np.random.default_rng(1))
     assert noisy.shape == (DIMS.act,) and np.all(np.abs(noisy) <= 1.0)
+
+
+def test_ensemble_actor_q_samples_one_member_unbiasedly() -> None:
+    a = agent(critic="ensemble", ensemble_size=4)
+    x, u, _ = inputs()
+    xa = torch.cat([x[0], u[0]], -1)
+    with torch.no_grad():
+        full = a.critic(xa)  # [M, B]
+        for m in range(4):
+            assert torch.allclose(a.critic.forward_member(xa, m)[0], full[m], atol=1e-6)
+            ref = a.critic.member(m)(xa)[:, 0]
+            assert torch.allclose(a.critic.forward_member(xa, m)[0], ref, atol=1e-6)
+    # The mean of the members' input gradients is the predictive mean's gradient (eq. 8).
+    xa = xa.clone().requires_grad_(True)
+    grads = []
+    for m in range(4):
+        (g,) = torch.autograd.grad(a.critic.forward_member(xa, m).sum(), xa)
+        grads.append(g)
+    (g_mean,) = torch.autograd.grad(a.critic(xa).mean(0).sum(), xa)
+    assert torch.allclose(torch.stack(grads).mean(0), g_mean, atol=1e-6)
+    mean_agent = agent(critic="ensemble", ensemble_size=4, actor_q="mean")
+    assert torch.allclose(mean_agent.actor_q(xa)[0], mean_agent.critic(xa).mean(0))
