@@ -109,12 +109,24 @@ class Policy:
     def goal_uncertainty(
         self, o: np.ndarray, goals: np.ndarray, generator: torch.Generator
     ) -> np.ndarray:
-        """sigma(Q | s_0, g_i, pi(s_0, g_i)) for every goal (paper IV-A), one batched pass."""
+        """sigma(Q | s_0, g_i, pi(s_0, g_i)) for every goal (paper IV-A).
+
+        Dropout critics sample N networks theta_n once and evaluate every goal
+        with the same N (eqs. 5, 6 as written: masks shared by all rows). The
+        candidates are then compared under common random numbers, so the
+        argmax reflects the critic's uncertainty rather than which candidate
+        drew lucky masks, and a grid is a smooth map instead of per-cell noise.
+        """
         x = self.inputs(np.broadcast_to(o, (len(goals), o.shape[-1])), goals)
-        a = self.actor(x)
-        q = self.critic(torch.cat([x, a], -1), samples=self.cfg.mc_samples, generator=generator)
-        _, var = predictive(q)
-        return var.sqrt().numpy()
+        with torch.inference_mode():
+            a = self.actor(x)
+        return (
+            self.critic.sigma(
+                torch.cat([x, a], -1), self.cfg.mc_samples, generator, shared_masks=True
+            )
+            .numpy()
+            .astype(np.float64)
+        )
 
     def export_state(self) -> dict[str, Any]:
         """Weights (as numpy, cheap to pickle) and normaliser statistics."""
