@@ -260,20 +260,23 @@ def write_report(
         "- CPU: the learner process (all threads) plus its collector child; the server's CPU is",
         "  listed apart (it shares the cores here; on a separate API host it would not).",
         "",
-        "| variant | median wall (s) | wall vs null | wall per run (s) | median CPU (s) "
-        "| reporter CPU (s) | server CPU (s) | requests |",
-        "| --- | ---: | ---: | --- | ---: | ---: | ---: | ---: |",
+        "| variant | median wall (s) | vs null: medians | vs null: paired | wall per run (s) "
+        "| median CPU (s) | reporter CPU (s) | server CPU (s) | requests |",
+        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |",
     ]
     for m, v in samples.items():
         runs = ", ".join(f"{s.wall:.1f}" for s in v)
         if m == "null":
-            lines.append(f"| NullReporter | {wall[m]:.2f} | | {runs} | {cpu[m]:.1f} | | | |")
+            lines.append(f"| NullReporter | {wall[m]:.2f} | | | {runs} | {cpu[m]:.1f} | | | |")
             continue
         rep_cpu = _med([s.reporter_cpu for s in v])
         srv = _med([s.server_cpu for s in v])
         reqs = _med([float(s.stats.requests + s.stats.heartbeats) for s in v if s.stats])
+        # Same repetition = adjacent in time = the same load from other jobs.
+        paired = _med([h.wall / n.wall - 1 for h, n in zip(v, samples["null"], strict=True)])
         lines.append(
-            f"| HttpReporter {m[5:]} | {wall[m]:.2f} | **{wall[m] / base - 1:+.1%}** | {runs} "
+            f"| HttpReporter {m[5:]} | {wall[m]:.2f} | {wall[m] / base - 1:+.1%} "
+            f"| **{paired:+.1%}** | {runs} "
             f"| {cpu[m]:.1f} | {rep_cpu:.2f} ({rep_cpu / base:.2%}) | {srv:.2f} ({srv / base:.2%}) "
             f"| {reqs:.0f} |"
         )
@@ -283,7 +286,9 @@ def write_report(
     enqueue_ms = _med([s.stats.enqueue_seconds for s in http if s.stats]) * 1e3
     lines += [
         "",
-        "Columns: *reporter CPU* is what `HttpReporter` itself used (training-thread hand-overs,",
+        "Columns: *paired* is the median over repetitions of each HTTP run's wall time over the",
+        "NullReporter run of the same repetition (adjacent in time, so under the same load);",
+        "*reporter CPU* is what `HttpReporter` itself used (training-thread hand-overs,",
         "median "
         f"{enqueue_ms:.1f} ms per run, plus its sender and heartbeat threads); *server CPU* is the",
         "API process during the run; both also as a share of the NullReporter median wall time.",
