@@ -120,10 +120,8 @@ class WorkerPool:
         self._thread: threading.Thread | None = None
 
     def command(self) -> list[str]:
-        cmd = [sys.executable, "-m", "worker.runner", "--api", self.api_url]
-        if self.token:
-            cmd += ["--token", self.token]
-        return cmd
+        # The token goes through UGARL_TOKEN (see _spawn), never argv: argv is visible in ps.
+        return [sys.executable, "-m", "worker.runner", "--api", self.api_url]
 
     def _spawn(self, i: int) -> None:
         env = dict(os.environ)

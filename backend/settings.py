@@ -77,7 +77,10 @@ class Settings(BaseModel):
         1000, ge=1, le=100_000, description="Most runs one request may create."
     )
     max_json_bytes: int = Field(8 * MiB, ge=1024, description="Largest JSON request body.")
-    max_checkpoint_bytes: int = Field(64 * MiB, ge=1024, description="Largest checkpoint upload.")
+    # A checkpoint holds the replay buffer: ~140 MB for a full 1e6-transition Fetch buffer.
+    max_checkpoint_bytes: int = Field(
+        2048 * MiB, ge=1024, description="Largest checkpoint upload (streamed to disk)."
+    )
     events_poll_seconds: float = Field(
         0.5, gt=0, le=60, description="How often the SSE broadcaster polls for run changes."
     )

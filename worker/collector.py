@@ -21,7 +21,9 @@ ever sees the weights it was handed and its own generators.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing as mp
+import os
 import signal
 import traceback
 from dataclasses import dataclass, field
@@ -248,8 +250,23 @@ class InlineCollector:
         self.collector.close()
 
 
-def _serve(cfg_json: dict[str, Any], conn: Connection, stop: Any) -> None:
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (a SIGKILLed worker)."""
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _serve(
+    cfg_json: dict[str, Any], conn: Connection, parent_end: Connection, stop: Any, parent_pid: int
+) -> None:
     """The child process: answer requests until ``close`` or the parent goes away."""
+    # The fork copied the parent's end of the pipe; closing it here is what lets
+    # recv() see EOF once the parent is gone.
+    parent_end.close()
+    _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     torch.set_num_threads(1)
     collector: Collector | None = None
@@ -272,9 +289,10 @@ def _serve(cfg_json: dict[str, Any], conn: Connection, stop: Any) -> None:
             elif op == "load_state":
                 collector.load_state_dict(arg)
                 conn.send(("ok", None))
-    except Exception:
+    except Exception as exc:
         with contextlib.suppress(BrokenPipeError, OSError):
-            conn.send(("error", traceback.format_exc()))
+            summary = f"{type(exc).__name__}: {str(exc).strip()}"
+            conn.send(("error", (summary, traceback.format_exc())))
     finally:
         if collector is not None:
             collector.close()
@@ -303,7 +321,7 @@ class ProcessCollector:
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
             target=_serve,
-            args=(cfg.model_dump(mode="json"), child, self.stop),
+            args=(cfg.model_dump(mode="json"), child, self._conn, self.stop, os.getpid()),
             name="ugarl-collector",
             daemon=True,
         )
@@ -326,7 +344,8 @@ class ProcessCollector:
                 f"the collector process exited (exit code {self._proc.exitcode})"
             ) from exc
         if status == "error":
-            raise CollectorDied(f"the collector process raised:\n{payload}")
+            summary, tb = payload
+            raise CollectorDied(f"{summary} (in the collector process)\n{tb}")
         return payload
 
     def _call(self, op: str, arg: Any = None) -> Any:
