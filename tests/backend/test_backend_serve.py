@@ -78,7 +78,7 @@ def test_settings_precedence_and_parsing(tmp_path: Path) -> None:
     assert d.database_url == f"sqlite:///{REPO_ROOT / 'experiments.db'}"
     assert d.data_dir == REPO_ROOT / "runs" / "checkpoints"
     assert (d.lease_seconds, d.max_attempts, d.max_sweep_runs) == (60, 3, 1000)
-    assert d.max_checkpoint_bytes == 64 * 2**20 and d.max_json_bytes == 8 * 2**20
+    assert d.max_checkpoint_bytes == 2048 * 2**20 and d.max_json_bytes == 8 * 2**20
     with pytest.raises(ValueError):
         Settings.load(env={"UGARL_PORT": "eighty"})
 
