@@ -217,6 +217,15 @@ def main() -> None:
         "are relative to NN's cell in the row of the same operation). Network 3 x 256 "
         "ReLU, input 17 (reach), float32, CPU.",
         "",
+        "Reading the numbers: N = 10 passes are 10x the multiply-adds of one pass and M = 5 "
+        "members 5x; batching only wins back what a larger GEMM gains in efficiency over "
+        "NN's one small pass (why the ensemble lands below 5x), and the dropout critics add "
+        "the masks' random draws on top (`shared_masks=True` removes most of them). On a "
+        "shared machine the thread-CPU "
+        "table (1 thread) is the robust one: wall-clock medians include time spent waiting "
+        "for cores held by other processes, and with 2 threads a busy machine stalls "
+        "torch's worker threads (compare the load averages).",
+        "",
     ]
     for threads in args.threads:
         before = loadavg()
