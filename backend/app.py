@@ -11,11 +11,9 @@ import asyncio
 import contextlib
 import fcntl
 import hmac
-import importlib.metadata
 import logging
 import os
 import re
-import subprocess
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -34,9 +32,10 @@ from backend.api.main import api_router
 from backend.db import Database
 from backend.errors import ServiceError
 from backend.events import Broadcaster
-from backend.settings import REPO_ROOT, Settings
+from backend.settings import Settings
 from backend.ui import mount_ui
 from backend.validation import clean_errors
+from worker.version import code_version
 
 log = logging.getLogger("ugarl.backend")
 
@@ -128,26 +127,6 @@ class ServerLock:
         with contextlib.suppress(OSError):
             fcntl.flock(self.fd, fcntl.LOCK_UN)
             os.close(self.fd)
-
-
-def code_version() -> str:
-    """The git sha of the source tree (``-dirty`` if modified), else the package version."""
-    try:
-        sha = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "describe", "--always", "--dirty", "--abbrev=12"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-        if sha:
-            return sha
-    except (OSError, subprocess.SubprocessError):
-        pass
-    try:
-        return importlib.metadata.version("ugarl")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import re
-import sqlite3
 import statistics
 import subprocess
 import sys
@@ -30,6 +28,9 @@ import httpx
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+
+from common import machine  # noqa: E402  (bench/common.py)
+
 WORKER = "bench:1"
 BUDGETS_MS = {"compare": 200.0, "metrics": 100.0}
 
@@ -146,23 +147,6 @@ def timeit(api: httpx.Client, path: str, params: dict[str, Any], repeats: int) -
         "min": times[0],
         "bytes": size,
     }
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (
-        f"{cpu}, {os.cpu_count()} cores (shared with other work; load average {load:.1f} "
-        f"at start), Linux {platform.release()}, Python {platform.python_version()}, "
-        f"SQLite {sqlite3.sqlite_version}"
-    )
 
 
 def main() -> int:

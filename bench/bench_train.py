@@ -19,8 +19,6 @@ writes ``docs/benchmarks_train.md``.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -28,10 +26,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from common import machine  # noqa: E402  (bench/common.py)
 
 from worker.config import TrainConfig  # noqa: E402
 from worker.envs import make_task  # noqa: E402
@@ -39,21 +38,6 @@ from worker.reporting import NullReporter  # noqa: E402
 from worker.train import train  # noqa: E402
 
 WALL_CRITICS = ("nn", "mc_dropout", "ensemble")
-
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (
-        f"{os.cpu_count()} cores ({cpu}), Python {platform.python_version()}, "
-        f"torch {torch.__version__}, {platform.system()} {platform.release()}"
-    )
 
 
 def run_once(cfg: TrainConfig) -> tuple[float, float | None]:

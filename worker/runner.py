@@ -35,14 +35,12 @@ from __future__ import annotations
 
 import argparse
 import collections
-import importlib.metadata
 import logging
 import math
 import os
 import shutil
 import signal
 import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -57,6 +55,7 @@ import httpx
 import numpy as np
 
 from worker.reporting import Record, encode_grid_values
+from worker.version import code_version
 
 log = logging.getLogger("ugarl.worker")
 
@@ -86,31 +85,6 @@ _LOST_STATUS = frozenset({404, 409, 410})
 def worker_id() -> str:
     """``host:pid``: unique per process and readable in the UI and the logs."""
     return f"{socket.gethostname()}:{os.getpid()}"
-
-
-def code_version() -> str:
-    """The worker's code: git sha of its source tree (``-dirty`` if modified), else the version.
-
-    Sent with each claim so a run records the code that trained it, which for
-    a remote worker can differ from the server's.
-    """
-    root = Path(__file__).resolve().parent.parent
-    try:
-        sha = subprocess.run(
-            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-        if sha:
-            return sha[:100]
-    except (OSError, subprocess.SubprocessError):
-        pass
-    try:
-        return importlib.metadata.version("ugarl")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def _auth_headers(token: str | None) -> dict[str, str]:

@@ -15,7 +15,7 @@ from apitest import TINY, Server, episode_row, eval_row
 
 from worker.reporting import encode_grid_values
 
-DURATION = 8.0  # seconds of load; the machine is shared
+DURATION = 30.0  # seconds of load, as the issue asks (4 writers, 20 readers)
 WRITERS = 4
 READERS = 20
 
