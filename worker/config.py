@@ -68,6 +68,12 @@ class TrainConfig(BaseModel):
         lt=1,
         description="MC Dropout rate p (paper sweeps 0.05-0.5); initial rate for concrete_dropout.",
     )
+    input_dropout: bool = Field(
+        False,
+        description="Also drop the critic's inputs (normalised observation, goal, action). "
+        "Off by default: dropping goal coordinates measured 0.50-0.75 test success on reach "
+        "after 5,000 steps against 1.0 without (docs/benchmarks.md).",
+    )
     mc_samples: int = Field(
         10,
         ge=2,

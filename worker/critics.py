@@ -19,7 +19,9 @@ output. The dropout critics apply dropout *before every weight layer*, the input
 included ("dropout applied before every layer", paper IV-A; Gal's construction that makes
 the network a GP approximation needs a mask on each weight matrix's input). Pass
 ``input_dropout=False`` to the classes to exclude the input layer (then the first matmul is
-shared across the S samples); :func:`make_critic` follows the paper.
+shared across the S samples). :func:`make_critic` follows ``cfg.input_dropout``, off by
+default: masking the critic's normalised goal coordinates cost reach its precision (test
+success 0.50-0.75 after 5,000 steps with input dropout, 1.0 without; docs/benchmarks.md).
 
 The interface (``docs/architecture.md``), with these refinements:
 
@@ -612,7 +614,14 @@ def make_critic(cfg: TrainConfig, in_dim: int) -> Critic:
     if cfg.critic == "nn":
         return NNCritic(in_dim, cfg.hidden, cfg.layers)
     if cfg.critic == "mc_dropout":
-        return MCDropoutCritic(in_dim, cfg.hidden, cfg.layers, cfg.dropout, cfg.mc_samples)
+        return MCDropoutCritic(
+            in_dim,
+            cfg.hidden,
+            cfg.layers,
+            cfg.dropout,
+            cfg.mc_samples,
+            input_dropout=cfg.input_dropout,
+        )
     if cfg.critic == "ensemble":
         return EnsembleCritic(in_dim, cfg.hidden, cfg.layers, cfg.ensemble_size)
     if cfg.critic == "concrete_dropout":
@@ -624,5 +633,6 @@ def make_critic(cfg: TrainConfig, in_dim: int) -> Critic:
             cfg.mc_samples,
             weight_reg=cfg.concrete_weight_reg,
             dropout_reg=cfg.concrete_dropout_reg,
+            input_dropout=cfg.input_dropout,
         )
     raise ValueError(f"unknown critic {cfg.critic!r}")

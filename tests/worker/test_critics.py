@@ -373,11 +373,16 @@ def test_concrete_regulariser_matches_formula() -> None:
 
 
 def test_concrete_rates_learn_and_stay_in_unit_interval() -> None:
-    cfg = TrainConfig(critic="concrete_dropout", hidden=H, layers=L, dropout=0.2)
+    # input_dropout=True: one learned rate per weight layer, the input layer's included.
+    cfg = TrainConfig(
+        critic="concrete_dropout", hidden=H, layers=L, dropout=0.2, input_dropout=True
+    )
     c = make_critic(cfg, IN)
     assert isinstance(c, ConcreteDropoutCritic)
     start = c.dropout_rates()
     np.testing.assert_allclose(start, [0.2] * (L + 1), rtol=1e-6)
+    default = make_critic(cfg.model_copy(update={"input_dropout": False}), IN)
+    assert len(default.dropout_rates()) == L  # hidden layers only
     x, y = torch.randn(128, IN), torch.randn(128)
     loss = ((c(x, 2) - y) ** 2).mean() + c.regularisation()
     loss.backward()
@@ -418,7 +423,9 @@ def test_make_critic(name: str, cls: type, s: int) -> None:
     assert c.sigma(x).shape == (9,)
     assert c(x).shape == ((3 if name == "ensemble" else 1), 9)
     if name in {"mc_dropout", "concrete_dropout"}:
-        assert c.dropout_rates() == pytest.approx([0.3] * 3, abs=1e-4)
+        # cfg.input_dropout is off by default: rates of the hidden layers' inputs only.
+        assert c.dropout_rates() == pytest.approx([0.3] * 2, abs=1e-4)
+        assert not c.input_dropout
 
 
 def test_actor() -> None:
