@@ -52,9 +52,9 @@ class Dims:
 class Policy:
     """Actor + critic + normalisers: everything an episode's rollout needs.
 
-    The trainer keeps one live ``Policy`` for learning and copies it into a
-    snapshot that the collector uses while the learner updates, so rollouts
-    never read weights that are being written.
+    The trainer keeps one live ``Policy`` for learning and hands the
+    collector a copy (``export_state`` -> ``load_state``) before each update
+    burst, so rollouts never read weights that are being written.
     """
 
     def __init__(self, cfg: TrainConfig, dims: Dims) -> None:
@@ -92,7 +92,7 @@ class Policy:
 
         One action per env step is latency-bound: torch's per-op dispatch costs
         more than the arithmetic, and numpy on a [1, in] row is several times
-        faster. :meth:`copy_from` refreshes the copy.
+        faster. :meth:`load_state` refreshes the copy.
         """
         if self._np_actor is None:
             self._np_actor = [
@@ -142,18 +142,6 @@ class Policy:
         self.critic.load_state_dict({k: torch.from_numpy(v) for k, v in state["critic"].items()})
         self.o_norm.load_state_dict(state["o_norm"])
         self.g_norm.load_state_dict(state["g_norm"])
-        self._np_actor = None
-
-    def copy_from(self, other: Policy) -> None:
-        """Copy weights and normaliser statistics in place (no allocation)."""
-        with torch.no_grad():
-            for mine, theirs in ((self.actor, other.actor), (self.critic, other.critic)):
-                for p, q in zip(mine.parameters(), theirs.parameters(), strict=True):
-                    p.copy_(q)
-                for b, c in zip(mine.buffers(), theirs.buffers(), strict=True):
-                    b.copy_(c)
-        self.o_norm.load_state_dict(other.o_norm.state_dict())
-        self.g_norm.load_state_dict(other.g_norm.state_dict())
         self._np_actor = None
 
 

@@ -130,15 +130,15 @@ def test_numpy_acting_matches_the_torch_actor() -> None:
     with torch.no_grad():
         ref = a.actor(a.policy.inputs(o[None], g[None]))[0].numpy()
     assert np.allclose(a.policy.act(o, g, None), ref, atol=1e-5)
-    # After a weight change, copy_from refreshes the frozen numpy weights.
+    # After a weight change, load_state refreshes the frozen numpy weights.
     snap = Policy(a.cfg, DIMS)
-    snap.copy_from(a.policy)
+    snap.load_state(a.policy.export_state())
     snap.act(o, g, None)
     with torch.no_grad():
         for p in a.actor.parameters():
             p.mul_(2.0)
         ref2 = a.actor(a.policy.inputs(o[None], g[None]))[0].numpy()
-    snap.copy_from(a.policy)
+    snap.load_state(a.policy.export_state())
     assert np.allclose(snap.act(o, g, None), ref2, atol=1e-5)
     noisy = snap.act(o, g, np.random.default_rng(1))
     assert noisy.shape == (DIMS.act,) and np.all(np.abs(noisy) <= 1.0)
