@@ -12,7 +12,11 @@ noise hits them alike; medians are reported.
 - ``learning``: test success after 5,000 env steps on ``reach`` and
   ``reach_2d`` for ``nn`` and ``mc_dropout``, 3 seeds each (target >= 0.95).
 
-Usage: ``python bench/bench_train.py [--reps 3] [--steps 10000] [--only wall,floor,learning]``
+Each measurement runs once per ``learner_precision`` in ``--precision`` (float32 and
+bfloat16 by default), interleaved with the critics.
+
+Usage: ``python bench/bench_train.py [--reps 3] [--steps 10000] [--only wall,floor,learning]
+[--precision float32,bfloat16]``
 writes ``docs/benchmarks_train.md``.
 """
 
@@ -47,23 +51,38 @@ def run_once(cfg: TrainConfig) -> tuple[float, float | None]:
         return time.perf_counter() - t, result.final_test_success
 
 
-def bench_wall(steps: int, reps: int) -> tuple[str, dict[str, float]]:
-    times: dict[str, list[float]] = {c: [] for c in WALL_CRITICS}
+def bench_wall(steps: int, reps: int, precisions: list[str]) -> tuple[str, dict[str, float]]:
+    """Every (critic, precision) once per repetition, in rotating order."""
+    variants = [(c, p) for p in precisions for c in WALL_CRITICS]
+    times: dict[tuple[str, str], list[float]] = {v: [] for v in variants}
     for rep in range(reps):
-        for critic in WALL_CRITICS:
-            cfg = TrainConfig(task="reach", critic=critic, steps=steps, seed=rep)
+        k = rep % len(variants)
+        for critic, precision in variants[k:] + variants[:k]:
+            cfg = TrainConfig(
+                task="reach",
+                critic=critic,
+                steps=steps,
+                seed=rep,
+                learner_precision=precision,
+            )
             wall, _ = run_once(cfg)
-            times[critic].append(wall)
-            print(f"  wall {critic} rep {rep}: {wall:.1f} s", flush=True)
-    med = {c: statistics.median(v) for c, v in times.items()}
+            times[critic, precision].append(wall)
+            print(f"  wall {critic} {precision} rep {rep}: {wall:.1f} s", flush=True)
+    med = {v: statistics.median(t) for v, t in times.items()}
+    base = med["nn", precisions[0]]
     rows = [
-        "| critic | median wall (s) | runs (s) | ratio to nn |",
-        "| --- | ---: | --- | ---: |",
+        f"| critic | learner_precision | median wall (s) | runs (s) | ratio to nn (same "
+        f"precision) | ratio to nn {precisions[0]} |",
+        "| --- | --- | ---: | --- | ---: | ---: |",
     ]
-    for c in WALL_CRITICS:
-        runs = ", ".join(f"{t:.1f}" for t in times[c])
-        rows.append(f"| {c} | {med[c]:.1f} | {runs} | {med[c] / med['nn']:.2f}x |")
-    return "\n".join(rows), med
+    for critic, precision in variants:
+        m = med[critic, precision]
+        runs = ", ".join(f"{t:.1f}" for t in times[critic, precision])
+        rows.append(
+            f"| {critic} | {precision} | {m:.1f} | {runs} | {m / med['nn', precision]:.2f}x "
+            f"| {m / base:.2f}x |"
+        )
+    return "\n".join(rows), {f"{c}/{p}": m for (c, p), m in med.items()}
 
 
 def bench_floor(steps: int, nn_wall: float | None) -> str:
@@ -94,29 +113,31 @@ def bench_floor(steps: int, nn_wall: float | None) -> str:
     return line
 
 
-def bench_learning(steps: int, seeds: int) -> str:
+def bench_learning(steps: int, seeds: int, precisions: list[str]) -> str:
     rows = [
-        f"| task | critic | test success after {steps} steps, per seed | min |",
-        "| --- | --- | --- | ---: |",
+        f"| task | critic | learner_precision | test success after {steps} steps, per seed | min |",
+        "| --- | --- | --- | --- | ---: |",
     ]
-    for task in ("reach", "reach_2d"):
-        for critic in ("nn", "mc_dropout"):
-            succ = []
-            for seed in range(seeds):
-                cfg = TrainConfig(
-                    task=task,
-                    critic=critic,
-                    dropout=0.1,
-                    steps=steps,
-                    seed=seed,
-                    eval_every=steps // 50,  # one evaluation at the end
-                    eval_episodes=20,
-                )
-                _, s = run_once(cfg)
-                succ.append(float(s or 0.0))
-                print(f"  learning {task} {critic} seed {seed}: {s}", flush=True)
-            per = ", ".join(f"{s:.2f}" for s in succ)
-            rows.append(f"| {task} | {critic} | {per} | {min(succ):.2f} |")
+    for precision in precisions:
+        for task in ("reach", "reach_2d"):
+            for critic in ("nn", "mc_dropout"):
+                succ = []
+                for seed in range(seeds):
+                    cfg = TrainConfig(
+                        task=task,
+                        critic=critic,
+                        dropout=0.1,
+                        steps=steps,
+                        seed=seed,
+                        eval_every=steps // 50,  # one evaluation at the end
+                        eval_episodes=20,
+                        learner_precision=precision,
+                    )
+                    _, s = run_once(cfg)
+                    succ.append(float(s or 0.0))
+                    print(f"  learning {task} {critic} {precision} seed {seed}: {s}", flush=True)
+                per = ", ".join(f"{s:.2f}" for s in succ)
+                rows.append(f"| {task} | {critic} | {precision} | {per} | {min(succ):.2f} |")
     return "\n".join(rows)
 
 
@@ -127,29 +148,36 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--learning-steps", type=int, default=5_000)
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--only", default="wall,floor,learning")
+    p.add_argument(
+        "--precision",
+        default="float32,bfloat16",
+        help="comma-separated learner_precision values to compare (first = reference)",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks_train.md")
     args = p.parse_args(argv)
     parts = set(args.only.split(","))
+    precisions = args.precision.split(",")
     sections = [
         "## Learning core: whole runs",
         "",
         f"Command: `python bench/bench_train.py --reps {args.reps} --steps {args.steps} "
-        f"--only {args.only}`  ",
+        f"--only {args.only} --precision {args.precision}`  ",
         f"Machine: {machine()}  ",
         f"Date: {time.strftime('%Y-%m-%d %H:%M')}",
         "",
     ]
     med: dict[str, float] = {}
     if "wall" in parts:
-        table, med = bench_wall(args.steps, args.reps)
+        table, med = bench_wall(args.steps, args.reps, precisions)
         sections += [f"### Whole-run wall time, `reach`, {args.steps} env steps", "", table, ""]
     if "floor" in parts:
-        sections += ["### Simulator floor", "", bench_floor(args.steps, med.get("nn")), ""]
+        floor = bench_floor(args.steps, med.get(f"nn/{precisions[0]}"))
+        sections += ["### Simulator floor", "", floor, ""]
     if "learning" in parts:
         sections += [
             "### Learning",
             "",
-            bench_learning(args.learning_steps, args.seeds),
+            bench_learning(args.learning_steps, args.seeds, precisions),
             "",
         ]
     text = "\n".join(sections)

@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from worker.precision import full_precision
+
 if TYPE_CHECKING:
     from worker.config import TrainConfig
 
@@ -47,10 +49,12 @@ class Actor(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """Actions ``max_action * tanh(MLP(x))``; x is ``[B, in]`` (or ``[in]``)."""
-        h = x
-        for lin in self.hidden_layers:
+        first, *hidden = self.hidden_layers
+        h = F.relu(full_precision(F.linear, x, first.weight, first.bias))
+        for lin in hidden:
             h = F.relu(lin(h))
-        return self.max_action * torch.tanh(self.out(h))
+        out = full_precision(F.linear, h, self.out.weight, self.out.bias)
+        return self.max_action * torch.tanh(out)
 
     def l2_penalty(self, actions: Tensor) -> Tensor:
         """DDPG+HER's action penalty ``mean((actions / max_action)^2)`` (multiply by action_l2)."""

@@ -197,6 +197,13 @@ class TrainConfig(BaseModel):
     )
 
     torch_threads: int = Field(1, ge=1, le=64, description="Threads torch may use for the learner.")
+    learner_precision: Literal["auto", "float32", "bfloat16"] = Field(
+        "auto",
+        description="Arithmetic of the update's hidden-layer GEMMs: 'bfloat16' runs them on "
+        "the CPU's bfloat16 units with float32 parameters, first and output layers, losses "
+        "and all inference; 'auto' = bfloat16 where the CPU multiplies bfloat16 natively "
+        "(AMX or AVX512-BF16), else float32 (worker/precision.py).",
+    )
     pipeline: bool = Field(
         True,
         description="Collect the next episodes while the learner updates (both cores); the "

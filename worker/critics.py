@@ -46,9 +46,12 @@ The interface (``docs/architecture.md``), with these refinements:
   activation rows at once.
 * ``sample_noise(samples, batch, generator=None)``: the random draws of one forward.
 
-Not done, and why: bfloat16 GEMMs (AMX) are ~6x faster here, but Q ~ -20 with sigma ~ 0.03
-gave a median relative error of ~45% on sigma: the predictive spread is a small difference
-of large values, so inference stays float32. ``torch.compile`` took ~37 s to compile one
+Precision: inference is always float32. bfloat16 GEMMs (AMX) are ~4.5x faster here at
+256x256x256, but with Q ~ -20 and sigma ~ 0.03 they gave a median relative error of ~45% on
+sigma: the predictive spread is a small difference of large values. Training may use them
+for the hidden layers (``cfg.learner_precision``, :mod:`worker.precision`): every forward
+runs its first and output layer through :func:`worker.precision.full_precision`, so Q stays
+a float32 sum. ``torch.compile`` took ~37 s to compile one
 dropout layer and its Inductor RNG was slower than eager. Use ``Adam(fused=True)`` for the
 critic: the default for-loop Adam step is ~6 ms of the ensemble's update (1 ms fused).
 
@@ -74,6 +77,8 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+from worker.precision import compute_dtype, full_precision
 
 if TYPE_CHECKING:
     from worker.config import TrainConfig
@@ -246,10 +251,11 @@ class NNCritic(Critic):
         shared_masks: bool = False,
     ) -> Tensor:
         _check_input(x, self.in_dim)
-        h = x
-        for lin in self.linears[:-1]:
+        first, *hidden, out = self.linears
+        h = F.relu(full_precision(F.linear, x, first.weight, first.bias))
+        for lin in hidden:
             h = F.relu(lin(h))
-        return self.linears[-1](h).view(1, -1)
+        return full_precision(F.linear, h, out.weight, out.bias).view(1, -1)
 
 
 class MCDropoutCritic(Critic):
@@ -307,7 +313,7 @@ class MCDropoutCritic(Critic):
         16-bit lanes: one RNG call and one comparison for the whole forward.
         """
         device = self.linears[0].weight.device
-        dtype = self.linears[0].weight.dtype
+        dtype = compute_dtype(self.linears[0].weight)
         sizes = [samples * batch * d for d in self._mask_dims]
         n = sum(sizes)
         words = torch.empty((n + 3) // 4, dtype=torch.int64, device=device)
@@ -354,16 +360,20 @@ class MCDropoutCritic(Critic):
         first = self.linears[0]
         if self.input_dropout:
             h = (x.unsqueeze(0) * next(it)).view(s * b, self.in_dim)
-            z = torch.addmm(first.bias, h, first.weight.t(), alpha=self._scale)
+            z = full_precision(torch.addmm, first.bias, h, first.weight.t(), alpha=self._scale)
         else:
             # No mask on the input: x @ W1 is the same for every sample, compute it once.
-            z = F.linear(x, first.weight, first.bias).unsqueeze(0).expand(s, b, -1)
+            z = full_precision(F.linear, x, first.weight, first.bias).unsqueeze(0).expand(s, b, -1)
             z = z.reshape(s * b, -1)
-        for lin in self.linears[1:]:
+        last = len(self.linears) - 1
+        for k, lin in enumerate(self.linears[1:], start=1):
             mask = next(it)  # [S, B, d] or [S, 1, d] (broadcast over the rows)
             z3 = z.view(s, b, -1)
-            h = z3.relu_().mul_(mask) if inplace else F.relu(z3) * mask
-            z = torch.addmm(lin.bias, h.view(s * b, -1), lin.weight.t(), alpha=self._scale)
+            h = (z3.relu_().mul_(mask) if inplace else F.relu(z3) * mask).view(s * b, -1)
+            if k < last:
+                z = torch.addmm(lin.bias, h, lin.weight.t(), alpha=self._scale)
+            else:  # Q itself stays a float32 sum (worker.precision)
+                z = full_precision(torch.addmm, lin.bias, h, lin.weight.t(), alpha=self._scale)
         return z.view(s, b)
 
 
@@ -493,15 +503,20 @@ class ConcreteDropoutCritic(Critic):
         if self.input_dropout:
             i = next(it)
             h = (x.unsqueeze(0) * keep(i)).view(s * b, self.in_dim)
-            z = torch.addmm(first.bias, h, (first.weight * inv_retain[i]).t())
+            z = full_precision(torch.addmm, first.bias, h, (first.weight * inv_retain[i]).t())
         else:
-            z = F.linear(x, first.weight, first.bias).unsqueeze(0).expand(s, b, -1)
+            z = full_precision(F.linear, x, first.weight, first.bias).unsqueeze(0).expand(s, b, -1)
             z = z.reshape(s * b, -1)
-        for lin in self.linears[1:]:
+        last = len(self.linears) - 1
+        for layer, lin in enumerate(self.linears[1:], start=1):
             i = next(it)
             k, z3 = keep(i), z.view(s, b, -1)
             h = (z3.relu_().mul_(k) if inplace else F.relu(z3) * k).view(s * b, -1)
-            z = torch.addmm(lin.bias, h, (lin.weight * inv_retain[i]).t())
+            w = (lin.weight * inv_retain[i]).t()
+            if layer < last:
+                z = torch.addmm(lin.bias, h, w)
+            else:  # Q itself stays a float32 sum (worker.precision)
+                z = full_precision(torch.addmm, lin.bias, h, w)
         return z.view(s, b)
 
 
@@ -571,9 +586,11 @@ class EnsembleCritic(Critic):
         h = x
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = torch.addmm(b[m], h, w[m])
-            if k < last:
-                h = F.relu(h)
+            if 0 < k < last:
+                h = F.relu(torch.addmm(b[m], h, w[m]))
+            else:  # first and output layer in float32 (worker.precision)
+                h = full_precision(torch.addmm, b[m], h, w[m])
+                h = F.relu(h) if k < last else h
         return h.view(1, -1)
 
     def forward(
@@ -603,7 +620,9 @@ class EnsembleCritic(Critic):
         inplace = not torch.is_grad_enabled()
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = torch.baddbmm(b, h, w)
+            # The first and the output layer stay float32 (worker.precision).
+            exact = k in (0, last)
+            h = full_precision(torch.baddbmm, b, h, w) if exact else torch.baddbmm(b, h, w)
             if k < last:
                 h = h.relu_() if inplace else F.relu(h)
         return h.view(self.members, -1)

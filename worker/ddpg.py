@@ -39,6 +39,7 @@ from worker.actor import make_actor
 from worker.config import TrainConfig
 from worker.critics import Critic, make_critic, predictive
 from worker.normalizer import Normalizer
+from worker.precision import learner_autocast, resolve
 from worker.replay import HERBuffer
 
 
@@ -162,6 +163,8 @@ class DDPG:
         self.generator = torch.Generator().manual_seed(seed)
         # The UCB term needs sigma of the online critic inside the loss (eq. 11).
         self.online_samples = cfg.mc_samples if cfg.ucb_rho > 0 else 1
+        #: ``cfg.learner_precision`` resolved on this machine ('auto' -> float32 or bfloat16).
+        self.precision = resolve(cfg.learner_precision)
 
     @property
     def actor(self) -> nn.Module:
@@ -231,9 +234,15 @@ class DDPG:
         return self.critic(xa, samples=samples, generator=self.generator).mean(0, keepdim=True)
 
     def update(self, buffer: HERBuffer) -> dict[str, float]:
+        """One critic step and one actor step on a fresh batch.
+
+        The forward passes run under :func:`learner_autocast` (:attr:`precision`);
+        the networks' outputs, the losses and the optimisers are float32 either way.
+        """
         b = self._batch(buffer)
-        y = self.td_target(b["r"], b["x2"])
-        pred, _ = self.critic_prediction(torch.cat([b["x"], b["u"]], -1))
+        with learner_autocast(self.precision):
+            y = self.td_target(b["r"], b["x2"])
+            pred, _ = self.critic_prediction(torch.cat([b["x"], b["u"]], -1))
         per_member = (pred - y).pow(2).mean(-1)  # [M] or [1]
         critic_loss = per_member.sum() + self.critic.regularisation()
         self.opt_critic.zero_grad(set_to_none=True)
@@ -244,8 +253,10 @@ class DDPG:
         # frozen so its weight gradients are not computed for nothing.
         x = b["x"][0]
         self.critic.requires_grad_(False)
-        a = self.actor(x)
-        actor_loss = -self.actor_q(torch.cat([x, a], -1)).mean()
+        with learner_autocast(self.precision):
+            a = self.actor(x)
+            q = self.actor_q(torch.cat([x, a], -1))
+        actor_loss = -q.mean()
         actor_loss = actor_loss + self.cfg.action_l2 * a.pow(2).mean()
         self.opt_actor.zero_grad(set_to_none=True)
         actor_loss.backward()

@@ -29,6 +29,7 @@ from worker.collector import Collected, make_collector, task_dims
 from worker.config import TrainConfig
 from worker.ddpg import DDPG
 from worker.envs import Task, make_task
+from worker.precision import flush_denormals
 from worker.replay import HERBuffer
 from worker.reporting import NullReporter, Reporter
 
@@ -98,11 +99,12 @@ class Trainer:
         if self.cfg.updates_per_cycle == 0:
             return self.last_update
         losses = []
-        for _ in range(self.cfg.updates_per_cycle):
-            losses.append(self.agent.update(self.buffer))
-            if self.reporter.should_stop():  # reaches the collector before its next episode
-                self.collector.stop.set()
-        self.agent.update_targets()
+        with flush_denormals():
+            for _ in range(self.cfg.updates_per_cycle):
+                losses.append(self.agent.update(self.buffer))
+                if self.reporter.should_stop():  # reaches the collector before its next episode
+                    self.collector.stop.set()
+            self.agent.update_targets()
         metrics: dict[str, float | None] = {
             k: float(np.mean([m[k] for m in losses])) for k in losses[0]
         }
