@@ -12,6 +12,11 @@ What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``r
   objective; docs/architecture.md), the ensemble trains its M members on M different
   batches ``[M, 256, 17]`` with the sum of the members' losses. An extra row gives the
   dropout update with N = 10 passes, which the UCB term of eq. 11 needs.
+* **training, bfloat16**: the fused step with its forward under
+  ``learner_precision=bfloat16`` (hidden-layer GEMMs in bfloat16; ``worker/precision.py``).
+* **whole DDPG update**: ``DDPG.update`` as the trainer calls it (replay sampling with HER,
+  TD target through the target actor and critic, critic step, actor step through the
+  critic), in float32 and in bfloat16, inside ``flush_denormals`` like the trainer's burst.
 * **inference**: predictive mean and variance (eqs. 5/6, 8/9) at batch 256 under
   ``torch.inference_mode``: N = ``mc_samples`` = 10 passes, M = 5 members, one pass for nn.
 * **scoring**: the same at batch 1000 (``n_candidates``, paper IV-A's candidate goals).
@@ -41,6 +46,9 @@ sys.path.insert(0, str(ROOT))
 
 from worker.config import TrainConfig  # noqa: E402
 from worker.critics import Critic, make_critic, predictive  # noqa: E402
+from worker.ddpg import DDPG, Dims  # noqa: E402
+from worker.precision import Precision, flush_denormals, learner_autocast  # noqa: E402
+from worker.replay import synthetic_buffer  # noqa: E402
 
 IN_DIM = 10 + 3 + 4  # reach: observation, goal, action
 BATCH = 256
@@ -77,6 +85,31 @@ def train_step(critic: Critic, samples: int, batch: int, fused: bool = False) ->
         opt.step()
 
     return step
+
+
+def train_step_bf16(critic: Critic, batch: int) -> Callable[[], None]:
+    """The fused training step with the forward under ``learner_precision=bfloat16``."""
+    step = train_step(critic, 1, batch, fused=True)
+
+    def call() -> None:
+        with learner_autocast("bfloat16"):
+            step()
+
+    return call
+
+
+def ddpg_update(critic: str, precision: Precision) -> Callable[[], None]:
+    """One whole ``DDPG.update`` (batch sampling, TD target, critic and actor steps)."""
+    dims = Dims(obs=10, goal=3, act=4)
+    agent = DDPG(TrainConfig(critic=critic), dims, reward_max=1.0, seed=0)
+    agent.precision = precision
+    buf = synthetic_buffer(100, 50, dims.obs, dims.goal, dims.act)
+
+    def call() -> None:
+        with flush_denormals():  # as the trainer runs its bursts
+            agent.update(buf)
+
+    return call
 
 
 def infer(critic: Critic, batch: int, shared_masks: bool = False) -> Callable[[], None]:
@@ -156,6 +189,9 @@ def run(
         cases[f"train_fused/{c}"] = train_step(make_critic(cfg[c], IN_DIM), 1, BATCH, fused=True)
         cases[f"infer/{c}"] = infer(critics[c], BATCH)
         cases[f"score/{c}"] = infer(critics[c], CANDIDATES)
+        cases[f"train_bf16/{c}"] = train_step_bf16(make_critic(cfg[c], IN_DIM), BATCH)
+        cases[f"update/{c}"] = ddpg_update(c, "float32")
+        cases[f"update_bf16/{c}"] = ddpg_update(c, "bfloat16")
     for c in ("mc_dropout", "concrete_dropout"):
         cases[f"infer_shared/{c}"] = infer(critics[c], BATCH, shared_masks=True)
         cases[f"score_shared/{c}"] = infer(critics[c], CANDIDATES, shared_masks=True)
@@ -173,7 +209,10 @@ def run(
 ROWS = {
     "train": "Training step, B=256 (1 pass; M batches)",
     "train_fused": "Training step, B=256, `Adam(fused=True)`",
+    "train_bf16": "Training step, B=256, fused, `learner_precision=bfloat16`",
     "train_ucb": "Training step, B=256, N=10 passes (eq. 11)",
+    "update": "Whole DDPG update (target, critic + actor steps), B=256, float32",
+    "update_bf16": "Whole DDPG update, B=256, `learner_precision=bfloat16`",
     "infer": "Inference: mean+var, B=256 (N=10 / M=5)",
     "score": "Candidate scoring: mean+var, B=1000",
     "infer_shared": "Inference, B=256, `shared_masks=True`",
@@ -215,7 +254,7 @@ def main() -> None:
         f"Medians of {args.reps} interleaved repetitions (after {args.warmup} warm-up), "
         "milliseconds per call and ratio to NN in the same row (rows without an NN cell "
         "are relative to NN's cell in the row of the same operation). Network 3 x 256 "
-        "ReLU, input 17 (reach), float32, CPU.",
+        "ReLU, input 17 (reach), float32 unless the row says bfloat16, CPU.",
         "",
         "Reading the numbers: N = 10 passes are 10x the multiply-adds of one pass and M = 5 "
         "members 5x; batching only wins back what a larger GEMM gains in efficiency over "

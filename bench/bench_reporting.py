@@ -10,8 +10,9 @@ for reporting beyond the claim. The server runs on the same machine and so
 competes for the same cores, which makes this an upper bound for a worker
 whose API lives elsewhere.
 
-Usage: ``python bench/bench_reporting.py [--reps 3] [--steps 2000] [--task reach]
-[--critic mc_dropout] [--batch-seconds 1,3]``; writes ``docs/benchmarks_reporting.md``.
+Usage: ``python bench/bench_reporting.py [--reps 3] [--steps 5000] [--task reach]
+[--critic mc_dropout] [--checkpoint-every 50] [--batch-seconds 1,3]``; writes
+``docs/benchmarks_reporting.md``.
 """
 
 from __future__ import annotations
@@ -159,7 +160,13 @@ def _med(values: list[float]) -> float:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--reps", type=int, default=3)
-    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=TrainConfig.model_fields["checkpoint_every"].default,
+        help="episodes between checkpoint uploads (default: the config's default)",
+    )
     p.add_argument("--task", default="reach")
     p.add_argument("--critic", default="mc_dropout")
     p.add_argument(
@@ -171,8 +178,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     batches = [float(b) for b in args.batch_seconds.split(",")]
 
-    # Checkpoints every 10 episodes (4 per run), so the uploads measured include them.
-    cfg = TrainConfig(task=args.task, critic=args.critic, steps=args.steps, checkpoint_every=10)
+    cfg = TrainConfig(
+        task=args.task,
+        critic=args.critic,
+        steps=args.steps,
+        checkpoint_every=args.checkpoint_every,
+    )
     modes = ["null", *(f"http@{b:g}s" for b in batches)]
     load_before = load()
     samples: dict[str, list[Sample]] = {m: [] for m in modes}
@@ -223,8 +234,7 @@ def write_report(
         "to the API adds at most 3% to its wall time compared with training alone.",
         "",
         f"- Command: `{cmd.strip()}`",
-        f"- Machine: {machine()}; load average {load_before} before, {load()} after",
-        "  (the machine is shared with other engineers' jobs).",
+        f"- Machine: {machine()}; load average {load_before} before, {load()} after.",
         f"- Config: `task={cfg.task}`, `critic={cfg.critic}`, `steps={cfg.steps}` "
         f"({cfg.steps // 50} episodes), `checkpoint_every={cfg.checkpoint_every}`, "
         "every other field at its default; same seed, so every variant does identical work",
@@ -238,8 +248,8 @@ def write_report(
         "- CPU: the learner process (all threads) plus its collector child; the server's CPU is",
         "  listed apart (it shares the cores here; on a separate API host it would not).",
         "",
-        "| variant | median wall (s) | vs null: medians | vs null: paired | wall per run (s) "
-        "| median CPU (s) | reporter CPU (s) | server CPU (s) | requests |",
+        "| variant | median wall (s) | vs null: medians | vs null: paired (per rep) "
+        "| wall per run (s) | median CPU (s) | reporter CPU (s) | server CPU (s) | requests |",
         "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |",
     ]
     for m, v in samples.items():
@@ -251,10 +261,11 @@ def write_report(
         srv = _med([s.server_cpu for s in v])
         reqs = _med([float(s.stats.requests + s.stats.heartbeats) for s in v if s.stats])
         # Same repetition = adjacent in time = the same load from other jobs.
-        paired = _med([h.wall / n.wall - 1 for h, n in zip(v, samples["null"], strict=True)])
+        ratios = [h.wall / n.wall - 1 for h, n in zip(v, samples["null"], strict=True)]
+        per_rep = ", ".join(f"{r:+.1%}" for r in ratios)
         lines.append(
             f"| HttpReporter {m[5:]} | {wall[m]:.2f} | {wall[m] / base - 1:+.1%} "
-            f"| **{paired:+.1%}** | {runs} "
+            f"| **{_med(ratios):+.1%}** ({per_rep}) | {runs} "
             f"| {cpu[m]:.1f} | {rep_cpu:.2f} ({rep_cpu / base:.2%}) | {srv:.2f} ({srv / base:.2%}) "
             f"| {reqs:.0f} |"
         )
@@ -262,6 +273,10 @@ def write_report(
     st = http[-1].stats
     assert st is not None
     enqueue_ms = _med([s.stats.enqueue_seconds for s in http if s.stats]) * 1e3
+    per_request_ms = (
+        _med([s.server_cpu / (s.stats.requests + s.stats.heartbeats) for s in http if s.stats])
+        * 1e3
+    )
     lines += [
         "",
         "Columns: *paired* is the median over repetitions of each HTTP run's wall time over the",
@@ -275,8 +290,10 @@ def write_report(
         f"Per HTTP run: {st.records} records, {st.checkpoints} checkpoint uploads "
         f"({st.bytes_checkpoints / 1e6:.1f} MB). The training thread only copies each record",
         "and appends it to a queue; JSON encoding and HTTP run on the sender thread. The cost",
-        "that remains is per request on the API side (~15 ms CPU each), which competes with",
-        "training when the API shares the worker's cores; fewer, larger batches reduce it.",
+        f"that remains is per request on the API side (median {per_request_ms:.0f} ms of server "
+        "CPU per request here),",
+        "which competes with training when the API shares the worker's cores; fewer, larger",
+        "batches reduce it.",
         "",
     ]
     args.out.write_text("\n".join(lines))

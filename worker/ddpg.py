@@ -39,7 +39,7 @@ from worker.actor import make_actor
 from worker.config import TrainConfig
 from worker.critics import Critic, make_critic, predictive
 from worker.normalizer import Normalizer
-from worker.precision import learner_autocast, resolve
+from worker.precision import full_precision, learner_autocast, resolve
 from worker.replay import HERBuffer
 
 
@@ -209,9 +209,12 @@ class DDPG:
         """
         if self.ensemble:
             return self.critic(xa), None
-        q = self.critic(xa[0], samples=self.online_samples, generator=self.generator)
         if self.online_samples == 1:
-            return q, None
+            return self.critic(xa[0], generator=self.generator), None
+        # sigma is a small difference of large values: always float32 (worker.precision).
+        q = full_precision(
+            self.critic, xa[0], samples=self.online_samples, generator=self.generator
+        )
         mean, var = predictive(q)
         sigma = torch.sqrt(var + 1e-12)  # eps keeps d sigma / d var finite at 0
         return (mean + self.cfg.ucb_rho * sigma)[None], sigma

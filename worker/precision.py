@@ -13,6 +13,7 @@ decides the result's precision stays float32:
   does slower than float32) and the output layer, so Q itself is a float32 sum: rounded to
   bfloat16, Q ~ -20 would only be resolved to 1/8, far coarser than a TD error;
 - the TD targets' clipping, the losses and the Polyak average;
+- the N passes of eq. 11's ``E[Q] + rho * sigma`` when ``ucb_rho > 0`` (sigma, see below);
 - all inference: actions, candidate scoring, uncertainty grids and ``sigma_mean``. The
   predictive spread is a small difference of large values (sigma ~ 0.03 at Q ~ -20), which
   bfloat16 activations would drown in rounding noise.

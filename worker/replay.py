@@ -100,3 +100,35 @@ class HERBuffer:
         for name in ("obs", "ag", "g", "u", "collision"):
             getattr(self, name)[:n] = state[name]
         self.n_stored = int(state["n_stored"])
+
+
+def synthetic_buffer(
+    episodes: int,
+    horizon: int,
+    obs_dim: int,
+    goal_dim: int,
+    act_dim: int,
+    seed: int = 0,
+    goal_scale: float = 0.1,
+) -> HERBuffer:
+    """A buffer of random episodes with the Fetch tasks' sparse reward (threshold 0.05).
+
+    For measuring and testing the update, whose cost and maths do not depend on the data.
+    """
+    rng = np.random.default_rng(seed)
+
+    def reward(ag: np.ndarray, g: np.ndarray, _collision: np.ndarray) -> np.ndarray:
+        return -(np.linalg.norm(ag - g, axis=-1) > 0.05).astype(np.float32)
+
+    buf = HERBuffer(episodes * horizon, horizon, obs_dim, goal_dim, act_dim, 4, reward)
+    for _ in range(episodes):
+        buf.store(
+            Episode(
+                obs=rng.normal(size=(horizon + 1, obs_dim)).astype(np.float32),
+                ag=rng.normal(scale=goal_scale, size=(horizon + 1, goal_dim)).astype(np.float32),
+                g=rng.normal(scale=goal_scale, size=(horizon, goal_dim)).astype(np.float32),
+                u=rng.uniform(-1, 1, (horizon, act_dim)).astype(np.float32),
+                collision=np.zeros(horizon, bool),
+            )
+        )
+    return buf

@@ -2,7 +2,6 @@
 
 import copy
 
-import numpy as np
 import pytest
 import torch
 from pydantic import ValidationError
@@ -18,7 +17,7 @@ from worker.critics import (
 )
 from worker.ddpg import DDPG, Dims
 from worker.precision import flush_denormals, full_precision, learner_autocast, resolve
-from worker.replay import Episode, HERBuffer
+from worker.replay import HERBuffer, synthetic_buffer
 
 IN, H, L, B = 17, 256, 3, 64
 DIMS = Dims(obs=10, goal=3, act=4)
@@ -71,23 +70,7 @@ def test_bfloat16_actor_actions_are_float32_and_close() -> None:
 
 
 def filled_buffer() -> HERBuffer:
-    rng = np.random.default_rng(0)
-
-    def reward(ag: np.ndarray, g: np.ndarray, _c: np.ndarray) -> np.ndarray:
-        return -(np.linalg.norm(ag - g, axis=-1) > 0.05).astype(np.float32)
-
-    buf = HERBuffer(100 * T, T, DIMS.obs, DIMS.goal, DIMS.act, her_k=4, reward_fn=reward)
-    for _ in range(20):
-        buf.store(
-            Episode(
-                obs=rng.normal(size=(T + 1, DIMS.obs)).astype(np.float32),
-                ag=rng.normal(scale=0.05, size=(T + 1, DIMS.goal)).astype(np.float32),
-                g=rng.normal(scale=0.05, size=(T, DIMS.goal)).astype(np.float32),
-                u=rng.uniform(-1, 1, (T, DIMS.act)).astype(np.float32),
-                collision=np.zeros(T, bool),
-            )
-        )
-    return buf
+    return synthetic_buffer(20, T, DIMS.obs, DIMS.goal, DIMS.act, goal_scale=0.05)
 
 
 def flat(module: torch.nn.Module) -> torch.Tensor:
@@ -139,3 +122,16 @@ def test_auto_precision_follows_the_cpu(monkeypatch: pytest.MonkeyPatch) -> None
     cfg = TrainConfig(hidden=16, layers=1)
     assert cfg.learner_precision == "auto"
     assert DDPG(cfg, DIMS, reward_max=1.0, seed=0).precision == "float32"
+
+
+def test_eq11_sigma_in_the_td_error_stays_float32() -> None:
+    torch.manual_seed(0)
+    cfg = TrainConfig(critic="mc_dropout", ucb_rho=1.0, hidden=64)
+    a32 = DDPG(cfg, DIMS, reward_max=1.0, seed=0)
+    a16 = copy.deepcopy(a32)
+    xa = torch.randn(B, DIMS.obs + DIMS.goal + DIMS.act)[None]
+    p32, s32 = a32.critic_prediction(xa)
+    with learner_autocast("bfloat16"):
+        p16, s16 = a16.critic_prediction(xa)
+    assert s32 is not None and s16 is not None
+    assert torch.equal(p16, p32) and torch.equal(s16, s32)
