@@ -158,9 +158,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db.migrate()
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         with db.write() as s:
-            n = crud.recover_interrupted(s)
+            n = crud.recover_interrupted(s, settings)
         if n:
-            log.warning("requeued %d runs left running by the previous server", n)
+            log.warning("requeued %d runs whose local workers stopped with the server", n)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

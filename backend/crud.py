@@ -15,7 +15,9 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import shutil
+import socket
 import uuid
 from base64 import b64decode
 from binascii import Error as BinasciiError
@@ -272,26 +274,59 @@ def expire_leases(session: Session, settings: Settings, now: datetime | None = N
     return list(expired)
 
 
-def recover_interrupted(session: Session) -> int:
-    """At server start: runs left ``running`` by a previous stop go back to the queue.
+def worker_process_gone(worker: str | None, host: str | None = None) -> bool:
+    """Whether ``worker`` names a process of this machine that no longer exists.
 
-    They resume from their last checkpoint. A server restart is not the run's
-    fault, so the interrupted attempt is not counted.
+    Workers name themselves ``host:pid`` (``worker.runner.worker_id``). A worker on
+    another host, a live process here, or a name of another form is not known to be
+    gone: its lease decides.
+    """
+    if not worker:
+        return True
+    name, _, pid = worker.rpartition(":")
+    if name != (host or socket.gethostname()) or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OverflowError):
+        return False
+    return False
+
+
+def recover_interrupted(session: Session, settings: Settings) -> int:
+    """At server start: decide what happens to the runs a previous stop left ``running``.
+
+    A run whose worker was a process of this machine that is gone (the server's
+    own local workers stop with it) goes back to the queue at once and resumes
+    from its last checkpoint; a server restart is not the run's fault, so that
+    attempt is not counted. Any other worker (on another machine, or still alive
+    here) may be training on: its lease is extended by one lease period from now,
+    so it can reconnect and carry on, and if it never does the lease expires and
+    the run is requeued as usual. Returns the number of runs requeued.
     """
     runs = session.scalars(select(Run).where(Run.status == "running")).all()
     now = utcnow()
+    grace = now + timedelta(seconds=settings.lease_seconds)
+    requeued = 0
     for run in runs:
+        if not worker_process_gone(run.worker):
+            lease = run.lease_expires_at
+            run.lease_expires_at = grace if lease is None or lease < grace else lease
+            continue
         if run.cancel_requested:
             run.status = "cancelled"
             run.finished_at = now
         else:
             run.status = "queued"
             run.attempts = max(run.attempts - 1, 0)
+            requeued += 1
         run.worker = None
         run.lease_expires_at = None
         touch(session, run, now)
     session.commit()
-    return len(runs)
+    return requeued
 
 
 def claim(

@@ -8,7 +8,8 @@ instead of racing the server's start.
 Stop (Ctrl-C or SIGTERM): workers get SIGTERM first and up to
 ``WORKER_GRACE_SECONDS`` to stop while the API still answers them, then the
 server shuts down. A second Ctrl-C kills the workers and exits at once. Runs a
-killed worker leaves ``running`` are requeued at the next start.
+killed local worker leaves ``running`` are requeued at the next start
+(``crud.recover_interrupted``); remote workers' runs keep their worker.
 """
 
 from __future__ import annotations

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import socket
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
@@ -419,17 +422,35 @@ def test_finish_is_idempotent_and_guarded(api: httpx.Client) -> None:
     assert results(api, rid, "w", episodes=[episode_row(0)]).status_code == 409
 
 
-def test_restart_requeues_running_runs(start_server: StartServer) -> None:
+def dead_local_worker() -> str:
+    """The ``host:pid`` name of a worker process of this machine that has exited."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return f"{socket.gethostname()}:{proc.pid}"
+
+
+def test_restart_requeues_the_runs_of_workers_that_are_gone(start_server: StartServer) -> None:
     server = start_server()
+    dead, remote = dead_local_worker(), "another-host:4242"
     with server.client() as api:
-        runs = create_runs(api, 2)
-        claim(api, "w")
-        claim(api, "w")
+        runs = create_runs(api, 3)
+        claim(api, dead)
+        claim(api, dead)
+        claim(api, remote)
         api.post(f"/runs/{runs[1]['id']}/cancel")  # cancel requested, worker never answered
+        lease_before = api.get(f"/runs/{runs[2]['id']}").json()["lease_expires_at"]
     assert server.stop() == 0
     server.start()
     with server.client() as api:
-        first = api.get(f"/runs/{runs[0]['id']}").json()
-        second = api.get(f"/runs/{runs[1]['id']}").json()
+        first, second, third = (api.get(f"/runs/{r['id']}").json() for r in runs)
+        # The remote worker may still be training: it keeps its run, with a fresh lease.
+        beat = api.post(
+            f"/worker/runs/{runs[2]['id']}/heartbeat",
+            json={"worker": remote, "env_steps": 0, "episodes": 0},
+        )
     assert (first["status"], first["worker"], first["attempts"]) == ("queued", None, 0)
     assert second["status"] == "cancelled"
+    assert (third["status"], third["worker"]) == ("running", remote)
+    assert third["lease_expires_at"] >= lease_before
+    assert beat.status_code == 200, beat.text
+    assert beat.json()["lost"] is False and beat.json()["cancelled"] is False

@@ -5,7 +5,7 @@ a subprocess configured through its environment variables (``backend.settings``)
 workers are ``python -m worker.runner`` subprocesses, and tests talk HTTP. The
 server can be killed and restarted on the same port and database, and
 :class:`TcpGate` sits between a client and the server to simulate a network
-outage without restarting the server (which would requeue its running runs).
+outage without restarting the server.
 """
 
 from __future__ import annotations
@@ -203,7 +203,7 @@ class TcpGate:
 
     Closing it also cuts established connections, so a client sees connection
     resets and refusals, as when the API host goes away, while the server
-    itself keeps its state (a restart would requeue its running runs).
+    itself keeps its state.
     """
 
     def __init__(self, target_port: int) -> None:

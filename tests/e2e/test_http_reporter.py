@@ -1,8 +1,7 @@
 """HttpReporter against a real server: buffering, capped backoff, ordering, lease signals.
 
 The reporter runs in the test process; the server is a real subprocess. To
-make the API unreachable without restarting the server (a restart requeues
-the run the reporter is streaming), the reporter talks through a
+make the API unreachable without restarting the server, the reporter talks through a
 :class:`TcpGate` that refuses connections while closed, or the server is
 frozen with SIGSTOP so requests hang until the client's timeout.
 """

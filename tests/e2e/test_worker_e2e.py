@@ -136,8 +136,8 @@ def test_cancel_stops_within_one_episode(live_server, api, spawn_worker):
 def test_api_restart_while_streaming_loses_nothing(live_server: LiveServer, api, spawn_worker):
     """Kill the API mid-run and restart it on the same port and DB: the run still completes.
 
-    The restarted server requeues the run it found running; the worker learns
-    its lease is gone, claims it again and resumes from the last checkpoint.
+    The worker is a live process, so the restarted server leaves it its run with a fresh
+    lease; the worker buffers through the outage and delivers everything afterwards.
     """
     cfg = {**TINY, "steps": 600}
     run_id = create_run(api, cfg)
@@ -148,6 +148,7 @@ def test_api_restart_while_streaming_loses_nothing(live_server: LiveServer, api,
     live_server.start()
     final = wait_status(api, run_id, {"succeeded", "failed", "cancelled"}, timeout=90)
     assert final["status"] == "succeeded", (final, worker.log())
+    assert final["attempts"] == 1  # not requeued: the live worker kept its run
     assert_complete(api, run_id, cfg)
     assert "retrying with backoff" in worker.log()
 
