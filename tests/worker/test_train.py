@@ -187,3 +187,28 @@ def test_nn_learns_reach_2d(tmp_path: Path) -> None:
     )
     result = train(cfg, tmp_path, NullReporter())
     assert result.final_test_success is not None and result.final_test_success >= 0.8
+
+
+def test_the_learners_burst_flushes_denormals_and_nothing_else_does(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """FTZ is on for every update and off again around it (the collector's MuJoCo is IEEE)."""
+    from worker.ddpg import DDPG
+
+    tiny = torch.tensor([1e-39])  # a float32 denormal: 0 once flushed
+    seen: list[bool] = []
+    update = DDPG.update
+
+    def spy(self: DDPG, buffer: Any) -> dict[str, float]:
+        seen.append(float(tiny * 1.0) == 0.0)
+        return update(self, buffer)
+
+    monkeypatch.setattr(DDPG, "update", spy)
+    cfg = TrainConfig(critic="nn", pipeline=False, **{**SMALL, "steps": 300})
+    trainer = Trainer(cfg, tmp_path, NullReporter())
+    try:
+        trainer.run()
+        assert float(tiny * 1.0) != 0.0
+    finally:
+        trainer.close()
+    assert len(seen) == 20 and all(seen)  # 2 bursts of 10: after cycles 1 and 2 of 3
