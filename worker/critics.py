@@ -47,13 +47,16 @@ The interface (``docs/architecture.md``), with these refinements:
 * ``sample_noise(samples, batch, generator=None)``: the random draws of one forward.
 
 Precision: inference is always float32. bfloat16 GEMMs (AMX) are ~4.5x faster here at
-256x256x256, but with Q ~ -20 and sigma ~ 0.03 they gave a median relative error of ~45% on
-sigma: the predictive spread is a small difference of large values. Training may use them
-for the hidden layers (``cfg.learner_precision``, :mod:`worker.precision`): every forward
-runs its first and output layer through :func:`worker.precision.full_precision`, so Q stays
-a float32 sum. ``torch.compile`` took ~37 s to compile one
-dropout layer and its Inductor RNG was slower than eager. Use ``Adam(fused=True)`` for the
-critic: the default for-loop Adam step is ~6 ms of the ensemble's update (1 ms fused).
+256x256x256, but the predictive spread is a small difference of large values: run wholly in
+bfloat16 (Q itself rounded) with Q ~ -20 and sigma ~ 0.03, sigma was off by ~45% (median);
+with float32 first and output layers by 0.1% (median, trained reach critic at Q ~ -2), an
+error that grows with |Q| / sigma. Training may use bfloat16 for the hidden layers
+(``cfg.learner_precision``, :mod:`worker.precision`): every forward runs its first and output
+layer through :func:`worker.precision.full_precision`, so Q stays a float32 sum.
+``torch.compile`` took ~37 s to compile one dropout layer and its Inductor RNG was slower than
+eager (compiling the whole bf16 update: 20 s, then 12.9 ms per update against 8.0 ms). Use
+``Adam(fused=True)`` for the critic: the default for-loop Adam step is ~6 ms of the ensemble's
+update (1 ms fused).
 
 Performance (see ``bench/bench_critics.py`` and ``docs/benchmarks_critics.md``): the S passes
 of a dropout critic are ONE batched forward. Weights are shared across samples, so the input
