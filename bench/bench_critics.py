@@ -30,10 +30,8 @@ that drifting machine load hits all of them alike; the table shows medians.
 from __future__ import annotations
 
 import argparse
-import platform
 import random
 import statistics
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -43,6 +41,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from common import load, machine  # noqa: E402  (bench/common.py)
 
 from worker.config import TrainConfig  # noqa: E402
 from worker.critics import Critic, make_critic, predictive  # noqa: E402
@@ -101,8 +101,8 @@ def train_step_bf16(critic: Critic, batch: int) -> Callable[[], None]:
 def ddpg_update(critic: str, precision: Precision) -> Callable[[], None]:
     """One whole ``DDPG.update`` (batch sampling, TD target, critic and actor steps)."""
     dims = Dims(obs=10, goal=3, act=4)
-    agent = DDPG(TrainConfig(critic=critic), dims, reward_max=1.0, seed=0)
-    agent.precision = precision
+    cfg = TrainConfig(critic=critic, learner_precision=precision)
+    agent = DDPG(cfg, dims, reward_max=1.0, seed=0)
     buf = synthetic_buffer(100, 50, dims.obs, dims.goal, dims.act)
 
     def call() -> None:
@@ -145,31 +145,6 @@ def measure(
                 cpu[k].append(c1 - c0)
     med = statistics.median
     return {k: med(v) for k, v in wall.items()}, {k: med(v) for k, v in cpu.items()}
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def nproc() -> str:
-    try:
-        return subprocess.run(["nproc"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def loadavg() -> str:
-    """The 1-minute load average: other processes on this shared machine skew timings."""
-    try:
-        return Path("/proc/loadavg").read_text().split()[0]
-    except OSError:
-        return "unknown"
 
 
 def run(
@@ -249,8 +224,7 @@ def main() -> None:
         "# Critic benchmarks (cf. the paper's Table I)",
         "",
         f"Command: `.venv/bin/python {cmd.strip()}`  ",
-        f"Machine: `nproc` = {nproc()}, {cpu_model()}, torch {torch.__version__}, "
-        f"Python {platform.python_version()}.  ",
+        f"Machine: {machine()}.  ",
         f"Medians of {args.reps} interleaved repetitions (after {args.warmup} warm-up), "
         "milliseconds per call and ratio to NN in the same row (rows without an NN cell "
         "are relative to NN's cell in the row of the same operation). Network 3 x 256 "
@@ -267,15 +241,15 @@ def main() -> None:
         "",
     ]
     for threads in args.threads:
-        before = loadavg()
+        before = load()
         wall, cpu = run(threads, args.reps, args.warmup, args.seed)
-        load = f"1-min load average {before} before, {loadavg()} after ({nproc()} cores)."
+        loads = f"Load averages (1, 5, 15 min) {before} before, {load()} after."
         sections = [(f"## torch.set_num_threads({threads}): wall-clock", table(wall))]
         if threads == 1:
             sections.append(("## torch.set_num_threads(1): CPU time of the thread", table(cpu)))
         for title, text in sections:
-            print(f"\n{title}\n\n{text}\n\n{load}\n", flush=True)
-            parts += [title, "", text, "", load, ""]
+            print(f"\n{title}\n\n{text}\n\n{loads}\n", flush=True)
+            parts += [title, "", text, "", loads, ""]
         # Written after every thread count, so a long run keeps what it measured.
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text("\n".join(parts))

@@ -589,11 +589,11 @@ class EnsembleCritic(Critic):
         h = x
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if 0 < k < last:
-                h = F.relu(torch.addmm(b[m], h, w[m]))
-            else:  # first and output layer in float32 (worker.precision)
-                h = full_precision(torch.addmm, b[m], h, w[m])
-                h = F.relu(h) if k < last else h
+            # The first and the output layer stay float32 (worker.precision).
+            exact = k in (0, last)
+            h = full_precision(torch.addmm, b[m], h, w[m]) if exact else torch.addmm(b[m], h, w[m])
+            if k < last:
+                h = F.relu(h)
         return h.view(1, -1)
 
     def forward(

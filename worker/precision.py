@@ -55,7 +55,7 @@ def resolve(setting: str) -> Precision:
 def learner_autocast(precision: Precision) -> contextlib.AbstractContextManager[None]:
     """The region of the update's forward passes: bfloat16 GEMMs if asked for."""
     if precision == "bfloat16":
-        return torch.autocast("cpu", dtype=torch.bfloat16)
+        return torch.autocast("cpu", dtype=_LOW)
     return contextlib.nullcontext()
 
 
