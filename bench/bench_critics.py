@@ -14,9 +14,10 @@ What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``r
   dropout update with N = 10 passes, which the UCB term of eq. 11 needs.
 * **training, bfloat16**: the fused step with its forward under
   ``learner_precision=bfloat16`` (hidden-layer GEMMs in bfloat16; ``worker/precision.py``).
-* **whole DDPG update**: ``DDPG.update`` as the trainer calls it (replay sampling with HER,
-  TD target through the target actor and critic, critic step, actor step through the
-  critic), in float32 and in bfloat16, inside ``flush_denormals`` like the trainer's burst.
+* **whole DDPG update**: ``DDPG.update`` as the trainer's burst calls it (its share of the
+  burst's HER sampling and batched TD-target passes, ``DDPG.batches``, then the critic step
+  and the actor step through the critic), in float32 and in bfloat16, inside
+  ``flush_denormals`` like the trainer's burst.
 * **inference**: predictive mean and variance (eqs. 5/6, 8/9) at batch 256 under
   ``torch.inference_mode``: N = ``mc_samples`` = 10 passes, M = 5 members, one pass for nn.
 * **scoring**: the same at batch 1000 (``n_candidates``, paper IV-A's candidate goals).
@@ -99,15 +100,18 @@ def train_step_bf16(critic: Critic, batch: int) -> Callable[[], None]:
 
 
 def ddpg_update(critic: str, precision: Precision) -> Callable[[], None]:
-    """One whole ``DDPG.update`` (batch sampling, TD target, critic and actor steps)."""
+    """One whole update as the trainer's burst runs it: its share of the burst's batch sampling
+    and TD-target passes (``DDPG.batches``), then ``DDPG.update``'s critic and actor steps."""
     dims = Dims(obs=10, goal=3, act=4)
     cfg = TrainConfig(critic=critic, learner_precision=precision)
     agent = DDPG(cfg, dims, reward_max=1.0, seed=0)
     buf = synthetic_buffer(100, 50, dims.obs, dims.goal, dims.act)
 
+    batches = agent.batches(buf, 1 << 62)  # an endless burst: sampling and targets by group
+
     def call() -> None:
         with flush_denormals():  # as the trainer runs its bursts
-            agent.update(buf)
+            agent.update(next(batches))
 
     return call
 

@@ -16,12 +16,24 @@ That makes two interchangeable drivers possible:
 
 Both give bit-identical results for the same seed because the collector only
 ever sees the weights it was handed and its own generators.
+
+Evaluation epochs are spread over the cycles that follow them. The epoch due after
+training episode k measures the policy that collected episode k (a snapshot of its
+actor and normalisers is kept), on the evaluation environment's own uniform goals, so
+its result is exactly what running all ``eval_episodes`` at once would give; only the
+record arrives a few cycles later. Running them at once made every ``eval_every``-th
+cycle's collection ``eval_episodes`` episodes longer than the learner's burst that it
+overlaps (measured: 20 waits of ~330 ms, 7 s of a 48 s ``reach``/``nn`` run); spread,
+each cycle carries ``eval_episodes * episodes_per_cycle / eval_every`` of them (2 by
+default). The last cycle of a run finishes every pending epoch, and a checkpoint
+carries the pending ones, so a resumed run reports them too.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -40,6 +52,7 @@ from worker.goal_selection import score_summary, select_goal
 from worker.grids import uncertainty_grid
 from worker.replay import Episode
 from worker.reporting import Record
+from worker.threads import collector_threads
 
 EVAL_SEED_OFFSET = 1_000_003
 SCORE_KEYS = ("score_mean", "score_std", "score_min", "score_max", "score_chosen")
@@ -53,6 +66,38 @@ class Collected:
     evaluations: list[Record] = field(default_factory=list)
     grids: list[Record] = field(default_factory=list)
     stopped: bool = False
+
+
+#: The parts of an exported policy state that acting needs (no critic).
+ACTING_STATE = ("actor", "o_norm", "g_norm")
+
+
+@dataclass
+class PendingEvaluation:
+    """An evaluation epoch in progress: the policy it measures and its episodes so far."""
+
+    policy: dict[str, Any]  # ACTING_STATE of the policy after training episode `episode`
+    epoch: int
+    episode: int
+    env_steps: int
+    success: list[float] = field(default_factory=list)
+    safe_success: list[float] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+
+    def record(self, has_obstacle: bool) -> Record:
+        return {
+            "epoch": self.epoch,
+            "episode": self.episode,
+            "env_steps": self.env_steps,
+            "test_success": float(np.mean(self.success)),
+            "safe_success": float(np.mean(self.safe_success)) if has_obstacle else None,
+            "test_return": float(np.mean(self.returns)),
+        }
+
+
+def eval_episodes_per_cycle(cfg: TrainConfig) -> int:
+    """Evaluation episodes each cycle runs: enough that pending epochs never pile up."""
+    return math.ceil(cfg.eval_episodes * cfg.episodes_per_cycle / cfg.eval_every)
 
 
 def task_dims(task: Task) -> Dims:
@@ -75,13 +120,19 @@ class Collector:
         self.eval_task.env.reset(seed=cfg.seed + EVAL_SEED_OFFSET)
         self.dims = task_dims(self.task)
         self.policy = Policy(cfg, self.dims)
+        self.eval_policy = Policy(cfg, self.dims)
+        self._eval_policy_epoch: int | None = None  # which pending epoch eval_policy holds
+        self.pending: list[PendingEvaluation] = []
+        self.eval_per_cycle = eval_episodes_per_cycle(cfg)
+        self._policy_state: dict[str, Any] | None = None
         self.rng = np.random.default_rng([cfg.seed, 1])
         self.generator = torch.Generator().manual_seed(cfg.seed + 1)
         self.uncertain = cfg.critic in UNCERTAIN_CRITICS
 
     # --- one cycle -------------------------------------------------------------
     def collect(self, episodes: int, env_steps: int, stop: Any = None) -> Collected:
-        """Up to ``episodes_per_cycle`` training episodes and the evaluations due.
+        """Up to ``episodes_per_cycle`` training episodes, then this cycle's share of the
+        pending evaluation episodes (all of them once the step budget is spent).
 
         ``stop`` (an object with ``is_set()``) is checked before every episode,
         so cancellation takes effect within one episode.
@@ -98,11 +149,14 @@ class Collector:
             out.episodes[-1][1]["env_steps"] = env_steps
             episodes += 1
             if episodes % cfg.eval_every == 0:
-                out.evaluations.append(self._evaluate(episodes, env_steps))
+                self.pending.append(self._start_evaluation(episodes, env_steps))
+        if not out.stopped:
+            budget = None if env_steps >= cfg.steps else self.eval_per_cycle
+            out.stopped = self._evaluate(budget, out, stop)
         return out
 
     def _rollout(
-        self, task: Task, obs: dict[str, np.ndarray], explore: bool
+        self, task: Task, obs: dict[str, np.ndarray], explore: bool, policy: Policy | None = None
     ) -> tuple[Episode, dict[str, Any]]:
         T, d = task.max_steps, self.dims
         o = np.empty((T + 1, d.obs), np.float32)
@@ -114,7 +168,7 @@ class Collector:
         ret = 0.0
         info: dict[str, Any] = {}
         rng = self.rng if explore else None
-        step, act = task.env.step, self.policy.act
+        step, act = task.env.step, (policy or self.policy).act
         for t in range(T):
             u[t] = act(o[t], g, rng)
             obs, r, _, _, info = step(u[t])
@@ -168,31 +222,46 @@ class Collector:
             return True
         return self.cfg.grid_every > 0 and index % self.cfg.grid_every == 0
 
-    def _evaluate(self, episodes_done: int, env_steps: int) -> Record:
-        """``eval_episodes`` deterministic episodes on the environment's uniform goals."""
-        succ, safe, rets = [], [], []
-        for _ in range(self.cfg.eval_episodes):
+    def _start_evaluation(self, episodes_done: int, env_steps: int) -> PendingEvaluation:
+        assert self._policy_state is not None, "collect() before load_policy()"
+        return PendingEvaluation(
+            policy={k: self._policy_state[k] for k in ACTING_STATE},
+            epoch=episodes_done // self.cfg.eval_every - 1,
+            episode=episodes_done,
+            env_steps=env_steps,
+        )
+
+    def _evaluate(self, budget: int | None, out: Collected, stop: Any) -> bool:
+        """Up to ``budget`` (None: all) deterministic episodes of the pending epochs, oldest
+        first, on the environment's uniform goals; returns whether ``stop`` cut it short."""
+        while self.pending and (budget is None or budget > 0):
+            if stop is not None and stop.is_set():
+                return True
+            ev = self.pending[0]
+            if self._eval_policy_epoch != ev.epoch:
+                self.eval_policy.load_state(ev.policy)
+                self._eval_policy_epoch = ev.epoch
             obs, _ = self.eval_task.env.reset()
-            _, s = self._rollout(self.eval_task, obs, explore=False)
-            succ.append(s["success"])
-            rets.append(s["return"])
+            _, s = self._rollout(self.eval_task, obs, explore=False, policy=self.eval_policy)
+            ev.success.append(s["success"])
+            ev.returns.append(s["return"])
             if s["safe_success"] is not None:
-                safe.append(s["safe_success"])
-        return {
-            "epoch": episodes_done // self.cfg.eval_every - 1,
-            "episode": episodes_done,
-            "env_steps": env_steps,
-            "test_success": float(np.mean(succ)),
-            "safe_success": float(np.mean(safe)) if self.cfg.has_obstacle else None,
-            "test_return": float(np.mean(rets)),
-        }
+                ev.safe_success.append(s["safe_success"])
+            if len(ev.success) == self.cfg.eval_episodes:
+                out.evaluations.append(ev.record(self.cfg.has_obstacle))
+                self.pending.pop(0)
+            if budget is not None:
+                budget -= 1
+        return False
 
     # --- state ------------------------------------------------------------------
     def load_policy(self, state: dict[str, Any]) -> None:
         self.policy.load_state(state)
+        self._policy_state = state  # a fresh copy per cycle: evaluation snapshots keep parts
 
     def state_dict(self) -> dict[str, Any]:
         return {
+            "pending_evaluations": [dict(vars(ev)) for ev in self.pending],
             "rng": self.rng.bit_generator.state,
             "generator": self.generator.get_state(),
             "env_rng": self.task.env.unwrapped.np_random.bit_generator.state,
@@ -200,6 +269,8 @@ class Collector:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.pending = [PendingEvaluation(**ev) for ev in state["pending_evaluations"]]
+        self._eval_policy_epoch = None
         self.rng.bit_generator.state = state["rng"]
         self.generator.set_state(state["generator"])
         self.task.env.unwrapped.np_random.bit_generator.state = state["env_rng"]
@@ -268,7 +339,7 @@ def _serve(
     parent_end.close()
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    torch.set_num_threads(1)
+    collector_threads()
     collector: Collector | None = None
     try:
         collector = Collector(TrainConfig(**cfg_json))

@@ -28,6 +28,7 @@ unbiased estimate of the gradient of the mean, at 1/N or 1/M of the cost;
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,12 +43,25 @@ from worker.normalizer import Normalizer
 from worker.precision import full_precision, learner_autocast, resolve
 from worker.replay import HERBuffer
 
+#: Rows of one batched TD-target pass (:meth:`DDPG.batches`): 16 nn / dropout batches of 256,
+#: or 3 updates of the M = 5 ensemble's batches; a few MB of activations.
+TARGET_ROWS = 4096
+
 
 @dataclass
 class Dims:
     obs: int
     goal: int
     act: int
+
+
+@dataclass
+class Batch:
+    """One update's replay batch; ``n`` = M independent batches for the ensemble, else 1."""
+
+    x: torch.Tensor  # [n, B, obs + goal]: normalised (s, g)
+    u: torch.Tensor  # [n, B, act]
+    y: torch.Tensor  # [n, B]: TD target (eqs. 3, 7), from the burst's target networks
 
 
 class Policy:
@@ -139,8 +153,12 @@ class Policy:
         }
 
     def load_state(self, state: dict[str, Any]) -> None:
+        """Load :meth:`export_state`; without ``critic`` (an evaluation's acting snapshot)
+        the critic is left as it is."""
         self.actor.load_state_dict({k: torch.from_numpy(v) for k, v in state["actor"].items()})
-        self.critic.load_state_dict({k: torch.from_numpy(v) for k, v in state["critic"].items()})
+        if "critic" in state:
+            critic = {k: torch.from_numpy(v) for k, v in state["critic"].items()}
+            self.critic.load_state_dict(critic)
         self.o_norm.load_state_dict(state["o_norm"])
         self.g_norm.load_state_dict(state["g_norm"])
         self._np_actor = None
@@ -174,19 +192,36 @@ class DDPG:
     def critic(self) -> Critic:
         return self.policy.critic
 
-    # --- one gradient step -------------------------------------------------------
-    def _batch(self, buffer: HERBuffer) -> dict[str, torch.Tensor]:
-        """A normalised batch; for the ensemble one independent batch per member."""
+    # --- the replay batches of a burst ---------------------------------------------
+    def batches(self, buffer: HERBuffer, updates: int) -> Iterator[Batch]:
+        """The ``updates`` batches of one update burst, each with its TD targets.
+
+        The target networks and the normalisers are constant during a burst (the Polyak
+        average runs after it, new episodes arrive before it), so the targets of eq. 3 / 7
+        for several updates are computed in one forward pass of up to ``TARGET_ROWS`` rows
+        instead of one small pass per update: the same values, with the per-call overhead of
+        a 256-row pass paid once per group (measured: the target pass was 1.5 ms of an 8.3 ms
+        bfloat16 nn update). The ensemble gets M independent batches per update. Transitions
+        are i.i.d. uniform draws from the buffer, so one draw of ``k * M * B`` rows is
+        distributed exactly like ``k * M`` draws of B.
+        """
         p = self.policy
         n = self.cfg.ensemble_size if self.ensemble else 1
-        raw = [buffer.sample(self.cfg.batch_size, self.rng) for _ in range(n)]
-        cat = {k: np.stack([b[k] for b in raw]) for k in raw[0]}  # [n, B, ...]
-        return {
-            "x": p.inputs(cat["o"], cat["g"]),
-            "x2": p.inputs(cat["o2"], cat["g"]),
-            "u": torch.from_numpy(cat["u"]),
-            "r": torch.from_numpy(cat["r"]),
-        }
+        size = self.cfg.batch_size
+        group = max(1, TARGET_ROWS // (n * size))
+        done = 0
+        while done < updates:
+            k = min(group, updates - done)
+            raw = buffer.sample(n * k * size, self.rng)  # rows ordered [n, k, B]
+            x = p.inputs(raw["o"], raw["g"]).view(n, k, size, -1)
+            u = torch.from_numpy(raw["u"]).view(n, k, size, -1)
+            x2 = p.inputs(raw["o2"], raw["g"]).view(n, k * size, -1)
+            r = torch.from_numpy(raw["r"]).view(n, k * size)
+            with learner_autocast(self.precision):
+                y = self.td_target(r, x2).view(n, k, size)
+            for i in range(k):
+                yield Batch(x=x[:, i], u=u[:, i], y=y[:, i])
+            done += k
 
     def td_target(self, r: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
         """``y = clip(r + gamma * E[Q'(s', pi'(s'))])`` (eqs. 3 and 7), shape like ``r``."""
@@ -236,17 +271,15 @@ class DDPG:
         )
         return self.critic(xa, samples=samples, generator=self.generator).mean(0, keepdim=True)
 
-    def update(self, buffer: HERBuffer) -> dict[str, float]:
-        """One critic step and one actor step on a fresh batch.
+    def update(self, b: Batch) -> dict[str, float]:
+        """One critic step and one actor step on a batch from :meth:`batches`.
 
         The forward passes run under :func:`learner_autocast` (:attr:`precision`);
         the networks' outputs, the losses and the optimisers are float32 either way.
         """
-        b = self._batch(buffer)
         with learner_autocast(self.precision):
-            y = self.td_target(b["r"], b["x2"])
-            pred, _ = self.critic_prediction(torch.cat([b["x"], b["u"]], -1))
-        per_member = (pred - y).pow(2).mean(-1)  # [M] or [1]
+            pred, _ = self.critic_prediction(torch.cat([b.x, b.u], -1))
+        per_member = (pred - b.y).pow(2).mean(-1)  # [M] or [1]
         critic_loss = per_member.sum() + self.critic.regularisation()
         self.opt_critic.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -254,7 +287,7 @@ class DDPG:
 
         # Actor: maximise the predictive mean on the first batch; the critic is
         # frozen so its weight gradients are not computed for nothing.
-        x = b["x"][0]
+        x = b.x[0]
         self.critic.requires_grad_(False)
         with learner_autocast(self.precision):
             a = self.actor(x)

@@ -32,6 +32,7 @@ from worker.envs import Task, make_task
 from worker.precision import flush_denormals
 from worker.replay import HERBuffer
 from worker.reporting import NullReporter, Reporter
+from worker.threads import learner_threads
 
 
 class CheckpointMismatch(ValueError):
@@ -100,8 +101,8 @@ class Trainer:
             return self.last_update
         losses = []
         with flush_denormals():
-            for _ in range(self.cfg.updates_per_cycle):
-                losses.append(self.agent.update(self.buffer))
+            for batch in self.agent.batches(self.buffer, self.cfg.updates_per_cycle):
+                losses.append(self.agent.update(batch))
                 if self.reporter.should_stop():  # reaches the collector before its next episode
                     self.collector.stop.set()
             self.agent.update_targets()
@@ -246,7 +247,6 @@ def train(
     training continues exactly where it stopped and re-emits the records from
     that point on. ``progress`` shows a terminal progress bar.
     """
-    torch.set_num_threads(cfg.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.model_dump(mode="json"), indent=2) + "\n")
     reporter = reporter if reporter is not None else NullReporter()
@@ -254,14 +254,15 @@ def train(
         from worker.progress import ProgressReporter
 
         reporter = ProgressReporter(reporter, cfg.steps)
-    trainer = Trainer(cfg, out, reporter)
-    try:
-        if resume is not None:
-            trainer.restore(resume)
-        if progress:
-            reporter.start(trainer.env_steps)  # type: ignore[attr-defined]
-        return trainer.run(resumed=resume is not None)
-    finally:
-        trainer.close()
-        if progress:
-            reporter.close()  # type: ignore[attr-defined]
+    with learner_threads(cfg.torch_threads):
+        trainer = Trainer(cfg, out, reporter)
+        try:
+            if resume is not None:
+                trainer.restore(resume)
+            if progress:
+                reporter.start(trainer.env_steps)  # type: ignore[attr-defined]
+            return trainer.run(resumed=resume is not None)
+        finally:
+            trainer.close()
+            if progress:
+                reporter.close()  # type: ignore[attr-defined]

@@ -1,10 +1,13 @@
 """TD targets and predictions follow eqs. 3, 7 and 11 (reference computations)."""
 
 import numpy as np
+import pytest
 import torch
 
+from worker import ddpg
 from worker.config import TrainConfig
 from worker.ddpg import DDPG, Dims, Policy
+from worker.replay import synthetic_buffer
 
 DIMS = Dims(obs=10, goal=3, act=4)
 B = 32
@@ -108,6 +111,36 @@ def test_ensemble_members_use_their_own_targets_and_batches() -> None:
             assert torch.allclose(y[m], ref, atol=1e-6)
     pred, _ = a.critic_prediction(torch.cat([x, u], -1))
     assert pred.shape == (3, B)
+
+
+@pytest.mark.parametrize("critic", ["nn", "ensemble"])
+def test_burst_batches_carry_the_targets_of_their_own_rows(
+    critic: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """One batched target pass per group == eq. 3 computed per update on the same rows."""
+    monkeypatch.setattr(ddpg, "TARGET_ROWS", 64)  # groups of 2 nn updates; 1 for the ensemble
+    a = agent(critic=critic, ensemble_size=3, batch_size=B, learner_precision="float32")
+    buf = synthetic_buffer(10, 20, DIMS.obs, DIMS.goal, DIMS.act, goal_scale=0.05)
+    rng = np.random.default_rng()
+    rng.bit_generator.state = a.rng.bit_generator.state
+    n = 3 if critic == "ensemble" else 1
+    k = 2 if critic == "nn" else 1
+    got = list(a.batches(buf, 5))
+    assert len(got) == 5
+    refs = []
+    for size in [k, k, 1] if critic == "nn" else [1] * 5:  # the draws, group by group
+        raw = buf.sample(n * size * B, rng)
+        for i in range(size):
+            rows = np.concatenate([np.arange(B) + (m * size + i) * B for m in range(n)])
+            pick = {key: v[rows] for key, v in raw.items()}
+            x = a.policy.inputs(pick["o"], pick["g"]).view(n, B, -1)
+            x2 = a.policy.inputs(pick["o2"], pick["g"]).view(n, B, -1)
+            r = torch.from_numpy(pick["r"]).view(n, B)
+            refs.append((x, torch.from_numpy(pick["u"]).view(n, B, -1), a.td_target(r, x2)))
+    for batch, (x, u, y) in zip(got, refs, strict=True):
+        assert torch.equal(batch.x, x) and torch.equal(batch.u, u)
+        assert torch.allclose(batch.y, y, atol=1e-5)
+        assert batch.y.shape == (n, B)
 
 
 def test_polyak_update() -> None:

@@ -87,7 +87,8 @@ def test_bfloat16_update_follows_the_float32_update(critic: str) -> None:
     ref.precision, low.precision = "float32", "bfloat16"
     buf = filled_buffer()
     before = flat(ref.critic), flat(ref.actor)
-    m32, m16 = ref.update(buf), low.update(buf)
+    (b32,), (b16,) = ref.batches(buf, 1), low.batches(buf, 1)
+    m32, m16 = ref.update(b32), low.update(b16)
     for net, start in zip(("critic", "actor"), before, strict=True):
         d32 = flat(getattr(ref, net)) - start
         d16 = flat(getattr(low, net)) - start

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from worker import collector
 from worker.checkpoint import load_checkpoint
 from worker.config import TrainConfig
 from worker.reporting import NullReporter, RunFolderReporter, decode_grid_values
@@ -34,6 +35,7 @@ class Recorder(NullReporter):
         self.evaluations: list[dict[str, Any]] = []
         self.grids: list[dict[str, Any]] = []
         self.checkpoints: list[int] = []
+        self.evaluations_at: dict[int, int] = {}  # checkpoint episode -> evaluations reported
         self.keep_at, self.dest = keep_checkpoint_at, dest
 
     def episode(self, row: dict[str, Any]) -> None:
@@ -47,6 +49,7 @@ class Recorder(NullReporter):
 
     def checkpoint(self, path: Path, episode: int) -> None:
         self.checkpoints.append(episode)
+        self.evaluations_at[episode] = len(self.evaluations)
         if episode == self.keep_at and self.dest is not None:
             shutil.copy(path, self.dest)
 
@@ -117,6 +120,36 @@ def test_resume_equals_uninterrupted_training(tmp_path: Path) -> None:
     assert strip_time(resumed.episodes) == strip_time(full.episodes[4:])
     assert resumed.evaluations == [e for e in full.evaluations if e["episode"] > 4]
     assert [g["values_b64"] for g in resumed.grids] == [g["values_b64"] for g in full.grids[4:]]
+
+
+SPREAD = {**SMALL, "eval_every": 4, "eval_episodes": 3, "steps": 600}  # 2 + 1 per epoch
+
+
+def test_spread_evaluations_equal_evaluating_at_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An epoch's episodes spread over later cycles measure the same policy, same goals."""
+    cfg = TrainConfig(critic="nn", **SPREAD)
+    spread = Recorder()
+    train(cfg, tmp_path / "spread", spread)
+    monkeypatch.setattr(collector, "eval_episodes_per_cycle", lambda cfg: 10**6)
+    at_once = Recorder()
+    train(cfg, tmp_path / "at_once", at_once)
+    assert [e["epoch"] for e in spread.evaluations] == [0, 1, 2]
+    assert spread.evaluations == at_once.evaluations
+    assert strip_time(spread.episodes) == strip_time(at_once.episodes)
+
+
+def test_resume_with_an_evaluation_pending_reports_it(tmp_path: Path) -> None:
+    cfg = TrainConfig(critic="nn", checkpoint_every=4, **SPREAD)
+    full = Recorder(keep_checkpoint_at=4, dest=tmp_path / "at4.pt")
+    train(cfg, tmp_path / "full", full)
+    # Epoch 0 (after episode 4) had run 2 of its 3 episodes when the checkpoint was taken.
+    assert full.evaluations_at[4] == 0
+    resumed = Recorder()
+    train(cfg, tmp_path / "resumed", resumed, resume=tmp_path / "at4.pt")
+    assert resumed.evaluations == full.evaluations
+    assert strip_time(resumed.episodes) == strip_time(full.episodes[4:])
 
 
 def test_resume_rejects_a_checkpoint_of_another_config(tmp_path: Path) -> None:
