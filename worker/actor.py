@@ -50,9 +50,10 @@ class Actor(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """Actions ``max_action * tanh(MLP(x))``; x is ``[B, in]`` (or ``[in]``)."""
         first, *hidden = self.hidden_layers
-        h = F.relu(full_precision(F.linear, x, first.weight, first.bias))
+        # ReLU in place on each GEMM's fresh output (see worker.critics.NNCritic.forward).
+        h = full_precision(F.linear, x, first.weight, first.bias).relu_()
         for lin in hidden:
-            h = F.relu(lin(h))
+            h = lin(h).relu_()
         out = full_precision(F.linear, h, self.out.weight, self.out.bias)
         return self.max_action * torch.tanh(out)
 

@@ -255,9 +255,11 @@ class NNCritic(Critic):
     ) -> Tensor:
         _check_input(x, self.in_dim)
         first, *hidden, out = self.linears
-        h = F.relu(full_precision(F.linear, x, first.weight, first.bias))
+        # ReLU in place on each GEMM's fresh output (a GEMM's backward needs its inputs, not
+        # its output): one activation buffer less per layer, ~20% of a bf16 DDPG update.
+        h = full_precision(F.linear, x, first.weight, first.bias).relu_()
         for lin in hidden:
-            h = F.relu(lin(h))
+            h = lin(h).relu_()
         return full_precision(F.linear, h, out.weight, out.bias).view(1, -1)
 
 
@@ -357,8 +359,6 @@ class MCDropoutCritic(Critic):
         else:
             masks = list(noise)
         _check_noise(masks, s, b, self._mask_dims)
-        # Without autograd (inference) ReLU and masking can overwrite their input.
-        inplace = not torch.is_grad_enabled()
         it = iter(masks)
         first = self.linears[0]
         if self.input_dropout:
@@ -372,7 +372,9 @@ class MCDropoutCritic(Critic):
         for k, lin in enumerate(self.linears[1:], start=1):
             mask = next(it)  # [S, B, d] or [S, 1, d] (broadcast over the rows)
             z3 = z.view(s, b, -1)
-            h = (z3.relu_().mul_(mask) if inplace else F.relu(z3) * mask).view(s * b, -1)
+            # relu(z) * m == relu(z * m) for 0/1 masks; both in place on the GEMM's fresh
+            # output, which its backward does not need (mul_ by a constant saves only m).
+            h = z3.mul_(mask).relu_().view(s * b, -1)
             if k < last:
                 z = torch.addmm(lin.bias, h, lin.weight.t(), alpha=self._scale)
             else:  # Q itself stays a float32 sum (worker.precision)
@@ -514,7 +516,8 @@ class ConcreteDropoutCritic(Critic):
         for layer, lin in enumerate(self.linears[1:], start=1):
             i = next(it)
             k, z3 = keep(i), z.view(s, b, -1)
-            h = (z3.relu_().mul_(k) if inplace else F.relu(z3) * k).view(s * b, -1)
+            # With autograd, k's gradient needs relu(z): keep it, multiply out of place.
+            h = (z3.relu_().mul_(k) if inplace else z3.relu_() * k).view(s * b, -1)
             w = (lin.weight * inv_retain[i]).t()
             if layer < last:
                 z = torch.addmm(lin.bias, h, w)
@@ -593,7 +596,7 @@ class EnsembleCritic(Critic):
             exact = k in (0, last)
             h = full_precision(torch.addmm, b[m], h, w[m]) if exact else torch.addmm(b[m], h, w[m])
             if k < last:
-                h = F.relu(h)
+                h = h.relu_()  # in place on the GEMM's output (see NNCritic.forward)
         return h.view(1, -1)
 
     def forward(
@@ -620,14 +623,13 @@ class EnsembleCritic(Critic):
                 f"ensemble expects x of shape [B, {self.in_dim}] or "
                 f"[{self.members}, B, {self.in_dim}], got {tuple(x.shape)}"
             )
-        inplace = not torch.is_grad_enabled()
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             # The first and the output layer stay float32 (worker.precision).
             exact = k in (0, last)
             h = full_precision(torch.baddbmm, b, h, w) if exact else torch.baddbmm(b, h, w)
             if k < last:
-                h = h.relu_() if inplace else F.relu(h)
+                h = h.relu_()  # in place on the GEMM's output (see NNCritic.forward)
         return h.view(self.members, -1)
 
 
