@@ -376,7 +376,12 @@ def claim(
 
 
 def _truncate_after_checkpoint(session: Session, run: Run) -> None:
-    """Keep what the resumed checkpoint covers, the same rule as ``RunFolderReporter``."""
+    """Keep what the resumed checkpoint covers (cf. ``RunFolderReporter``).
+
+    Evaluation rows after episode ``e`` go; an epoch the checkpoint still had pending
+    (``worker.collector`` spreads evaluations over later cycles) may stay, and the resumed
+    run sends it again with the same values: rows are upserted by epoch.
+    """
     e = run.checkpoint_episode
     if e is None:
         for model in (EpisodeMetric, EvalMetric, Grid):

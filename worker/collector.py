@@ -50,9 +50,9 @@ from worker.ddpg import Dims, Policy
 from worker.envs import Task, make_task
 from worker.goal_selection import score_summary, select_goal
 from worker.grids import uncertainty_grid
+from worker.processes import collector_process
 from worker.replay import Episode
 from worker.reporting import Record
-from worker.threads import collector_threads
 
 EVAL_SEED_OFFSET = 1_000_003
 SCORE_KEYS = ("score_mean", "score_std", "score_min", "score_max", "score_chosen")
@@ -339,7 +339,7 @@ def _serve(
     parent_end.close()
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    collector_threads()
+    collector_process()
     collector: Collector | None = None
     try:
         collector = Collector(TrainConfig(**cfg_json))

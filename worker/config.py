@@ -98,9 +98,10 @@ class TrainConfig(BaseModel):
     )
     actor_q: Literal["sample", "mean"] = Field(
         "sample",
-        description="Q the actor maximises: 'sample' = one dropout pass or one random ensemble "
-        "member per update (an unbiased estimate of the predictive mean's gradient at 1/N or "
-        "1/M of the cost); 'mean' = the mean over mc_samples passes or all M members.",
+        description="Q the actor maximises: 'sample' = one sampled dropout network or one "
+        "random ensemble member per update (an unbiased estimate of the predictive mean's "
+        "gradient at 1/N or 1/M of the cost); 'mean' = the mean over mc_samples sampled "
+        "networks or all M members.",
     )
     ucb_rho: float = Field(
         0.0,

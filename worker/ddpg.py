@@ -257,9 +257,13 @@ class DDPG:
     def actor_q(self, xa: torch.Tensor) -> torch.Tensor:
         """What the actor maximises: the predictive mean (eqs. 5, 8) or a sample of it.
 
-        ``actor_q='sample'``: one stochastic pass, or one ensemble member drawn
+        ``actor_q='sample'``: one sampled dropout network, or one ensemble member drawn
         uniformly; either's gradient is an unbiased estimate of the mean's.
-        ``'mean'``: ``mc_samples`` passes or all M members.
+        ``'mean'``: ``mc_samples`` sampled networks or all M members. A sampled dropout
+        network theta ~ q(theta) is one set of masks per unit shared by the batch's rows
+        (``shared_masks``, eqs. 5/6 as written): each row's Q has the same distribution as
+        with per-row masks, and the per-row random draws are skipped (measured -3.6% of a
+        bfloat16 ``mc_dropout`` update, paired in one process).
         """
         if self.ensemble:
             if self.cfg.actor_q == "sample":
@@ -269,7 +273,8 @@ class DDPG:
         samples = (
             self.cfg.mc_samples if self.cfg.actor_q == "mean" and self.critic.stochastic else 1
         )
-        return self.critic(xa, samples=samples, generator=self.generator).mean(0, keepdim=True)
+        q = self.critic(xa, samples=samples, generator=self.generator, shared_masks=True)
+        return q.mean(0, keepdim=True)
 
     def update(self, b: Batch) -> dict[str, float]:
         """One critic step and one actor step on a batch from :meth:`batches`.
@@ -314,7 +319,11 @@ class DDPG:
 
     @torch.no_grad()
     def batch_sigma(self, buffer: HERBuffer) -> float | None:
-        """Mean predictive sigma on a fresh replay batch (a per-cycle metric)."""
+        """Mean predictive sigma on a fresh replay batch (a per-cycle metric).
+
+        The ``mc_samples`` passes are sampled networks shared by the rows (as for candidate
+        scoring), so the metric costs no per-row mask draws.
+        """
         if self.cfg.critic == "nn":
             return None
         s = buffer.sample(self.cfg.batch_size, self.rng)
@@ -323,6 +332,7 @@ class DDPG:
             torch.cat([x, torch.from_numpy(s["u"])], -1),
             samples=self.cfg.mc_samples,
             generator=self.generator,
+            shared_masks=True,
         )
         return float(predictive(q)[1].sqrt().mean())
 

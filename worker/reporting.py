@@ -85,17 +85,24 @@ class RunFolderReporter:
     """Writes a run folder: ``episodes.jsonl``, ``evaluations.jsonl``, ``grids.jsonl``.
 
     Lines are flushed as they are written so a crash loses at most the line
-    being written; on resume, rows at or after the resume point are dropped
-    first so every index appears once.
+    being written; on resume, rows the resumed checkpoint had not reported yet
+    are dropped first so every index appears once: episodes and grids from
+    ``resume_episode`` on, evaluations from epoch ``resume_epoch`` on (the
+    checkpoint's count of reported evaluations: an epoch still pending in the
+    checkpoint, see ``worker.collector``, is reported again by the resumed run).
     """
 
-    def __init__(self, out: Path, resume_episode: int | None = None) -> None:
+    def __init__(
+        self, out: Path, resume_episode: int | None = None, resume_epoch: int | None = None
+    ) -> None:
         self.out = out
         out.mkdir(parents=True, exist_ok=True)
         names = ("episodes", "evaluations", "grids")
         if resume_episode is not None:
-            for name in names:
-                _truncate_jsonl(out / f"{name}.jsonl", resume_episode)
+            _truncate_jsonl(out / "episodes.jsonl", "episode", resume_episode)
+            _truncate_jsonl(out / "grids.jsonl", "episode", resume_episode)
+            epoch = resume_epoch if resume_epoch is not None else 0
+            _truncate_jsonl(out / "evaluations.jsonl", "epoch", epoch)
         self._files = {n: (out / f"{n}.jsonl").open("a", encoding="utf-8") for n in names}
         self.last_checkpoint: Path | None = None
 
@@ -124,8 +131,8 @@ class RunFolderReporter:
             f.close()
 
 
-def _truncate_jsonl(path: Path, resume_episode: int) -> None:
-    """Keep only rows recorded before ``resume_episode`` training episodes."""
+def _truncate_jsonl(path: Path, key: str, first_dropped: int) -> None:
+    """Keep only the rows whose ``key`` is below ``first_dropped``."""
     if not path.exists():
         return
     kept = []
@@ -136,9 +143,6 @@ def _truncate_jsonl(path: Path, resume_episode: int) -> None:
             row = json.loads(line)
         except json.JSONDecodeError:
             break  # a torn last line from a crash
-        # Evaluation rows carry the training episodes done when they ran.
-        if row.get("episode", 0) < resume_episode or (
-            "epoch" in row and row["episode"] == resume_episode
-        ):
+        if row.get(key, 0) < first_dropped:
             kept.append(line)
     path.write_text("".join(k + "\n" for k in kept), encoding="utf-8")

@@ -30,9 +30,9 @@ from worker.config import TrainConfig
 from worker.ddpg import DDPG
 from worker.envs import Task, make_task
 from worker.precision import flush_denormals
+from worker.processes import keep_freed_memory, learner_threads
 from worker.replay import HERBuffer
 from worker.reporting import NullReporter, Reporter
-from worker.threads import learner_threads
 
 
 class CheckpointMismatch(ValueError):
@@ -254,6 +254,7 @@ def train(
         from worker.progress import ProgressReporter
 
         reporter = ProgressReporter(reporter, cfg.steps)
+    keep_freed_memory()  # the learner's process (worker.processes)
     with learner_threads(cfg.torch_threads):
         trainer = Trainer(cfg, out, reporter)
         try:

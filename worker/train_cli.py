@@ -135,15 +135,16 @@ def run_train(args: argparse.Namespace) -> int:
         print(format_validation_error(err), file=sys.stderr)
         return 2
     out = args.out or Path("runs") / f"{run_name(cfg)}-{time.strftime('%Y%m%d-%H%M%S')}"
-    resume_episode = None
+    resume_episode = resume_epoch = None
     if args.resume is not None:
         if not args.resume.exists():
             print(f"--resume: no checkpoint at {args.resume}", file=sys.stderr)
             return 2
         from worker.checkpoint import load_checkpoint
 
-        resume_episode = int(load_checkpoint(args.resume)["episodes"])
-    folder = RunFolderReporter(out, resume_episode=resume_episode)
+        state = load_checkpoint(args.resume)
+        resume_episode, resume_epoch = int(state["episodes"]), int(state["epoch"])
+    folder = RunFolderReporter(out, resume_episode=resume_episode, resume_epoch=resume_epoch)
     reporter: Reporter = folder
     if args.rerun is not None:
         from worker.rerun_log import RerunReporter

@@ -177,6 +177,19 @@ def test_numpy_acting_matches_the_torch_actor() -> None:
     assert noisy.shape == (DIMS.act,) and np.all(np.abs(noisy) <= 1.0)
 
 
+def test_dropout_actor_q_is_one_sampled_network_for_the_batch() -> None:
+    a = agent(critic="mc_dropout", dropout=0.3)
+    x, u, _ = inputs()
+    xa = torch.cat([x[0], u[0]], -1)
+    xa[7] = xa[3]
+    replay = torch.Generator()
+    replay.set_state(a.generator.get_state())
+    q = a.actor_q(xa)
+    masks = a.critic.sample_noise(1, 1, replay)  # one network theta ~ q(theta)
+    assert torch.equal(q, a.critic(xa, 1, noise=masks))
+    assert q[0, 7] == q[0, 3]
+
+
 def test_ensemble_actor_q_samples_one_member_unbiasedly() -> None:
     a = agent(critic="ensemble", ensemble_size=4)
     x, u, _ = inputs()

@@ -206,6 +206,40 @@ def test_run_folder_reporter_writes_json_lines(tmp_path: Path) -> None:
     assert (tmp_path / "grids.jsonl").read_text().count("\n") == 4
 
 
+class KeepingFolder(RunFolderReporter):
+    """A run folder that also keeps a copy of the checkpoint taken at ``keep_at`` episodes."""
+
+    def __init__(self, out: Path, keep_at: int, dest: Path, **resume: int) -> None:
+        super().__init__(out, **resume)
+        self.keep_at, self.dest = keep_at, dest
+
+    def checkpoint(self, path: Path, episode: int) -> None:
+        super().checkpoint(path, episode)
+        if episode == self.keep_at:
+            shutil.copy(path, self.dest)
+
+
+def test_run_folder_resumed_with_an_evaluation_pending_lists_every_epoch_once(
+    tmp_path: Path,
+) -> None:
+    cfg = TrainConfig(critic="nn", checkpoint_every=4, **SPREAD)
+    out = tmp_path / "run"
+    full = KeepingFolder(out, keep_at=4, dest=tmp_path / "at4.pt")
+    train(cfg, out, full)
+    full.close()
+    before = (out / "evaluations.jsonl").read_text()
+    state = load_checkpoint(tmp_path / "at4.pt")
+    assert (state["episodes"], state["epoch"]) == (4, 0)  # epoch 0 (episode 4) still pending
+    again = RunFolderReporter(out, resume_episode=4, resume_epoch=0)
+    train(cfg, out, again, resume=tmp_path / "at4.pt")
+    again.close()
+    rows = [json.loads(x) for x in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [0, 1, 2]
+    assert (out / "evaluations.jsonl").read_text() == before
+    episodes = [json.loads(x)["episode"] for x in (out / "episodes.jsonl").read_text().splitlines()]
+    assert episodes == list(range(12))
+
+
 @pytest.mark.slow
 def test_nn_learns_reach_2d(tmp_path: Path) -> None:
     """A working agent solves the planar Reach in a few thousand steps; a broken one cannot."""
