@@ -26,7 +26,8 @@ cycle's collection ``eval_episodes`` episodes longer than the learner's burst th
 overlaps (measured: 20 waits of ~330 ms, 7 s of a 48 s ``reach``/``nn`` run); spread,
 each cycle carries ``eval_episodes * episodes_per_cycle / eval_every`` of them (2 by
 default). The last cycle of a run finishes every pending epoch, and a checkpoint
-carries the pending ones, so a resumed run reports them too.
+carries the pending ones, so a resumed run reports them too. A stopped (cancelled) run
+leaves them pending in its last checkpoint: a retry reports them.
 """
 
 from __future__ import annotations
