@@ -517,7 +517,8 @@ class ConcreteDropoutCritic(Critic):
             i = next(it)
             k, z3 = keep(i), z.view(s, b, -1)
             # With autograd, k's gradient needs relu(z): keep it, multiply out of place.
-            h = (z3.relu_().mul_(k) if inplace else z3.relu_() * k).view(s * b, -1)
+            h = z3.relu_()
+            h = (h.mul_(k) if inplace else h * k).view(s * b, -1)
             w = (lin.weight * inv_retain[i]).t()
             if layer < last:
                 z = torch.addmm(lin.bias, h, w)

@@ -199,11 +199,11 @@ class DDPG:
         The target networks and the normalisers are constant during a burst (the Polyak
         average runs after it, new episodes arrive before it), so the targets of eq. 3 / 7
         for several updates are computed in one forward pass of up to ``TARGET_ROWS`` rows
-        instead of one small pass per update: the same values, with the per-call overhead of
-        a 256-row pass paid once per group (measured: the target pass was 1.5 ms of an 8.3 ms
-        bfloat16 nn update). The ensemble gets M independent batches per update. Transitions
-        are i.i.d. uniform draws from the buffer, so one draw of ``k * M * B`` rows is
-        distributed exactly like ``k * M`` draws of B.
+        instead of one small pass per update: the same targets (to float rounding), with the
+        per-call overhead of a 256-row pass paid once per group (measured: the target pass
+        was 1.5 ms of an 8.3 ms bfloat16 nn update). The ensemble gets M independent batches
+        per update. Transitions are i.i.d. uniform draws from the buffer, so one draw of
+        ``k * M * B`` rows is distributed exactly like ``k * M`` draws of B.
         """
         p = self.policy
         n = self.cfg.ensemble_size if self.ensemble else 1

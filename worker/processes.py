@@ -4,11 +4,11 @@ A run is two single-threaded processes on two cores: the learner (torch, ``cfg.t
 and the collector (MuJoCo plus the policy's forward pass in numpy). numpy's OpenBLAS starts
 a worker thread per core by default and lets it spin for a while after every matrix product;
 the collector's per-step ``[1, 256] @ [256, 256]`` products then kept a second thread spinning
-on the learner's core. Measured in one 4,000-step ``reach``/``nn`` run
-(``bench/bench_train.py`` and the note on issue 3): updates that overlapped a collection took
-12.5 ms against 9.0 ms for those that did not; with OpenBLAS limited to one thread, 10.9 ms
-against 10.4 ms. Neither process gains anything from BLAS threads: their products are one row
-(the collector) or elementwise numpy on replay batches (the learner).
+on the learner's core. Measured by timing every update of a 4,000-step ``reach``/``nn`` run
+against the collector's busy intervals (the note on issue 3): updates that overlapped a
+collection took 12.5 ms against 9.0 ms for those that did not; with OpenBLAS limited to one
+thread, 10.9 ms against 10.4 ms. Neither process gains anything from BLAS threads: their
+products are one row (the collector) or elementwise numpy on replay batches (the learner).
 
 Allocation: an update allocates dozens of fresh 128 KB-4 MB tensors (activations, casts,
 gradients, dropout masks). glibc serves those from fresh ``mmap`` pages and unmaps them on

@@ -98,11 +98,12 @@ class RunFolderReporter:
         self.out = out
         out.mkdir(parents=True, exist_ok=True)
         names = ("episodes", "evaluations", "grids")
-        if resume_episode is not None:
+        if (resume_episode is None) != (resume_epoch is None):
+            raise ValueError("resume_episode and resume_epoch come together (the checkpoint's)")
+        if resume_episode is not None and resume_epoch is not None:
             _truncate_jsonl(out / "episodes.jsonl", "episode", resume_episode)
             _truncate_jsonl(out / "grids.jsonl", "episode", resume_episode)
-            epoch = resume_epoch if resume_epoch is not None else 0
-            _truncate_jsonl(out / "evaluations.jsonl", "epoch", epoch)
+            _truncate_jsonl(out / "evaluations.jsonl", "epoch", resume_epoch)
         self._files = {n: (out / f"{n}.jsonl").open("a", encoding="utf-8") for n in names}
         self.last_checkpoint: Path | None = None
 
