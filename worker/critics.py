@@ -35,6 +35,9 @@ The interface (``docs/architecture.md``), with these refinements:
   ``[M, B, in]``: member m gets its own batch ``x[m]`` (the paper trains each member on its
   own shuffled batch). To train the members *independently*, sum the members' losses
   (``((q - y) ** 2).mean(1).sum()``), so each member's gradient is that of its own loss.
+* ``noise`` draws may be ``[S, G, d]`` for any G dividing B: the rows form G consecutive
+  blocks and block j is evaluated by the S sampled networks ``noise[:, j]`` (G = B: per-row
+  masks; G = 1: one set for all rows). The DDPG target pass uses one block per update.
 * ``forward(..., shared_masks=True)`` (dropout critics, opt-in): masks per (sample, unit),
   shared by all rows, i.e. N sampled networks theta_n as eqs. 5/6 write it. Each row's
   predictive mean/variance has the same distribution as with the default per-(sample, row,
@@ -66,7 +69,8 @@ pass over the activations. On this CPU drawing the masks costs as much as the GE
 drawn with ``torch.rand`` (mt19937, one float per mask), so a mask is one uniform *16-bit*
 lane of a 64-bit random word (4 masks per draw) compared with an integer threshold: the
 effective rate is ``round(p * 65536) / 65536`` (within 1e-5 of p), and the scale uses that
-effective rate so E[mask * scale] = 1 exactly. The ensemble keeps its weights batched as
+effective rate so E[mask * scale] = 1 exactly (with autograd the scale multiplies the
+float32 weight instead, which spares the backward a pass over each gradient). The ensemble keeps its weights batched as
 ``[M, in, out]`` and runs ``baddbmm``: one kernel per layer for all members, and one Adam
 tensor per layer instead of M.
 """
@@ -218,16 +222,46 @@ class Critic(nn.Module):
 
 
 def _check_noise(noise: Sequence[Tensor], s: int, b: int, dims: Sequence[int]) -> None:
-    """Each draw must be ``[S, B, d]`` (per row) or ``[S, 1, d]`` (shared by the rows)."""
-    ok = len(noise) == len(dims) and all(
-        n.dim() == 3 and n.shape[0] == s and n.shape[1] in (1, b) and n.shape[2] == d
-        for n, d in zip(noise, dims, strict=True)
+    """Each draw must be ``[S, G, d]`` with G dividing B: per row (G = B), shared by all rows
+    (G = 1) or by each of G consecutive blocks of B / G rows, all draws with the same G."""
+    ok = (
+        len(noise) == len(dims)
+        and len({n.shape[1] for n in noise}) == 1
+        and all(
+            n.dim() == 3 and n.shape[0] == s and b % n.shape[1] == 0 and n.shape[2] == d
+            for n, d in zip(noise, dims, strict=True)
+        )
     )
     if not ok:
         raise ValueError(
-            f"noise must be sample_noise({s}, {b}) or sample_noise({s}, 1): "
+            f"noise must be sample_noise({s}, G) with G dividing {b} (per row: G = {b}): "
             f"expected widths {list(dims)}, got {[tuple(n.shape) for n in noise]}"
         )
+
+
+def _blocks(z: Tensor, noise: Tensor, s: int) -> tuple[Tensor, Tensor]:
+    """``z`` ``[S*B, d]`` and a draw ``[S, G, d]`` as broadcastable ``[S, G, B/G, d]`` views."""
+    g, d = noise.shape[1], noise.shape[2]
+    return z.view(s, g, -1, d), noise.view(s, g, 1, d)
+
+
+def _masked_relu(z: Tensor, mask: Tensor, s: int) -> Tensor:
+    """``relu(z * m)`` for a GEMM's fresh output ``z`` ``[S*B, d]`` and 0/1 masks ``[S, G, d]``.
+
+    ``relu(z) * m == relu(z * m)`` for 0/1 masks, and both run in place on ``z``, which
+    the GEMM's backward does not need (``mul_`` by a mask saves only the mask). With
+    autograd recording, an in-place op on a *view* of ``z`` would make the backward copy the
+    gradient through a ``CopySlices`` node (one [S*B, d] copy per layer), so the mask is
+    reshaped to ``z``'s own 2-D shape where it can be (per-row masks, or one network) and
+    multiplied out of place otherwise.
+    """
+    g, d = mask.shape[1], mask.shape[2]
+    if g * s == z.shape[0] or (s == 1 and g == 1):
+        return z.mul_(mask.view(-1, d)).relu_()
+    zb, mb = _blocks(z, mask, s)
+    if torch.is_grad_enabled():
+        return torch.mul(zb, mb).relu_().view(z.shape)
+    return zb.mul_(mb).relu_().view(z.shape)
 
 
 def _check_input(x: Tensor, in_dim: int) -> None:
@@ -273,7 +307,7 @@ class MCDropoutCritic(Critic):
 
     ``sample_noise`` returns the keep-masks (0/1, unscaled; one ``[S, B, units]`` tensor per
     dropout layer); ``forward`` multiplies activations by them and applies 1/(1-p) through the
-    next GEMM's ``alpha``.
+    next GEMM (:meth:`_scaled`).
     """
 
     stochastic = True
@@ -362,24 +396,36 @@ class MCDropoutCritic(Critic):
         it = iter(masks)
         first = self.linears[0]
         if self.input_dropout:
-            h = (x.unsqueeze(0) * next(it)).view(s * b, self.in_dim)
-            z = full_precision(torch.addmm, first.bias, h, first.weight.t(), alpha=self._scale)
+            m = next(it)  # [S, G, in]: rows in G blocks
+            h = (x.view(1, m.shape[1], -1, self.in_dim) * m.unsqueeze(2)).view(s * b, -1)
+            w, alpha = self._scaled(first.weight)
+            z = full_precision(torch.addmm, first.bias, h, w.t(), alpha=alpha)
         else:
             # No mask on the input: x @ W1 is the same for every sample, compute it once.
-            z = full_precision(F.linear, x, first.weight, first.bias).unsqueeze(0).expand(s, b, -1)
-            z = z.reshape(s * b, -1)
+            z = full_precision(F.linear, x, first.weight, first.bias)
+            if s > 1:
+                z = z.unsqueeze(0).expand(s, b, -1).reshape(s * b, -1)
         last = len(self.linears) - 1
         for k, lin in enumerate(self.linears[1:], start=1):
-            mask = next(it)  # [S, B, d] or [S, 1, d] (broadcast over the rows)
-            z3 = z.view(s, b, -1)
-            # relu(z) * m == relu(z * m) for 0/1 masks; both in place on the GEMM's fresh
-            # output, which its backward does not need (mul_ by a constant saves only m).
-            h = z3.mul_(mask).relu_().view(s * b, -1)
+            h = _masked_relu(z, next(it), s)
+            w, alpha = self._scaled(lin.weight)
             if k < last:
-                z = torch.addmm(lin.bias, h, lin.weight.t(), alpha=self._scale)
+                z = torch.addmm(lin.bias, h, w.t(), alpha=alpha)
             else:  # Q itself stays a float32 sum (worker.precision)
-                z = full_precision(torch.addmm, lin.bias, h, lin.weight.t(), alpha=self._scale)
+                z = full_precision(torch.addmm, lin.bias, h, w.t(), alpha=alpha)
         return z.view(s, b)
+
+    def _scaled(self, weight: Tensor) -> tuple[Tensor, float]:
+        """The inverted-dropout scale 1/(1-p) as ``(weight, alpha)`` of the next GEMM.
+
+        Without autograd it is the GEMM's ``alpha`` (free). With autograd, ``alpha`` costs
+        a pass over each of the GEMM's input and weight gradients in the backward (bfloat16
+        ``[B, units]`` multiplies), so the float32 weight is scaled instead: one
+        ``[units, units]`` multiply forward and one backward, none for the input gradient.
+        """
+        if torch.is_grad_enabled():
+            return weight * self._scale, 1.0
+        return weight, self._scale
 
 
 class ConcreteDropoutCritic(Critic):
@@ -507,18 +553,20 @@ class ConcreteDropoutCritic(Critic):
         first = self.linears[0]
         if self.input_dropout:
             i = next(it)
-            h = (x.unsqueeze(0) * keep(i)).view(s * b, self.in_dim)
+            xb, kb = _blocks(x.unsqueeze(0).expand(s, b, -1), keep(i), s)
+            h = (xb * kb).view(s * b, self.in_dim)
             z = full_precision(torch.addmm, first.bias, h, (first.weight * inv_retain[i]).t())
         else:
-            z = full_precision(F.linear, x, first.weight, first.bias).unsqueeze(0).expand(s, b, -1)
-            z = z.reshape(s * b, -1)
+            z = full_precision(F.linear, x, first.weight, first.bias)
+            if s > 1:
+                z = z.unsqueeze(0).expand(s, b, -1).reshape(s * b, -1)
         last = len(self.linears) - 1
         for layer, lin in enumerate(self.linears[1:], start=1):
             i = next(it)
-            k, z3 = keep(i), z.view(s, b, -1)
-            # With autograd, k's gradient needs relu(z): keep it, multiply out of place.
-            h = z3.relu_()
-            h = (h.mul_(k) if inplace else h * k).view(s * b, -1)
+            # relu_ on z itself, not a view of it (see _masked_relu). With autograd, the
+            # gradient of keep needs relu(z): keep it, multiply out of place.
+            hb, kb = _blocks(z.relu_(), keep(i), s)
+            h = (hb.mul_(kb) if inplace else hb * kb).view(s * b, -1)
             w = (lin.weight * inv_retain[i]).t()
             if layer < last:
                 z = torch.addmm(lin.bias, h, w)

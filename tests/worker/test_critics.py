@@ -198,7 +198,11 @@ def test_mc_dropout_is_active_in_eval_and_gives_variance() -> None:
     assert torch.equal(var, torch.zeros(50))
     # The inference helpers draw from the given generator (reproducible goal scoring).
     assert torch.equal(c.sigma(x, generator=gen(4)), c.sigma(x, generator=gen(4)))
-    assert torch.equal(c.sigma(x, 10, gen(4)), predictive(c(x, 10, generator=gen(4)))[1].sqrt())
+    # Same draws as a forward with autograd (which scales the weights instead of the GEMM's
+    # alpha: equal up to rounding).
+    torch.testing.assert_close(
+        c.sigma(x, 10, gen(4)), predictive(c(x, 10, generator=gen(4)))[1].sqrt().detach()
+    )
 
 
 def test_mc_inverted_scaling_keeps_the_mean() -> None:
@@ -238,10 +242,61 @@ def test_shared_masks_are_per_row_masks_broadcast(
     assert var[5] == var[2] and (var > 0).all()
 
 
+def _grads(c: torch.nn.Module, q: torch.Tensor) -> list[torch.Tensor]:
+    """Parameter gradients of ``sum(q * w)`` for fixed weights w (not just of a sum)."""
+    c.zero_grad()
+    w = torch.linspace(-1.0, 2.0, q.numel(), dtype=q.dtype).view(q.shape)
+    (q * w).sum().backward()
+    return [p.grad.clone() for p in c.parameters() if p.grad is not None]
+
+
+@pytest.mark.parametrize("cls", [MCDropoutCritic, ConcreteDropoutCritic])
+@pytest.mark.parametrize("s", [1, 3])
+@pytest.mark.parametrize("input_dropout", [True, False])
+def test_block_masks_are_one_network_per_block_with_gradients(
+    cls: type, s: int, input_dropout: bool
+) -> None:
+    """Noise ``[S, G, d]``: block j of B / G consecutive rows sees the networks noise[:, j]."""
+    g, rows = 4, 5
+    c = cls(IN, H, L, p=0.3, input_dropout=input_dropout).double()
+    x = torch.randn(g * rows, IN, dtype=torch.float64)
+    noise = c.sample_noise(s, g, generator=gen(4))
+    q = c(x, s, noise=noise)
+    blocks = [
+        c(x[j * rows : (j + 1) * rows], s, noise=[n[:, j : j + 1] for n in noise])
+        for j in range(g)
+    ]
+    torch.testing.assert_close(q, torch.cat(blocks, 1), rtol=1e-12, atol=1e-12)
+    got = _grads(c, c(x, s, noise=noise))
+    ref = _grads(c, torch.cat(blocks, 1))
+    for a, b in zip(got, ref, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    with torch.no_grad():  # the in-place no-grad path gives the same numbers
+        torch.testing.assert_close(c(x, s, noise=noise), q.detach(), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("s", [1, 4])
+@pytest.mark.parametrize("shared", [True, False])
+def test_mc_gradients_equal_the_textbook_pass(s: int, shared: bool) -> None:
+    """The in-place masked ReLUs and the scale folded into the weights: same gradients as
+    ``x * m / (1 - p)`` written out, per-row and shared masks, one and several passes."""
+    b = 9
+    c = MCDropoutCritic(IN, H, L, p=0.25, input_dropout=False).double()
+    x = torch.randn(b, IN, dtype=torch.float64)
+    masks = c.sample_noise(s, 1 if shared else b, generator=gen(6))
+    got = _grads(c, c(x, s, noise=masks))
+    full = [m.expand(s, b, m.shape[2]) for m in masks]
+    ref = _grads(c, torch.stack([ref_mc_pass(c, x, [m[i] for m in full]) for i in range(s)]))
+    for a, r in zip(got, ref, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
+
+
 def test_mc_noise_shape_is_checked() -> None:
     c = MCDropoutCritic(IN, H, L)
     with pytest.raises(ValueError):
         c(torch.randn(4, IN), 2, noise=c.sample_noise(3, 4))
+    with pytest.raises(ValueError, match="dividing 4"):
+        c(torch.randn(4, IN), 2, noise=c.sample_noise(2, 3))
     with pytest.raises(ValueError):
         c(torch.randn(4, IN + 1))
 

@@ -37,20 +37,31 @@ def test_eq3_target_for_nn_critic() -> None:
     assert torch.allclose(y[0], ref)
 
 
-def test_eq7_target_is_the_mc_mean_of_the_target_critic() -> None:
+@pytest.mark.parametrize("networks", [1, 4])
+def test_eq7_target_is_the_mc_mean_of_the_target_critic(networks: int) -> None:
+    """Each block of B / networks rows: the mean over 8 sampled target networks of its own."""
     a = agent(critic="mc_dropout", dropout=0.3, target_samples=8)
     x, _, r = inputs()
     state = a.generator.get_state()
-    y = a.td_target(r, x)
-    # Reference: replay the same masks in an explicit loop of 8 single passes.
+    y = a.td_target(r, x, networks=networks)
+    # Reference: replay the same masks, one single pass per (block, network) in a loop.
     a.generator.set_state(state)
+    rows = B // networks
     with torch.no_grad():
         xa2 = torch.cat([x[0], a.actor_targ(x[0])], -1)
-        masks = a.critic_targ.sample_noise(8, B, a.generator)
-        passes = [a.critic_targ(xa2, 1, noise=[m[n : n + 1] for m in masks])[0] for n in range(8)]
-    mc_mean = torch.stack(passes).mean(0)
-    ref = torch.clamp(r[0] + a.cfg.gamma * mc_mean, -1 / (1 - a.cfg.gamma), 0.0)
+        masks = a.critic_targ.sample_noise(8, networks, a.generator)
+
+        def mc_mean(rows_of: int, block: int) -> torch.Tensor:
+            """Eq. 7's mean for rows of block ``rows_of`` under block ``block``'s networks."""
+            xb = xa2[rows_of * rows : (rows_of + 1) * rows]
+            net = [[m[n : n + 1, block : block + 1] for m in masks] for n in range(8)]
+            return torch.stack([a.critic_targ(xb, 1, noise=theta)[0] for theta in net]).mean(0)
+
+        ref_q = torch.cat([mc_mean(j, j) for j in range(networks)])
+    ref = torch.clamp(r[0] + a.cfg.gamma * ref_q, -1 / (1 - a.cfg.gamma), 0.0)
     assert torch.allclose(y[0], ref, atol=1e-6)
+    if networks > 1:  # each block has its own draws of the target networks
+        assert not torch.allclose(mc_mean(1, 1), mc_mean(1, 0), atol=1e-3)
 
 
 def test_targets_are_clipped_to_the_return_range() -> None:
