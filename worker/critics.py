@@ -70,9 +70,9 @@ drawn with ``torch.rand`` (mt19937, one float per mask), so a mask is one unifor
 lane of a 64-bit random word (4 masks per draw) compared with an integer threshold: the
 effective rate is ``round(p * 65536) / 65536`` (within 1e-5 of p), and the scale uses that
 effective rate so E[mask * scale] = 1 exactly (with autograd the scale multiplies the
-float32 weight instead, which spares the backward a pass over each gradient). The ensemble keeps its weights batched as
-``[M, in, out]`` and runs ``baddbmm``: one kernel per layer for all members, and one Adam
-tensor per layer instead of M.
+float32 weight instead, which spares the backward a pass over each gradient). The
+ensemble keeps its weights batched as ``[M, in, out]`` and runs ``baddbmm``: one kernel per
+layer for all members, and one Adam tensor per layer instead of M.
 """
 
 from __future__ import annotations

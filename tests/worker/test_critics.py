@@ -263,8 +263,7 @@ def test_block_masks_are_one_network_per_block_with_gradients(
     noise = c.sample_noise(s, g, generator=gen(4))
     q = c(x, s, noise=noise)
     blocks = [
-        c(x[j * rows : (j + 1) * rows], s, noise=[n[:, j : j + 1] for n in noise])
-        for j in range(g)
+        c(x[j * rows : (j + 1) * rows], s, noise=[n[:, j : j + 1] for n in noise]) for j in range(g)
     ]
     torch.testing.assert_close(q, torch.cat(blocks, 1), rtol=1e-12, atol=1e-12)
     got = _grads(c, c(x, s, noise=noise))
