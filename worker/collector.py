@@ -400,7 +400,7 @@ class ProcessCollector:
         self._proc.start()
         child.close()
         self._busy = False
-        self._call_result()  # wait until the environments are built
+        self._starting = True  # the child's "environments built" answer is still to come
 
     @classmethod
     def _get_context(cls) -> Any:
@@ -420,11 +420,23 @@ class ProcessCollector:
             raise CollectorDied(f"{summary} (in the collector process)\n{tb}")
         return payload
 
+    def _started(self) -> None:
+        """Wait, once, until the child has built its environments (or failed to).
+
+        Not in ``__init__``: the child builds them while the learner builds its own task and
+        networks, which in a fresh process includes torch's first optimizer (~1 s).
+        """
+        if self._starting:
+            self._starting = False
+            self._call_result()
+
     def _call(self, op: str, arg: Any = None) -> Any:
+        self._started()
         self._conn.send((op, arg))
         return self._call_result()
 
     def submit(self, policy: dict[str, Any], episodes: int, env_steps: int) -> None:
+        self._started()
         self._conn.send(("collect", (policy, episodes, env_steps)))
         self._busy = True
 
@@ -440,6 +452,7 @@ class ProcessCollector:
 
     def close(self) -> None:
         try:
+            self._started()
             if self._busy:
                 self.stop.set()
                 self._call_result()
