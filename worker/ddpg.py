@@ -244,7 +244,7 @@ class DDPG:
             else:
                 s = self.cfg.target_samples
                 noise = self.critic_targ.sample_noise(s, networks, self.generator)
-                q2 = self.critic_targ(xa2[0], samples=s, noise=noise, generator=self.generator)
+                q2 = self.critic_targ(xa2[0], samples=s, noise=noise)
                 q2 = q2.mean(0, keepdim=True)  # [1, B] MC mean of eq. 7
             return torch.clamp(r + self.cfg.gamma * q2, self.clip_low, 0.0)
 
@@ -329,7 +329,6 @@ class DDPG:
             for pt, p in zip(targ.parameters(), src.parameters(), strict=True):
                 pt.lerp_(p, tau)
 
-    @torch.no_grad()
     def batch_sigma(self, buffer: HERBuffer) -> float | None:
         """Mean predictive sigma on a fresh replay batch (a per-cycle metric).
 
@@ -339,14 +338,10 @@ class DDPG:
         if self.cfg.critic == "nn":
             return None
         s = buffer.sample(self.cfg.batch_size, self.rng)
-        x = self.policy.inputs(s["o"], s["g"])
-        q = self.critic(
-            torch.cat([x, torch.from_numpy(s["u"])], -1),
-            samples=self.cfg.mc_samples,
-            generator=self.generator,
-            shared_masks=True,
-        )
-        return float(predictive(q)[1].sqrt().mean())
+        xa = torch.cat([self.policy.inputs(s["o"], s["g"]), torch.from_numpy(s["u"])], -1)
+        # samples=None: mc_samples passes for dropout critics, the M members for the ensemble
+        sigma = self.critic.sigma(xa, generator=self.generator, shared_masks=True)
+        return float(sigma.mean())
 
     # --- checkpointing ---------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
