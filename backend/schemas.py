@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from backend.models import Run, Sweep
-from worker.config import MAX_GRID, TrainConfig
+from worker.contract.config import MAX_GRID, TrainConfig
 
 STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 

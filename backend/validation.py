@@ -18,7 +18,7 @@ from pydantic import ValidationError
 
 from backend.errors import Invalid
 from backend.schemas import StrictTrainConfig
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 
 CONFIG_FIELDS: frozenset[str] = frozenset(TrainConfig.model_fields)
 

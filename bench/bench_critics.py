@@ -45,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import load, machine  # noqa: E402  (bench/common.py)
 
-from worker.config import TrainConfig  # noqa: E402
+from worker.contract.config import TrainConfig  # noqa: E402
 from worker.critics import Critic, make_critic, predictive  # noqa: E402
 from worker.ddpg import DDPG, Dims  # noqa: E402
 from worker.precision import Precision, flush_denormals, learner_autocast  # noqa: E402

@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import load, machine  # noqa: E402  (bench/common.py)
 
-from worker.config import TrainConfig  # noqa: E402
+from worker.contract.config import TrainConfig  # noqa: E402
 from worker.reporting import NullReporter  # noqa: E402
 from worker.runner import (  # noqa: E402
     DEFAULT_BATCH_SECONDS,

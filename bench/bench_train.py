@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import machine  # noqa: E402  (bench/common.py)
 
-from worker.config import TrainConfig  # noqa: E402
+from worker.contract.config import TrainConfig  # noqa: E402
 from worker.envs import make_task  # noqa: E402
 from worker.reporting import NullReporter  # noqa: E402
 from worker.train import train  # noqa: E402

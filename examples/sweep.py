@@ -19,7 +19,7 @@ import httpx
 # A small planar reach problem that trains in a minute or two per run on a laptop.
 BASE = {"task": "reach_2d", "critic": "mc_dropout", "eval_every": 4}
 DROPOUTS = [0.1, 0.3]
-FINISHED = {"succeeded", "failed", "cancelled"}
+FINISHED = {"succeeded", "failed", "cancelled"}  # worker.contract.statuses.FINISHED_STATUSES
 
 
 def main() -> None:

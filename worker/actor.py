@@ -23,7 +23,7 @@ from torch import Tensor, nn
 from worker.precision import full_precision
 
 if TYPE_CHECKING:
-    from worker.config import TrainConfig
+    from worker.contract.config import TrainConfig
 
 __all__ = ["Actor", "make_actor"]
 

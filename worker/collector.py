@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from worker.config import UNCERTAIN_CRITICS, TrainConfig
+from worker.contract.config import UNCERTAIN_CRITICS, TrainConfig
 from worker.ddpg import Dims, Policy
 from worker.envs import Task, make_task
 from worker.goal_selection import score_summary, select_goal

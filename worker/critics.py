@@ -88,7 +88,7 @@ from torch import Tensor, nn
 from worker.precision import compute_dtype, full_precision
 
 if TYPE_CHECKING:
-    from worker.config import TrainConfig
+    from worker.contract.config import TrainConfig
 
 __all__ = [
     "MAX_ROWS",

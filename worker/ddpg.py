@@ -37,7 +37,7 @@ import torch
 from torch import nn
 
 from worker.actor import make_actor
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.critics import Critic, make_critic, predictive
 from worker.normalizer import Normalizer
 from worker.precision import full_precision, learner_autocast, resolve

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from worker.config import GoalSelection
+from worker.contract.config import GoalSelection
 
 
 def select_goal(scores: np.ndarray, rule: GoalSelection, rng: np.random.Generator) -> int:

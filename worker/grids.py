@@ -11,10 +11,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
+from worker.contract.grids import encode_grid_values
+from worker.contract.records import Record
 from worker.ddpg import Policy
 from worker.envs import Task
-from worker.reporting import Record, encode_grid_values
 
 
 def grid_goals(task: Task, size: int, height: float) -> tuple[np.ndarray, list[float]]:

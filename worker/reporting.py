@@ -6,35 +6,16 @@ JSON lines into a run folder (:class:`RunFolderReporter`); the service's worker
 runner streams the same records to the API over HTTP. The records are plain
 JSON-able dicts so both sides agree on one schema without sharing classes.
 
-Record schemas (keys every producer writes):
-
-- episode: ``episode`` (0-based index), ``env_steps`` (after the episode),
-  ``success`` (0/1 at the last step), ``return``, ``collisions`` (steps in
-  contact with the obstacle), ``initial_pos`` [x, y, z], ``goal`` [x, y, z],
-  ``score_mean``, ``score_std``, ``score_min``, ``score_max``, ``score_chosen``
-  (candidate scores = predictive std, ``None`` for the nn critic),
-  ``critic_loss``, ``actor_loss``, ``q_mean``, ``sigma_mean`` (``None`` when no
-  update ran yet), ``dropout_rates`` (list, concrete_dropout only, else
-  ``None``), ``wall_time`` (seconds since the run started).
-- evaluation: ``epoch`` (0-based), ``episode`` (training episodes so far),
-  ``env_steps``, ``test_success``, ``safe_success`` (obstacle tasks, else
-  ``None``), ``test_return``.
-- grid: ``episode``, ``shape`` [rows, cols], ``extent`` [x0, x1, y0, y1],
-  ``height`` (z of the plane), ``values`` (row-major float32 sigma, rows along
-  y), ``initial_pos`` [x, y], ``goal`` [x, y] or ``None``, ``obstacle``
-  [x0, x1, y0, y1] or ``None``.
+The record schemas (keys every producer writes) are ``worker.contract.records``.
 """
 
 from __future__ import annotations
 
-import base64
 import json
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
-import numpy as np
-
-Record = dict[str, Any]
+from worker.contract.records import Record
 
 
 class Reporter(Protocol):
@@ -70,15 +51,6 @@ class NullReporter:
 
     def should_stop(self) -> bool:
         return False
-
-
-def encode_grid_values(values: np.ndarray) -> str:
-    """Row-major float32 little-endian bytes as base64 (compact over HTTP)."""
-    return base64.b64encode(np.ascontiguousarray(values, dtype="<f4").tobytes()).decode("ascii")
-
-
-def decode_grid_values(data: str, shape: tuple[int, int]) -> np.ndarray:
-    return np.frombuffer(base64.b64decode(data), dtype="<f4").reshape(shape)
 
 
 class RunFolderReporter:

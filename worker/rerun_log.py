@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from worker.reporting import Record, Reporter, decode_grid_values
+from worker.contract.grids import decode_grid_values
+from worker.contract.records import Record
+from worker.reporting import Reporter
 
 BLUE = [40, 90, 230]
 RED = [220, 40, 40]

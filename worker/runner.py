@@ -36,7 +36,6 @@ from __future__ import annotations
 import argparse
 import collections
 import logging
-import math
 import os
 import shutil
 import signal
@@ -52,9 +51,10 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-import numpy as np
 
-from worker.reporting import Record, encode_grid_values
+from worker.contract.grids import encode_grid
+from worker.contract.numbers import jsonable
+from worker.contract.records import Record
 from worker.version import code_version
 
 log = logging.getLogger("ugarl.worker")
@@ -107,45 +107,6 @@ def make_client(api: str, token: str | None, timeout: float = 30.0) -> httpx.Cli
         # API never does TLS (redirects are not followed), so skip it there.
         verify=not base.startswith("http://"),
     )
-
-
-# --------------------------------------------------------------------------- records
-
-
-def jsonable(value: Any) -> Any:
-    """A JSON-safe deep copy: numpy to Python, tuples to lists, NaN/inf to ``None``.
-
-    Runs on the training thread when a record is handed over, so later in-place
-    changes of arrays by the training loop cannot alter what gets uploaded, and
-    the strict JSON the API stores never sees a NaN.
-    """
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, bool | int | str) or value is None:
-        return value
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return jsonable(value.item())
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def encode_grid(grid: Record) -> Record:
-    """A grid record with its values as base64 float32 (``values_b64``), a quarter of the JSON."""
-    out = {k: jsonable(v) for k, v in grid.items() if k not in ("values", "values_b64")}
-    if "values_b64" in grid:
-        out["values_b64"] = grid["values_b64"]
-    else:
-        values = np.asarray(grid["values"], dtype=np.float32)
-        out.setdefault("shape", list(values.shape))
-        out["values_b64"] = encode_grid_values(values)
-    return out
 
 
 # --------------------------------------------------------------------------- reporter
@@ -844,7 +805,7 @@ class Worker:
         try:
             # Imported here, not at module level: `ugarl worker --help` and the
             # CLI of the server should not pay for torch (serve() preloads it).
-            from worker.config import TrainConfig
+            from worker.contract.config import TrainConfig
             from worker.train import train
 
             cfg = TrainConfig.model_validate(run["config"])

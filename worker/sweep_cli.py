@@ -20,21 +20,20 @@ Value syntax, per ``--grid NAME=VALUES``:
 from __future__ import annotations
 
 import argparse
-import difflib
 import json
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import httpx
-from pydantic import TypeAdapter, ValidationError
 
-from worker.config import TrainConfig
+from worker.contract import ranges
+from worker.contract.statuses import FINISHED_STATUSES
 
 DESCRIPTION = "Submit a grid of runs to the ugarl API and optionally wait for it."
-TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
+TERMINAL = FINISHED_STATUSES
 
 
 class SweepError(Exception):
@@ -44,75 +43,20 @@ class SweepError(Exception):
 # --------------------------------------------------------------------------- parsing
 
 
-def _adapter(name: str) -> TypeAdapter[Any]:
-    """A validator for one config field: its type plus its range constraints."""
-    info = TrainConfig.model_fields[name]
-    annotated = Annotated[(info.annotation, *info.metadata)] if info.metadata else info.annotation
-    return TypeAdapter(annotated)
-
-
 def _check_field(name: str) -> None:
-    if name not in TrainConfig.model_fields:
-        close = difflib.get_close_matches(name, list(TrainConfig.model_fields), n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise SweepError(f"{name}: not a TrainConfig field{hint}")
-
-
-def _first_error(exc: ValidationError) -> str:
-    err = exc.errors()[0]
-    return err["msg"]
+    try:
+        ranges.check_field(name)
+    except ranges.RangeError as exc:
+        raise SweepError(str(exc)) from None
 
 
 def parse_grid_item(text: str) -> tuple[str, list[Any]]:
-    """``'seed=0:3'`` -> ``('seed', [0, 1, 2])``, values validated with the field's type."""
-    if "=" not in text:
-        raise SweepError(f"--grid {text!r}: expected NAME=VALUES, e.g. dropout=0.1,0.2")
-    name, _, spec = text.partition("=")
-    name, spec = name.strip(), spec.strip()
-    _check_field(name)
-    if not spec:
-        raise SweepError(f"{name}: no values given")
-    ta = _adapter(name)
-    annotation = TrainConfig.model_fields[name].annotation
-
-    def one(token: Any) -> Any:
-        try:
-            if not isinstance(token, str):
-                return ta.validate_python(token)
-            if token.lower() in ("null", "none"):
-                return ta.validate_python(None)
-            return ta.validate_strings(token)
-        except ValidationError as exc:
-            raise SweepError(f"{name}: invalid value {token!r}: {_first_error(exc)}") from None
-
-    if spec.startswith("["):
-        try:
-            raw = json.loads(spec)
-        except json.JSONDecodeError as exc:
-            raise SweepError(f"{name}: invalid JSON list {spec!r}: {exc}") from None
-        if not isinstance(raw, list) or not raw:
-            raise SweepError(f"{name}: expected a non-empty JSON list of values")
-        values = [one(v) for v in raw]
-    elif ":" in spec:
-        if annotation is not int:
-            raise SweepError(f"{name}: ranges start:stop[:step] are for integer fields only")
-        parts = spec.split(":")
-        try:
-            bounds = [int(p) for p in parts]
-        except ValueError:
-            raise SweepError(
-                f"{name}: invalid range {spec!r}, expected start:stop[:step]"
-            ) from None
-        if len(bounds) not in (2, 3) or (len(bounds) == 3 and bounds[2] == 0):
-            raise SweepError(f"{name}: invalid range {spec!r}, expected start:stop[:step]")
-        values = [one(str(v)) for v in range(*bounds)]
-        if not values:
-            raise SweepError(f"{name}: range {spec!r} is empty (stop is excluded)")
-    else:
-        values = [one(tok.strip()) for tok in spec.split(",") if tok.strip()]
-    # Tuples are JSON arrays on the wire.
-    values = [list(v) if isinstance(v, tuple) else v for v in values]
-    return name, values
+    """``'seed=0:3'`` -> ``('seed', [0, 1, 2])`` with ``worker.contract.ranges``."""
+    try:
+        name, spec = ranges.parse_grid_item(text)
+        return name, ranges.parse_values(name, spec)
+    except ranges.RangeError as exc:
+        raise SweepError(str(exc)) from None
 
 
 def parse_grid(items: list[str]) -> dict[str, list[Any]]:

@@ -26,7 +26,7 @@ import torch
 
 from worker.checkpoint import load_checkpoint, save_checkpoint
 from worker.collector import Collected, make_collector, task_dims
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.ddpg import DDPG
 from worker.envs import Task, make_task
 from worker.precision import flush_denormals

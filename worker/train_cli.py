@@ -18,7 +18,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
+from worker.contract.naming import folder_name, run_name
 
 # Short aliases used in the paper's vocabulary and the README.
 ALIASES = {"dropout": ["--p"]}
@@ -50,7 +51,7 @@ def _parse_bool(text: str) -> bool:
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     """One flag per ``TrainConfig`` field; unset flags keep the model's defaults."""
-    group = parser.add_argument_group("training config (worker.config.TrainConfig)")
+    group = parser.add_argument_group("training config (worker.contract.config.TrainConfig)")
     for name, info in TrainConfig.model_fields.items():
         kind, nargs = _field_type(info.annotation)
         flag = "--" + name.replace("_", "-")
@@ -109,16 +110,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
-def run_name(cfg: TrainConfig) -> str:
-    parts = [cfg.task, cfg.critic]
-    if cfg.critic in ("mc_dropout", "concrete_dropout"):
-        parts.append(f"p{cfg.dropout:g}")
-    if cfg.ucb_rho:
-        parts.append(f"rho{cfg.ucb_rho:g}")
-    parts.append(f"s{cfg.seed}")
-    return "-".join(parts)
-
-
 def run_train(args: argparse.Namespace) -> int:
     from worker.reporting import Reporter, RunFolderReporter
     from worker.train import CheckpointMismatch, TrainingDiverged, train
@@ -134,7 +125,8 @@ def run_train(args: argparse.Namespace) -> int:
     except ValidationError as err:
         print(format_validation_error(err), file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / f"{run_name(cfg)}-{time.strftime('%Y%m%d-%H%M%S')}"
+    name = run_name(cfg.model_dump(mode="json"))
+    out = args.out or Path("runs") / f"{folder_name(name)}-{time.strftime('%Y%m%d-%H%M%S')}"
     resume_episode = resume_epoch = None
     if args.resume is not None:
         if not args.resume.exists():
@@ -150,7 +142,7 @@ def run_train(args: argparse.Namespace) -> int:
         from worker.rerun_log import RerunReporter
 
         obstacle = (cfg.obstacle_pos, cfg.obstacle_size) if cfg.has_obstacle else None
-        reporter = RerunReporter(folder, args.rerun, run_name(cfg), obstacle)
+        reporter = RerunReporter(folder, args.rerun, name, obstacle)
     try:
         result = train(cfg, out, reporter, resume=args.resume, progress=not args.no_progress)
     except TrainingDiverged as err:

@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 from apitest import TINY, Server, episode_row, eval_row
 
-from worker.reporting import encode_grid_values
+from worker.contract.grids import encode_grid_values
 
 DURATION = 30.0  # seconds of load, as the issue asks (4 writers, 20 readers)
 WRITERS = 4

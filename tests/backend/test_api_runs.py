@@ -8,7 +8,7 @@ import uuid
 import httpx
 from apitest import TINY, create_runs
 
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 
 
 def _tag() -> str:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from apitest import Server, create_runs, episode_row, eval_row
 
-from worker.reporting import encode_grid_values
+from worker.contract.grids import encode_grid_values
 
 StartServer = Callable[..., Server]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from worker.collector import CollectorDied, InlineCollector, ProcessCollector
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.ddpg import Policy
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,7 +58,7 @@ def alive(pid: int) -> bool:
 def test_collector_dies_with_a_sigkilled_parent() -> None:
     script = (
         "from worker.collector import ProcessCollector\n"
-        "from worker.config import TrainConfig\n"
+        "from worker.contract.config import TrainConfig\n"
         "import time\n"
         "p = ProcessCollector(TrainConfig(task='reach_2d', hidden=32))\n"
         "print(p._proc.pid, flush=True)\n"

@@ -12,7 +12,7 @@ from torch import nn
 
 from worker import critics as critics_mod
 from worker.actor import Actor, make_actor
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.critics import (
     ConcreteDropoutCritic,
     EnsembleCritic,

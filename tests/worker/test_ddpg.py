@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from worker import ddpg
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.ddpg import DDPG, Dims, Policy
 from worker.replay import synthetic_buffer
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from worker.config import TASKS, TrainConfig
+from worker.contract.config import TASKS, TrainConfig
 from worker.envs import ENV_IDS, Task, make_task
 from worker.envs.fetch_variants import (
     OBSTACLE_NAME,

@@ -7,7 +7,7 @@ import torch
 from pydantic import ValidationError
 
 from worker.actor import Actor
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.critics import (
     ConcreteDropoutCritic,
     Critic,

@@ -11,8 +11,9 @@ import torch
 
 from worker import collector
 from worker.checkpoint import load_checkpoint
-from worker.config import TrainConfig
-from worker.reporting import NullReporter, RunFolderReporter, decode_grid_values
+from worker.contract.config import TrainConfig
+from worker.contract.grids import decode_grid_values
+from worker.reporting import NullReporter, RunFolderReporter
 from worker.train import Trainer, TrainingDiverged, train
 
 SMALL = {

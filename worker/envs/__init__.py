@@ -30,7 +30,7 @@ import numpy as np
 with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics
 
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.envs.fetch_variants import FetchReachVariantEnv, obstacle_xml
 from worker.envs.goals import GoalDistribution, sparse_reward
 

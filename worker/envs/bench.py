@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 from worker.envs import make_task
 
 

@@ -8,7 +8,7 @@ from typing import Any
 from fastapi import APIRouter
 
 from backend.api.deps import CodeVersionDep, SettingsDep
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 
 router = APIRouter(tags=["schema"])
 

@@ -5,7 +5,7 @@ import math
 import pytest
 from pydantic import ValidationError
 
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
 
 
 @pytest.mark.parametrize(

@@ -71,8 +71,7 @@ class TrainConfig(BaseModel):
     input_dropout: bool = Field(
         False,
         description="Also drop the critic's inputs (normalised observation, goal, action). "
-        "Off by default: dropping goal coordinates measured 0.50-0.75 test success on reach "
-        "after 5,000 steps against 1.0 without (docs/benchmarks.md).",
+        "Off by default: dropped goal coordinates slow learning (docs/benchmarks.md).",
     )
     mc_samples: int = Field(
         10,
@@ -203,7 +202,7 @@ class TrainConfig(BaseModel):
         description="Arithmetic of the update's hidden-layer GEMMs: 'bfloat16' runs them on "
         "the CPU's bfloat16 units with float32 parameters, first and output layers, losses "
         "and all inference; 'auto' = bfloat16 where the CPU multiplies bfloat16 natively "
-        "(AMX or AVX512-BF16), else float32 (worker/precision.py).",
+        "(AMX or AVX512-BF16), else float32 (worker/core/precision.py).",
     )
     pipeline: bool = Field(
         True,

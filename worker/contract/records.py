@@ -1,0 +1,69 @@
+"""The record schemas: the keys of every row the training loop reports.
+
+The training loop (``worker.core.train``) emits plain JSON-able dicts; a run
+folder, the HTTP reporter, the API and the UI read them by these keys.
+
+- episode: ``episode`` (0-based index), ``env_steps`` (after the episode),
+  ``success`` (0/1 at the last step), ``return``, ``collisions`` (steps in
+  contact with the obstacle), ``initial_pos`` [x, y, z], ``goal`` [x, y, z],
+  ``score_mean``, ``score_std``, ``score_min``, ``score_max``, ``score_chosen``
+  (candidate scores = predictive std, ``None`` for the nn critic),
+  ``critic_loss``, ``actor_loss``, ``q_mean``, ``sigma_mean`` (``None`` when no
+  update ran yet), ``dropout_rates`` (list, concrete_dropout only, else
+  ``None``), ``wall_time`` (seconds since the run started).
+- evaluation: ``epoch`` (0-based), ``episode`` (training episodes so far),
+  ``env_steps``, ``test_success``, ``safe_success`` (obstacle tasks, else
+  ``None``), ``test_return``.
+- grid: ``episode``, ``shape`` [rows, cols], ``extent`` [x0, x1, y0, y1],
+  ``height`` (z of the plane), ``values_b64`` (row-major float32 sigma, rows
+  along y, encoded by ``worker.contract.grids``), ``initial_pos`` [x, y],
+  ``goal`` [x, y] or ``None``, ``obstacle`` [x0, x1, y0, y1] or ``None``.
+- checkpoint upload: the file's bytes plus ``episode`` (the checkpoint covers
+  episodes ``< episode``) and ``worker`` as query parameters.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+Record = dict[str, Any]
+
+EPISODE_KEYS: tuple[str, ...] = (
+    "episode",
+    "env_steps",
+    "success",
+    "return",
+    "collisions",
+    "initial_pos",
+    "goal",
+    "score_mean",
+    "score_std",
+    "score_min",
+    "score_max",
+    "score_chosen",
+    "critic_loss",
+    "actor_loss",
+    "q_mean",
+    "sigma_mean",
+    "dropout_rates",
+    "wall_time",
+)
+EVALUATION_KEYS: tuple[str, ...] = (
+    "epoch",
+    "episode",
+    "env_steps",
+    "test_success",
+    "safe_success",
+    "test_return",
+)
+GRID_KEYS: tuple[str, ...] = (
+    "episode",
+    "shape",
+    "extent",
+    "height",
+    "values_b64",
+    "initial_pos",
+    "goal",
+    "obstacle",
+)
+CHECKPOINT_PARAMS: tuple[str, ...] = ("episode", "worker")
