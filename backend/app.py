@@ -35,7 +35,7 @@ from backend.events import Broadcaster
 from backend.settings import Settings
 from backend.ui import mount_ui
 from backend.validation import clean_errors
-from worker.version import code_version
+from worker.core.version import code_version
 
 log = logging.getLogger("ugarl.backend")
 

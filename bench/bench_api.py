@@ -2,7 +2,7 @@
 
 Starts a real ``ugarl serve --workers 0`` on a temporary SQLite file, uploads
 synthetic rows through the worker endpoints (records shaped like
-``worker.reporting``'s), then times requests over HTTP on 127.0.0.1 with httpx
+``worker.core.reporting``'s), then times requests over HTTP on 127.0.0.1 with httpx
 (wall clock from request to the last body byte) and reports medians. Writes
 docs/benchmarks_api.md.
 

@@ -46,10 +46,10 @@ sys.path.insert(0, str(ROOT))
 from common import load, machine  # noqa: E402  (bench/common.py)
 
 from worker.contract.config import TrainConfig  # noqa: E402
-from worker.critics import Critic, make_critic, predictive  # noqa: E402
-from worker.ddpg import DDPG, Dims  # noqa: E402
-from worker.precision import Precision, flush_denormals, learner_autocast  # noqa: E402
-from worker.replay import synthetic_buffer  # noqa: E402
+from worker.core.critics import Critic, make_critic, predictive  # noqa: E402
+from worker.core.ddpg import DDPG, Dims  # noqa: E402
+from worker.core.precision import Precision, flush_denormals, learner_autocast  # noqa: E402
+from worker.core.replay import synthetic_buffer  # noqa: E402
 
 IN_DIM = 10 + 3 + 4  # reach: observation, goal, action
 BATCH = 256

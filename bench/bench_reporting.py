@@ -36,14 +36,14 @@ sys.path.insert(0, str(ROOT))
 from common import load, machine  # noqa: E402  (bench/common.py)
 
 from worker.contract.config import TrainConfig  # noqa: E402
-from worker.reporting import NullReporter  # noqa: E402
+from worker.core.reporting import NullReporter  # noqa: E402
+from worker.core.train import train  # noqa: E402
 from worker.runner import (  # noqa: E402
     DEFAULT_BATCH_SECONDS,
     DEFAULT_HEARTBEAT,
     HttpReporter,
     ReporterStats,
 )
-from worker.train import train  # noqa: E402
 
 WORKER = f"bench:{os.getpid()}"
 

@@ -37,9 +37,9 @@ sys.path.insert(0, str(ROOT))
 from common import machine  # noqa: E402  (bench/common.py)
 
 from worker.contract.config import TrainConfig  # noqa: E402
-from worker.envs import make_task  # noqa: E402
-from worker.reporting import NullReporter  # noqa: E402
-from worker.train import train  # noqa: E402
+from worker.core.envs import make_task  # noqa: E402
+from worker.core.reporting import NullReporter  # noqa: E402
+from worker.core.train import train  # noqa: E402
 
 WALL_CRITICS = ("nn", "mc_dropout", "ensemble")
 

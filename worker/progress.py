@@ -6,7 +6,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from worker.reporting import Record, Reporter
+from worker.core.reporting import Record, Reporter
 
 
 class ProgressReporter:

@@ -15,7 +15,7 @@ import rerun as rr
 
 from worker.contract.grids import decode_grid_values
 from worker.contract.records import Record
-from worker.reporting import Reporter
+from worker.core.reporting import Reporter
 
 BLUE = [40, 90, 230]
 RED = [220, 40, 40]

@@ -55,7 +55,7 @@ import httpx
 from worker.contract.grids import encode_grid
 from worker.contract.numbers import jsonable
 from worker.contract.records import Record
-from worker.version import code_version
+from worker.core.version import code_version
 
 log = logging.getLogger("ugarl.worker")
 
@@ -150,7 +150,7 @@ class HttpReporter:
     """Streams a run's records, checkpoints and heartbeats to the API (see the module docstring).
 
     Construct it right after the claim; :meth:`start` launches the threads. The
-    training thread only calls the :class:`worker.reporting.Reporter` methods;
+    training thread only calls the :class:`worker.core.reporting.Reporter` methods;
     the runner then calls :meth:`finish` (flush and post the final status),
     :meth:`flush` alone (shutdown: leave the run for requeue) or :meth:`abort`
     (lease lost: drop everything), and finally :meth:`close`.
@@ -267,7 +267,7 @@ class HttpReporter:
 
         The training loop rewrites its checkpoint file before the sender may
         get to it (the API can be down for minutes), so the file is first
-        pinned in the spool directory. ``worker.checkpoint.save_checkpoint``
+        pinned in the spool directory. ``worker.core.checkpoint.save_checkpoint``
         replaces the file atomically (temp file + rename), so a hard link keeps
         this version's bytes for free; a copy is the fallback across devices.
         """
@@ -718,9 +718,9 @@ class Worker:
         # lease, so a claimed run starts training at once. A worker that cannot
         # import them must not claim: it would fail every queued run in turn.
         try:
-            import worker.train  # noqa: F401
+            import worker.core.train  # noqa: F401
         except Exception:
-            log.exception("cannot import the training code (worker.train); not claiming runs")
+            log.exception("cannot import the training code (worker.core.train); not claiming runs")
             return 1
         log.info("worker %s (code %s) polling %s", self.id, version, self.opts.api)
         delay = self.opts.poll
@@ -806,7 +806,7 @@ class Worker:
             # Imported here, not at module level: `ugarl worker --help` and the
             # CLI of the server should not pay for torch (serve() preloads it).
             from worker.contract.config import TrainConfig
-            from worker.train import train
+            from worker.core.train import train
 
             cfg = TrainConfig.model_validate(run["config"])
             resume = self._download_checkpoint(rep, work) if claim.get("checkpoint") else None

@@ -111,8 +111,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from worker.reporting import Reporter, RunFolderReporter
-    from worker.train import CheckpointMismatch, TrainingDiverged, train
+    from worker.core.reporting import Reporter, RunFolderReporter
+    from worker.core.train import CheckpointMismatch, TrainingDiverged, train
 
     try:
         if args.resume is not None and args.config is None and args.out is None:
@@ -132,7 +132,7 @@ def run_train(args: argparse.Namespace) -> int:
         if not args.resume.exists():
             print(f"--resume: no checkpoint at {args.resume}", file=sys.stderr)
             return 2
-        from worker.checkpoint import load_checkpoint
+        from worker.core.checkpoint import load_checkpoint
 
         state = load_checkpoint(args.resume)
         resume_episode, resume_epoch = int(state["episodes"]), int(state["epoch"])

@@ -81,7 +81,7 @@ def grid_record(episode: int, values: np.ndarray) -> dict[str, Any]:
 
 
 def write_checkpoint(path: Path, data: bytes) -> None:
-    """Like worker.checkpoint.save_checkpoint: temp file + atomic rename."""
+    """Like worker.core.checkpoint.save_checkpoint: temp file + atomic rename."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)

@@ -3,7 +3,7 @@
 One *cycle* is ``episodes_per_cycle`` rollouts followed by ``updates_per_cycle``
 gradient steps and one Polyak update. With ``pipeline`` on (the default) the
 learner's burst for cycle c runs in this process while the collector process
-(``worker.collector``) rolls out cycle c + 1 with a copy of the policy taken
+(``worker.core.collector``) rolls out cycle c + 1 with a copy of the policy taken
 before that burst, so the simulator and the learner use both cores. The copy,
 the collector's own random generators and the fixed hand-over point per cycle
 keep runs bit-for-bit deterministic regardless of timing; ``pipeline=False``
@@ -24,15 +24,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from worker.checkpoint import load_checkpoint, save_checkpoint
-from worker.collector import Collected, make_collector, task_dims
 from worker.contract.config import TrainConfig
-from worker.ddpg import DDPG
-from worker.envs import Task, make_task
-from worker.precision import flush_denormals
-from worker.processes import keep_freed_memory, learner_threads
-from worker.replay import HERBuffer
-from worker.reporting import NullReporter, Reporter
+from worker.core.checkpoint import load_checkpoint, save_checkpoint
+from worker.core.collector import Collected, make_collector, task_dims
+from worker.core.ddpg import DDPG
+from worker.core.envs import Task, make_task
+from worker.core.precision import flush_denormals
+from worker.core.processes import keep_freed_memory, learner_threads
+from worker.core.replay import HERBuffer
+from worker.core.reporting import NullReporter, Reporter
 
 
 class CheckpointMismatch(ValueError):
@@ -254,7 +254,7 @@ def train(
         from worker.progress import ProgressReporter
 
         reporter = ProgressReporter(reporter, cfg.steps)
-    keep_freed_memory()  # the learner's process (worker.processes)
+    keep_freed_memory()  # the learner's process (worker.core.processes)
     with learner_threads(cfg.torch_threads):
         trainer = Trainer(cfg, out, reporter)
         try:

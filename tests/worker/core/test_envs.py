@@ -1,4 +1,4 @@
-"""Tests of worker.envs: the Fetch tasks, the 2-D Reach, the obstacle (eq. 10), goals, rewards."""
+"""Tests of worker.core.envs: Fetch tasks, the 2-D Reach, the obstacle (eq. 10), goals, rewards."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from worker.contract.config import TASKS, TrainConfig
-from worker.envs import ENV_IDS, Task, make_task
-from worker.envs.fetch_variants import (
+from worker.core.envs import ENV_IDS, Task, make_task
+from worker.core.envs.fetch_variants import (
     OBSTACLE_NAME,
     REACH_INITIAL_QPOS,
     REACH_KWARGS,

@@ -41,7 +41,7 @@ from gymnasium_robotics.envs import robot_env
 from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
 from gymnasium_robotics.envs.fetch.reach import MujocoFetchReachEnv
 
-from worker.envs.goals import sparse_reward
+from worker.core.envs.goals import sparse_reward
 
 #: Directory of gymnasium-robotics' Fetch MJCF files (reach.xml, shared.xml, robot.xml).
 FETCH_ASSETS = Path(robot_env.__file__).resolve().parent / "assets" / "fetch"

@@ -1,6 +1,6 @@
 """The seam between the training loop and whoever watches it.
 
-``worker.train.train`` calls a :class:`Reporter` after every training episode,
+``worker.core.train.train`` calls a :class:`Reporter` after every training episode,
 evaluation epoch, uncertainty grid and checkpoint. The terminal CLI writes
 JSON lines into a run folder (:class:`RunFolderReporter`); the service's worker
 runner streams the same records to the API over HTTP. The records are plain
@@ -61,7 +61,7 @@ class RunFolderReporter:
     are dropped first so every index appears once: episodes and grids from
     ``resume_episode`` on, evaluations from epoch ``resume_epoch`` on (the
     checkpoint's count of reported evaluations: an epoch still pending in the
-    checkpoint, see ``worker.collector``, is reported again by the resumed run).
+    checkpoint, see ``worker.core.collector``, is reported again by the resumed run).
     """
 
     def __init__(

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from worker.normalizer import Normalizer
-from worker.replay import Episode, HERBuffer
+from worker.core.normalizer import Normalizer
+from worker.core.replay import Episode, HERBuffer
 
 T = 5
 

@@ -10,10 +10,10 @@ import pytest
 import torch
 from torch import nn
 
-from worker import critics as critics_mod
-from worker.actor import Actor, make_actor
 from worker.contract.config import TrainConfig
-from worker.critics import (
+from worker.core import critics as critics_mod
+from worker.core.actor import Actor, make_actor
+from worker.core.critics import (
     ConcreteDropoutCritic,
     EnsembleCritic,
     MCDropoutCritic,

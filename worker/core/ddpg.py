@@ -36,12 +36,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from worker.actor import make_actor
 from worker.contract.config import TrainConfig
-from worker.critics import Critic, make_critic, predictive
-from worker.normalizer import Normalizer
-from worker.precision import full_precision, learner_autocast, resolve
-from worker.replay import HERBuffer
+from worker.core.actor import make_actor
+from worker.core.critics import Critic, make_critic, predictive
+from worker.core.normalizer import Normalizer
+from worker.core.precision import full_precision, learner_autocast, resolve
+from worker.core.replay import HERBuffer
 
 #: Rows of one batched TD-target pass (:meth:`DDPG.batches`): 16 nn / dropout batches of 256,
 #: or 3 updates of the M = 5 ensemble's batches; a few MB of activations.
@@ -258,7 +258,7 @@ class DDPG:
             return self.critic(xa), None
         if self.online_samples == 1:
             return self.critic(xa[0], generator=self.generator), None
-        # sigma is a small difference of large values: always float32 (worker.precision).
+        # sigma is a small difference of large values: always float32 (worker.core.precision).
         q = full_precision(
             self.critic, xa[0], samples=self.online_samples, generator=self.generator
         )

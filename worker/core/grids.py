@@ -14,8 +14,8 @@ import torch
 from worker.contract.config import TrainConfig
 from worker.contract.grids import encode_grid_values
 from worker.contract.records import Record
-from worker.ddpg import Policy
-from worker.envs import Task
+from worker.core.ddpg import Policy
+from worker.core.envs import Task
 
 
 def grid_goals(task: Task, size: int, height: float) -> tuple[np.ndarray, list[float]]:
@@ -37,7 +37,7 @@ def uncertainty_grid(
     episode: int,
     generator: torch.Generator,
 ) -> Record:
-    """The grid record of ``worker.reporting`` for one episode's reset."""
+    """The grid record of ``worker.core.reporting`` for one episode's reset."""
     height = float(initial_pos[2])
     goals, extent = grid_goals(task, cfg.grid_size, height)
     sigma = policy.goal_uncertainty(o0, goals, generator).reshape(cfg.grid_size, cfg.grid_size)

@@ -13,7 +13,7 @@ task                   environment                                 horizon
 =====================  ==========================================  =======
 
 The Fetch tasks are gymnasium-robotics' own environments, unchanged; the
-variants are :class:`worker.envs.fetch_variants.FetchReachVariantEnv`.
+variants are :class:`worker.core.envs.fetch_variants.FetchReachVariantEnv`.
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics
 
 from worker.contract.config import TrainConfig
-from worker.envs.fetch_variants import FetchReachVariantEnv, obstacle_xml
-from worker.envs.goals import GoalDistribution, sparse_reward
+from worker.core.envs.fetch_variants import FetchReachVariantEnv, obstacle_xml
+from worker.core.envs.goals import GoalDistribution, sparse_reward
 
 gym.register_envs(gymnasium_robotics)
 

@@ -47,13 +47,13 @@ import numpy as np
 import torch
 
 from worker.contract.config import UNCERTAIN_CRITICS, TrainConfig
-from worker.ddpg import Dims, Policy
-from worker.envs import Task, make_task
-from worker.goal_selection import score_summary, select_goal
-from worker.grids import uncertainty_grid
-from worker.processes import collector_process
-from worker.replay import Episode
-from worker.reporting import Record
+from worker.core.ddpg import Dims, Policy
+from worker.core.envs import Task, make_task
+from worker.core.goal_selection import score_summary, select_goal
+from worker.core.grids import uncertainty_grid
+from worker.core.processes import collector_process
+from worker.core.replay import Episode
+from worker.core.reporting import Record
 
 EVAL_SEED_OFFSET = 1_000_003
 SCORE_KEYS = ("score_mean", "score_std", "score_min", "score_max", "score_chosen")

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from worker import collector
-from worker.checkpoint import load_checkpoint
 from worker.contract.config import TrainConfig
 from worker.contract.grids import decode_grid_values
-from worker.reporting import NullReporter, RunFolderReporter
-from worker.train import Trainer, TrainingDiverged, train
+from worker.core import collector
+from worker.core.checkpoint import load_checkpoint
+from worker.core.reporting import NullReporter, RunFolderReporter
+from worker.core.train import Trainer, TrainingDiverged, train
 
 SMALL = {
     "task": "reach_2d",
@@ -261,7 +261,7 @@ def test_the_learners_burst_flushes_denormals_and_nothing_else_does(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """FTZ is on for every update and off again around it (the collector's MuJoCo is IEEE)."""
-    from worker.ddpg import DDPG
+    from worker.core.ddpg import DDPG
 
     tiny = torch.tensor([1e-39])  # a float32 denormal: 0 once flushed
     seen: list[bool] = []

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from worker.precision import full_precision
+from worker.core.precision import full_precision
 
 if TYPE_CHECKING:
     from worker.contract.config import TrainConfig
@@ -50,7 +50,7 @@ class Actor(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """Actions ``max_action * tanh(MLP(x))``; x is ``[B, in]`` (or ``[in]``)."""
         first, *hidden = self.hidden_layers
-        # ReLU in place on each GEMM's fresh output (see worker.critics.NNCritic.forward).
+        # ReLU in place on each GEMM's fresh output (see worker.core.critics.NNCritic.forward).
         h = full_precision(F.linear, x, first.weight, first.bias).relu_()
         for lin in hidden:
             h = lin(h).relu_()

@@ -6,18 +6,18 @@ import pytest
 import torch
 from pydantic import ValidationError
 
-from worker.actor import Actor
 from worker.contract.config import TrainConfig
-from worker.critics import (
+from worker.core.actor import Actor
+from worker.core.critics import (
     ConcreteDropoutCritic,
     Critic,
     EnsembleCritic,
     MCDropoutCritic,
     NNCritic,
 )
-from worker.ddpg import DDPG, Dims
-from worker.precision import flush_denormals, full_precision, learner_autocast, resolve
-from worker.replay import HERBuffer, synthetic_buffer
+from worker.core.ddpg import DDPG, Dims
+from worker.core.precision import flush_denormals, full_precision, learner_autocast, resolve
+from worker.core.replay import HERBuffer, synthetic_buffer
 
 IN, H, L, B = 17, 256, 3, 64
 DIMS = Dims(obs=10, goal=3, act=4)

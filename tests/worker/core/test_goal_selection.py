@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from worker.goal_selection import score_summary, select_goal
+from worker.core.goal_selection import score_summary, select_goal
 
 
 def test_argmax_picks_highest_variance_candidate() -> None:

@@ -1,6 +1,6 @@
 """Env steps per second of each task with random actions (the simulator bounds training speed).
 
-Usage: ``OMP_NUM_THREADS=1 python -m worker.envs.bench [--steps N] [--repeats R] [task ...]``.
+Usage: ``OMP_NUM_THREADS=1 python -m worker.core.envs.bench [--steps N] [--repeats R] [task ...]``.
 Prints the best of ``R`` timings of ``N`` steps (resets at the horizon included), in CPU
 time of this process so that other load on a shared machine disturbs the figure less.
 """
@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from worker.contract.config import TrainConfig
-from worker.envs import make_task
+from worker.core.envs import make_task
 
 
 def steps_per_second(task_name: str, steps: int = 2000, repeats: int = 3) -> float:

@@ -54,8 +54,8 @@ Precision: inference is always float32. bfloat16 GEMMs (AMX) are ~4.5x faster he
 bfloat16 (Q itself rounded) with Q ~ -20 and sigma ~ 0.03, sigma was off by ~45% (median);
 with float32 first and output layers by 0.1% (median, trained reach critic at Q ~ -2), an
 error that grows with |Q| / sigma. Training may use bfloat16 for the hidden layers
-(``cfg.learner_precision``, :mod:`worker.precision`): every forward runs its first and output
-layer through :func:`worker.precision.full_precision`, so Q stays a float32 sum.
+(``cfg.learner_precision``, :mod:`worker.core.precision`): every forward runs its first and output
+layer through :func:`worker.core.precision.full_precision`, so Q stays a float32 sum.
 ``torch.compile`` took ~37 s to compile one dropout layer and its Inductor RNG was slower than
 eager (compiling the whole bf16 update: 20 s, then 12.9 ms per update against 8.0 ms). Use
 ``Adam(fused=True)`` for the critic: the default for-loop Adam step is ~6 ms of the ensemble's
@@ -85,7 +85,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from worker.precision import compute_dtype, full_precision
+from worker.core.precision import compute_dtype, full_precision
 
 if TYPE_CHECKING:
     from worker.contract.config import TrainConfig
@@ -411,7 +411,7 @@ class MCDropoutCritic(Critic):
             w, alpha = self._scaled(lin.weight)
             if k < last:
                 z = torch.addmm(lin.bias, h, w.t(), alpha=alpha)
-            else:  # Q itself stays a float32 sum (worker.precision)
+            else:  # Q itself stays a float32 sum (worker.core.precision)
                 z = full_precision(torch.addmm, lin.bias, h, w.t(), alpha=alpha)
         return z.view(s, b)
 
@@ -570,7 +570,7 @@ class ConcreteDropoutCritic(Critic):
             w = (lin.weight * inv_retain[i]).t()
             if layer < last:
                 z = torch.addmm(lin.bias, h, w)
-            else:  # Q itself stays a float32 sum (worker.precision)
+            else:  # Q itself stays a float32 sum (worker.core.precision)
                 z = full_precision(torch.addmm, lin.bias, h, w)
         return z.view(s, b)
 
@@ -641,7 +641,7 @@ class EnsembleCritic(Critic):
         h = x
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            # The first and the output layer stay float32 (worker.precision).
+            # The first and the output layer stay float32 (worker.core.precision).
             exact = k in (0, last)
             h = full_precision(torch.addmm, b[m], h, w[m]) if exact else torch.addmm(b[m], h, w[m])
             if k < last:
@@ -674,7 +674,7 @@ class EnsembleCritic(Critic):
             )
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            # The first and the output layer stay float32 (worker.precision).
+            # The first and the output layer stay float32 (worker.core.precision).
             exact = k in (0, last)
             h = full_precision(torch.baddbmm, b, h, w) if exact else torch.baddbmm(b, h, w)
             if k < last:

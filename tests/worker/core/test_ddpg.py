@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from worker import ddpg
 from worker.contract.config import TrainConfig
-from worker.ddpg import DDPG, Dims, Policy
-from worker.replay import synthetic_buffer
+from worker.core import ddpg
+from worker.core.ddpg import DDPG, Dims, Policy
+from worker.core.replay import synthetic_buffer
 
 DIMS = Dims(obs=10, goal=3, act=4)
 B = 32
