@@ -27,13 +27,13 @@ from starlette.middleware.body_limit import RequestBodyLimitMiddleware
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 import backend.blas  # noqa: F401 - must run before numpy is imported
-from backend import crud
 from backend.api.main import api_router
 from backend.db import Database
 from backend.errors import ServiceError
 from backend.events import Broadcaster
 from backend.settings import Settings
-from backend.ui import mount_ui
+from backend.storage import leases
+from backend.ui import missing_ui_message, mount_ui
 from backend.validation import clean_errors
 from worker.core.version import code_version
 
@@ -146,7 +146,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     def _expire_leases() -> None:
         with db.write() as s:
-            crud.expire_leases(s, settings)
+            leases.expire_leases(s, settings)
             s.commit()
 
     lock: list[ServerLock] = []
@@ -157,8 +157,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             lock.append(ServerLock.acquire(settings.sqlite_path))
         db.migrate()
         settings.data_dir.mkdir(parents=True, exist_ok=True)
+        if not (settings.frontend_dir / "index.html").is_file():
+            log.error("%s", missing_ui_message(settings.frontend_dir).splitlines()[0])
         with db.write() as s:
-            n = crud.recover_interrupted(s, settings)
+            n = leases.recover_interrupted(s, settings)
         if n:
             log.warning("requeued %d runs whose local workers stopped with the server", n)
 

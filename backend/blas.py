@@ -1,8 +1,8 @@
 """One BLAS thread for numpy in the API server; imported by ``backend.app`` before numpy.
 
 Route handlers already run in parallel threads, and OpenBLAS's own threads
-contending for 2 busy cores made the compare bootstrap's 20x1000 matmul 15x
-slower (35 ms instead of 2). Has no effect if numpy was imported first.
+contending for the same cores slow the compare bootstrap's matmuls down
+(``docs/benchmarks.md``). Has no effect if numpy was imported first.
 ``ugarl serve`` does not pass the setting on to its workers
 (:data:`SET_HERE` tells it whether the variable came from here).
 """

@@ -23,7 +23,7 @@ from sqlalchemy import select
 
 from backend.db import Database
 from backend.models import ChangeCounter, Run
-from backend.schemas import run_out
+from backend.schemas.runs import run_out
 
 log = logging.getLogger("ugarl.events")
 

@@ -31,8 +31,7 @@ from sqlalchemy import (
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-RUN_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
-FINISHED_STATUSES = ("succeeded", "failed", "cancelled")
+from worker.contract.statuses import RUN_STATUSES
 
 
 def utcnow() -> datetime:
@@ -101,7 +100,7 @@ class Run(Base):
     __tablename__ = "runs"
     __table_args__ = (
         CheckConstraint(
-            "status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')",
+            "status IN (" + ", ".join(f"'{s}'" for s in RUN_STATUSES) + ")",
             name="ck_runs_status",
         ),
         # Claims pick the oldest queued run; lease checks scan running runs by expiry.

@@ -6,39 +6,32 @@ before the workers start so their first requests wait in the listen backlog
 instead of racing the server's start.
 
 Stop (Ctrl-C or SIGTERM): workers get SIGTERM first and up to
-``WORKER_GRACE_SECONDS`` to stop while the API still answers them, then the
+``executors.local.WORKER_GRACE_SECONDS`` to stop while the API still answers them, then the
 server shuts down. A second Ctrl-C kills the workers and exits at once. Runs a
 killed local worker leaves ``running`` are requeued at the next start
-(``crud.recover_interrupted``); remote workers' runs keep their worker.
+(``storage.leases.recover_interrupted``); remote workers' runs keep their worker.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import ctypes
 import importlib.util
 import logging
-import os
 import signal
 import socket
-import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable
 from types import FrameType
 
 import uvicorn
 
 from backend.db import Database
-from backend.settings import REPO_ROOT, Settings, SettingsError
+from backend.executors import Executor
+from backend.executors.local import LocalExecutor
+from backend.settings import Settings, SettingsError
 
 log = logging.getLogger("ugarl.serve")
-
-WORKER_GRACE_SECONDS = 20.0
-#: A worker that dies sooner than this after its start is restarted with back-off.
-RESTART_BACKOFF_SECONDS = (1, 2, 5, 10, 30, 60)
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -88,10 +81,10 @@ def _api_url(host: str, port: int) -> str:
     return f"http://{host}:{port}"
 
 
-def _bind(host: str, port: int) -> socket.socket:
+def bind(host: str, port: int) -> socket.socket:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     # IPPROTO_TCP explicitly: asyncio sets TCP_NODELAY only on sockets whose proto says TCP;
-    # with proto 0 every keep-alive response waits ~40 ms for a delayed ACK (Nagle).
+    # with proto 0 every keep-alive response waits for a delayed ACK (Nagle).
     sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind((host, port))
@@ -100,121 +93,11 @@ def _bind(host: str, port: int) -> socket.socket:
     return sock
 
 
-def _die_with_parent() -> None:
-    """In the child (Linux): SIGTERM when the server process dies, so workers never orphan."""
-    with contextlib.suppress(Exception):
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
-class WorkerPool:
-    """N ``python -m worker.runner`` subprocesses, restarted if they crash."""
-
-    def __init__(self, n: int, api_url: str, token: str | None) -> None:
-        self.n = n
-        self.api_url = api_url
-        self.token = token
-        self.procs: list[subprocess.Popen[bytes] | None] = [None] * n
-        self.started_at = [0.0] * n
-        self.failures = [0] * n
-        self.stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def command(self) -> list[str]:
-        # The token goes through UGARL_TOKEN (see _spawn), never argv: argv is visible in ps.
-        return [sys.executable, "-m", "worker.runner", "--api", self.api_url]
-
-    def _spawn(self, i: int) -> None:
-        env = dict(os.environ)
-        from backend import blas
-
-        if blas.SET_HERE:  # the server's setting, not the user's: workers get the default
-            env.pop(blas.VAR, None)
-        if self.token:
-            env["UGARL_TOKEN"] = self.token
-        # Make `worker` importable even without an editable install.
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
-        self.procs[i] = subprocess.Popen(
-            self.command(),
-            env=env,
-            cwd=REPO_ROOT,
-            # Own session: a terminal Ctrl-C reaches only the server, which
-            # then stops the workers in order.
-            start_new_session=True,
-            preexec_fn=_die_with_parent if sys.platform == "linux" else None,
-        )
-        self.started_at[i] = time.monotonic()
-        log.info("worker %d started (pid %d)", i, self.procs[i].pid)  # type: ignore[union-attr]
-
-    def start(self) -> None:
-        """Spawn and supervise from one long-lived thread.
-
-        PR_SET_PDEATHSIG fires when the *thread* that forked the child exits,
-        so all spawns happen in this thread, which lives until the pool stops.
-        """
-        ready = threading.Event()
-
-        def supervise() -> None:
-            for i in range(self.n):
-                self._spawn(i)
-            ready.set()
-            restart_at = [0.0] * self.n
-            while not self.stopping.wait(1.0):
-                for i, proc in enumerate(self.procs):
-                    if proc is None or proc.poll() is None:
-                        continue
-                    now = time.monotonic()
-                    if restart_at[i] == 0.0:
-                        lived = now - self.started_at[i]
-                        self.failures[i] = self.failures[i] + 1 if lived < 60 else 1
-                        delay = RESTART_BACKOFF_SECONDS[
-                            min(self.failures[i] - 1, len(RESTART_BACKOFF_SECONDS) - 1)
-                        ]
-                        log.warning(
-                            "worker %d exited with %s; restarting in %ss", i, proc.returncode, delay
-                        )
-                        restart_at[i] = now + delay
-                    elif now >= restart_at[i]:
-                        restart_at[i] = 0.0
-                        self._spawn(i)
-            self._terminate()
-
-        self._thread = threading.Thread(target=supervise, name="ugarl-workers", daemon=True)
-        self._thread.start()
-        ready.wait(30)
-
-    def _terminate(self) -> None:
-        alive = [p for p in self.procs if p is not None and p.poll() is None]
-        for p in alive:
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + WORKER_GRACE_SECONDS
-        for p in alive:
-            try:
-                p.wait(max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                log.warning("worker pid %d did not stop in time; killing it", p.pid)
-                p.kill()
-                p.wait()
-
-    def stop(self, wait: bool = True) -> None:
-        self.stopping.set()
-        if wait and self._thread is not None:
-            self._thread.join(WORKER_GRACE_SECONDS + 10)
-
-    def kill(self) -> None:
-        self.stopping.set()
-        for p in self.procs:
-            if p is not None and p.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    p.kill()
-
-
 class Server(uvicorn.Server):
     """uvicorn that stops the workers before it stops serving them."""
 
     def __init__(
-        self, config: uvicorn.Config, pool: WorkerPool | None, close_streams: Callable[[], None]
+        self, config: uvicorn.Config, pool: Executor | None, close_streams: Callable[[], None]
     ) -> None:
         super().__init__(config)
         self.pool = pool
@@ -222,7 +105,7 @@ class Server(uvicorn.Server):
         self._stopping = False
 
     def handle_exit(self, sig: int, frame: FrameType | None) -> None:
-        if self.pool is None or not any(self.pool.procs):
+        if self.pool is None or not self.pool.has_workers():
             # End SSE streams first, or they hold the graceful shutdown to its timeout.
             self.close_streams()
             super().handle_exit(sig, frame)
@@ -267,7 +150,7 @@ def serve(settings: Settings, access_log: bool = False) -> int:
         db.dispose()
 
     try:
-        sock = _bind(settings.host, settings.port)
+        sock = bind(settings.host, settings.port)
     except OSError as exc:
         print(f"ugarl serve: cannot bind {settings.host}:{settings.port}: {exc}", file=sys.stderr)
         return 2
@@ -277,10 +160,10 @@ def serve(settings: Settings, access_log: bool = False) -> int:
     pool = None
     n = settings.worker_count
     if n > 0:
-        if importlib.util.find_spec("worker.runner") is None:
-            log.warning("worker.runner is not available; serving the API and UI without workers")
+        if importlib.util.find_spec("worker") is None:
+            log.warning("the worker package is not available; serving the API and UI only")
         else:
-            pool = WorkerPool(n, url, settings.token)
+            pool = LocalExecutor(n, url, settings.token)
 
     app = create_app(settings)
     config = uvicorn.Config(

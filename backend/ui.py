@@ -7,40 +7,20 @@ import importlib.util
 from pathlib import Path
 
 from fastapi import FastAPI
-from fastapi.responses import FileResponse, HTMLResponse, PlainTextResponse
+from fastapi.responses import FileResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.types import Receive, Scope, Send
 
 from backend.errors import NotFound
 
-#: Served at ``/`` until ``frontend/index.html`` exists: real data from the API, nothing else.
-FALLBACK_PAGE = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>ugarl runs</title>
-<style>body{font:14px system-ui,sans-serif;margin:2em}table{border-collapse:collapse}
-td,th{padding:.25em .75em;border-bottom:1px solid #ddd;text-align:left}</style></head>
-<body><h1>ugarl runs</h1><p>The dashboard (frontend/index.html) is not installed;
-this page lists the runs from <a href="/api/runs">/api/runs</a>.
-API docs: <a href="/docs">/docs</a>.</p>
-<table><thead><tr><th>id</th><th>name</th><th>status</th><th>env steps</th>
-<th>test success</th></tr></thead><tbody id="runs"></tbody></table>
-<script type="module">
-const body = document.getElementById("runs");
-async function load() {
-  const r = await fetch("/api/runs?limit=200");
-  const {runs} = await r.json();
-  body.replaceChildren(...runs.map((run) => {
-    const tr = document.createElement("tr");
-    for (const v of [run.id, run.name, run.status, `${run.env_steps} / ${run.total_steps}`,
-                     run.latest_test_success ?? ""]) {
-      const td = document.createElement("td"); td.textContent = v; tr.append(td);
-    }
-    return tr;
-  }));
-}
-load();
-new EventSource("/api/events").addEventListener("run", load);
-</script></body></html>
-"""
+
+def missing_ui_message(frontend_dir: Path) -> str:
+    """What ``/`` answers (503) when the dashboard's folder has no ``index.html``."""
+    return (
+        f"The ugarl dashboard is not installed: {frontend_dir / 'index.html'} does not exist.\n"
+        "Set UGARL_FRONTEND_DIR to the frontend/ folder of a ugarl checkout and reload.\n"
+        "The API answers under /api (documentation at /docs).\n"
+    )
 
 
 def plotly_js() -> Path | None:
@@ -66,12 +46,12 @@ def mount_ui(app: FastAPI, frontend_dir: Path) -> None:
     """Register ``/``, ``/static/plotly.min.js`` and the ``/static`` folder (in that order)."""
 
     @app.get("/", include_in_schema=False, response_model=None)
-    def index() -> FileResponse | HTMLResponse:
+    def index() -> FileResponse | PlainTextResponse:
         page = frontend_dir / "index.html"
         # Checked per request: the UI may be installed while the server runs.
         if page.is_file():
             return FileResponse(page, headers={"Cache-Control": "no-cache"})
-        return HTMLResponse(FALLBACK_PAGE)
+        return PlainTextResponse(missing_ui_message(frontend_dir), status_code=503)
 
     @app.get("/static/plotly.min.js", include_in_schema=False)
     def plotly() -> FileResponse:

@@ -1,5 +1,8 @@
 """Config validation and sweep-grid expansion, with errors that name the field.
 
+Grid values given as text are parsed by ``worker.contract.ranges`` (the one range
+syntax), so the CLI, scripts and the browser form produce the same runs.
+
 ``TrainConfig``'s cross-field checks raise ``"field: message"`` from a model
 validator, which pydantic reports at the model's location; :func:`clean_errors`
 moves such errors onto the named field so every 422 points at a field.
@@ -17,8 +20,9 @@ from typing import Any
 from pydantic import ValidationError
 
 from backend.errors import Invalid
-from backend.schemas import StrictTrainConfig
+from backend.schemas.runs import StrictTrainConfig
 from worker.contract.config import TrainConfig
+from worker.contract.ranges import RangeError, parse_values
 
 CONFIG_FIELDS: frozenset[str] = frozenset(TrainConfig.model_fields)
 
@@ -71,6 +75,26 @@ def grid_count(grid: dict[str, list[Any]]) -> int:
     return math.prod(len(v) for v in grid.values()) if grid else 1
 
 
+def parse_grid(grid: dict[str, list[Any] | str]) -> dict[str, list[Any]]:
+    """Every grid field's value list: lists as given, text parsed in the range syntax.
+
+    Unknown fields are left for :func:`check_grid` to report with the others.
+    """
+    out: dict[str, list[Any]] = {}
+    errors: list[dict[str, Any]] = []
+    for key, values in grid.items():
+        if not isinstance(values, str) or key not in CONFIG_FIELDS:
+            out[key] = values if isinstance(values, list) else [values]
+            continue
+        try:
+            out[key] = parse_values(key, values)
+        except RangeError as exc:
+            errors.append({"loc": ["body", "grid", key], "msg": exc.message, "type": "value_error"})
+    if errors:
+        raise Invalid(errors)
+    return out
+
+
 def check_grid(base: dict[str, Any], grid: dict[str, list[Any]], max_runs: int) -> int:
     """Check field names, value lists and the combination count; return the count."""
     errors: list[dict[str, Any]] = []
@@ -120,7 +144,7 @@ def check_grid(base: dict[str, Any], grid: dict[str, list[Any]], max_runs: int) 
 def expand_grid(
     base: dict[str, Any], grid: dict[str, list[Any]], max_runs: int
 ) -> list[tuple[dict[str, Any], dict[str, Any]]]:
-    """Every combination as (validated config, the grid values that made it).
+    """Every combination of a parsed grid as (validated config, the grid values that made it).
 
     An invalid combination raises a 422 whose loc names the field: under
     ``grid`` if the grid sets it, else under ``base``; the message names the
@@ -144,16 +168,3 @@ def expand_grid(
             raise Invalid(errors) from None
         out.append((cfg, point))
     return out
-
-
-def run_name(
-    config: dict[str, Any], point: dict[str, Any] | None = None, name: str | None = None
-) -> str:
-    """``task/critic/key=value.../s<seed>`` (or ``name/...``), readable in lists and legends."""
-    parts = [name] if name else [str(config["task"]), str(config["critic"])]
-    for key, value in (point or {}).items():
-        if key in ("seed",) or (not name and key in ("task", "critic")):
-            continue
-        parts.append(f"{key}={value}")
-    parts.append(f"s{config['seed']}")
-    return "/".join(parts)

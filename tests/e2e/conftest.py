@@ -1,4 +1,4 @@
-"""End-to-end fixtures (the server, worker and network helpers live in ``support.py``)."""
+"""End-to-end fixtures: a real ``ugarl serve`` (``tests/support``) and worker processes."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from .support import LiveServer, WorkerProc
+from .support import TOKEN, LiveServer, WorkerProc
 
 
 @pytest.fixture
@@ -19,7 +19,8 @@ def server_env() -> dict[str, str]:
 
 @pytest.fixture
 def live_server(tmp_path: Path, server_env: dict[str, str]) -> Iterator[LiveServer]:
-    server = LiveServer(tmp_path, server_env).start()
+    env = {"UGARL_LEASE_SECONDS": "60", "UGARL_EVENTS_POLL_SECONDS": "2", **server_env}
+    server = LiveServer(tmp_path / "server", token=TOKEN, env=env).start()
     try:
         yield server
     finally:

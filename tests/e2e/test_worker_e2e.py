@@ -12,10 +12,11 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 
 import pytest
+
+from tests.support.server import ugarl_command
 
 from .support import (
     HORIZON,
@@ -43,7 +44,7 @@ def test_sweep_of_two_runs_finishes_with_all_rows(live_server: LiveServer, api, 
     spawn_worker()
     t0 = time.monotonic()
     out = subprocess.run(
-        [sys.executable, "-m", "worker.sweep_cli", "--api", live_server.url, "--token", TOKEN,
+        [*ugarl_command(), "sweep", "--api", live_server.url, "--token", TOKEN,
          "--base", json.dumps(TINY), "--grid", "seed=0:2", "--name", "e2e", "--wait",
          "--interval", "0.5"],
         cwd=REPO, capture_output=True, text=True, timeout=120,

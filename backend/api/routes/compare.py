@@ -1,17 +1,17 @@
-"""``GET /api/compare``: learning curves aggregated across seeds (maths in ``backend.compare``)."""
+"""``GET /api/compare``: learning curves aggregated across seeds (maths in ``storage.compare``)."""
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Response
-from sqlalchemy import select
 
-from backend import compare as maths
 from backend.api.deps import ReadSessionDep
+from backend.api.responses import json_response
 from backend.errors import Invalid
-from backend.models import Run
+from backend.schemas.compare import CompareOut
+from backend.storage import compare as curves
+from backend.storage.sweeps import sweep_run_ids
 
 router = APIRouter(tags=["compare"])
 
@@ -23,7 +23,7 @@ def _ints(text: str, name: str) -> list[int]:
         raise Invalid.at(["query", name], "comma-separated run ids expected") from None
 
 
-@router.get("/compare")
+@router.get("/compare", response_model=CompareOut)
 def compare(
     session: ReadSessionDep,
     runs: Annotated[str | None, Query(description="Comma-separated run ids.")] = None,
@@ -38,9 +38,6 @@ def compare(
     """Curves aligned on env steps: mean, std, bootstrap 95% CI per group of config values."""
     run_ids = _ints(runs, "runs") if runs else []
     if sweep_id is not None:
-        run_ids += list(
-            session.scalars(select(Run.id).where(Run.sweep_id == sweep_id).order_by(Run.id))
-        )
+        run_ids += sweep_run_ids(session, sweep_id)
     fields = None if group_by is None else [f for f in group_by.split(",") if f]
-    result = maths.compare(session, run_ids, metric, fields, smooth, band)
-    return Response(json.dumps(result, allow_nan=False), media_type="application/json")
+    return json_response(curves.compare(session, run_ids, metric, fields, smooth, band))

@@ -1,4 +1,4 @@
-"""``GET /api/schema`` (the UI's config form) and ``GET /api/health``."""
+"""``GET /api/schema`` (the UI's config form and run statuses) and ``GET /api/health``."""
 
 from __future__ import annotations
 
@@ -8,25 +8,39 @@ from typing import Any
 from fastapi import APIRouter
 
 from backend.api.deps import CodeVersionDep, SettingsDep
+from backend.schemas.meta import HealthOut, SchemaOut
+from backend.storage.runs import CANCELLABLE, RETRYABLE
 from worker.contract.config import TrainConfig
+from worker.contract.statuses import ACTIVE_STATUSES, FINISHED_STATUSES, RUN_STATUSES
 
 router = APIRouter(tags=["schema"])
+
+
+def _ordered(statuses: frozenset[str] | tuple[str, ...]) -> list[str]:
+    return [s for s in RUN_STATUSES if s in statuses]
 
 
 @cache
 def _schema() -> dict[str, Any]:
     schema = TrainConfig.model_json_schema()
     schema["defaults"] = TrainConfig().model_dump(mode="json")
+    schema["run_statuses"] = {
+        "all": list(RUN_STATUSES),
+        "active": _ordered(ACTIVE_STATUSES),
+        "finished": _ordered(FINISHED_STATUSES),
+        "cancellable": _ordered(CANCELLABLE),
+        "retryable": _ordered(RETRYABLE),
+    }
     return schema
 
 
-@router.get("/schema")
+@router.get("/schema", response_model=SchemaOut)
 def get_schema() -> dict[str, Any]:
-    """``TrainConfig``'s JSON schema plus ``defaults`` (every field's default value)."""
+    """``TrainConfig``'s JSON schema plus ``defaults`` and ``run_statuses``."""
     return _schema()
 
 
-@router.get("/health")
+@router.get("/health", response_model=HealthOut)
 def health(settings: SettingsDep, code_version: CodeVersionDep) -> dict[str, Any]:
     """Liveness, the server's code version and whether a token is required."""
     return {

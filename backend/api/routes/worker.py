@@ -1,4 +1,4 @@
-"""``/api/worker``: the protocol of ``worker/runner.py`` (claim, heartbeat, results,
+"""``/api/worker``: the protocol of the worker client (claim, heartbeat, results,
 checkpoints, finish). Every call here needs the token when one is configured."""
 
 from __future__ import annotations
@@ -10,28 +10,38 @@ import anyio
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 
-from backend import crud
 from backend.api.deps import DatabaseDep, ReadSessionDep, SessionDep, SettingsDep
-from backend.errors import Invalid, NotFound
-from backend.schemas import ClaimIn, FinishIn, HeartbeatIn, ResultsIn, WorkerName, run_out
+from backend.errors import Invalid
+from backend.schemas.common import WorkerName
+from backend.schemas.runs import RunOut, run_out
+from backend.schemas.worker import (
+    CheckpointOut,
+    ClaimIn,
+    ClaimOut,
+    FinishIn,
+    HeartbeatIn,
+    HeartbeatOut,
+    ResultsIn,
+    ResultsOut,
+)
+from backend.storage import checkpoints, leases, results
 
 router = APIRouter(prefix="/worker", tags=["worker"])
 
 
-@router.post("/claim", responses={204: {"description": "Nothing is queued."}})
+@router.post(
+    "/claim", response_model=ClaimOut, responses={204: {"description": "Nothing is queued."}}
+)
 def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep) -> Any:
-    """Atomically take the oldest queued run.
-
-    ``{"run": run, "checkpoint": {"episode": E} | null}``, or 204 if nothing is queued.
-    """
-    run = crud.claim(session, body.worker, settings, body.code_version)
+    """Atomically take the oldest queued run, or 204 if nothing is queued."""
+    run = leases.claim(session, body.worker, settings, body.code_version)
     if run is None:
         return Response(status_code=204)
     checkpoint = None if run.checkpoint_episode is None else {"episode": run.checkpoint_episode}
     return {"run": run_out(run), "checkpoint": checkpoint}
 
 
-@router.post("/runs/{run_id}/heartbeat")
+@router.post("/runs/{run_id}/heartbeat", response_model=HeartbeatOut)
 def heartbeat(
     run_id: int, body: HeartbeatIn, session: SessionDep, settings: SettingsDep
 ) -> dict[str, Any]:
@@ -39,20 +49,20 @@ def heartbeat(
 
     ``cancelled``: stop and finish as cancelled; ``lost``: stop, don't finish.
     """
-    return crud.heartbeat(session, run_id, body.worker, settings, body.env_steps, body.episodes)
+    return leases.heartbeat(session, run_id, body.worker, settings, body.env_steps, body.episodes)
 
 
-@router.post("/runs/{run_id}/results")
-def results(
+@router.post("/runs/{run_id}/results", response_model=ResultsOut)
+def upload_results(
     run_id: int, body: ResultsIn, session: SessionDep, settings: SettingsDep
 ) -> dict[str, int]:
     """Idempotent upserts of episode, evaluation and grid records."""
-    return crud.upload_results(
+    return results.upload_results(
         session, run_id, body.worker, settings, body.episodes, body.evaluations, body.grids
     )
 
 
-@router.put("/runs/{run_id}/checkpoint")
+@router.put("/runs/{run_id}/checkpoint", response_model=CheckpointOut)
 async def put_checkpoint(
     run_id: int,
     request: Request,
@@ -67,11 +77,11 @@ async def put_checkpoint(
 
     def check() -> None:
         with db.read() as s:  # checked again under the write lock when storing
-            crud.check_checkpoint_upload(s, run_id, worker, episode)
+            checkpoints.check_checkpoint_upload(s, run_id, worker, episode)
 
     # Refuse before reading a large body for a run that cannot take it.
     await anyio.to_thread.run_sync(check)
-    folder = crud.run_dir(settings.data_dir, run_id)
+    folder = checkpoints.run_dir(settings.data_dir, run_id)
     await anyio.to_thread.run_sync(lambda: folder.mkdir(parents=True, exist_ok=True))
     tmp = folder / f".upload-{uuid.uuid4().hex}.tmp"
     try:
@@ -85,31 +95,32 @@ async def put_checkpoint(
 
         def store() -> dict[str, Any]:
             with db.write() as s:
-                return crud.store_checkpoint(s, settings.data_dir, run_id, worker, episode, tmp)
+                return checkpoints.store_checkpoint(
+                    s, settings.data_dir, run_id, worker, episode, tmp
+                )
 
         return await anyio.to_thread.run_sync(store)
     finally:
         tmp.unlink(missing_ok=True)
 
 
-@router.get("/runs/{run_id}/checkpoint", response_class=FileResponse)
+@router.get(
+    "/runs/{run_id}/checkpoint",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/octet-stream": {}}}},
+)
 def get_checkpoint(run_id: int, session: ReadSessionDep, settings: SettingsDep) -> FileResponse:
     """The latest checkpoint's bytes with ``X-Checkpoint-Episode``; 404 if there is none."""
-    run = crud.get_run(session, run_id)
-    if run.checkpoint_path is None or run.checkpoint_episode is None:
-        raise NotFound(f"run {run_id} has no checkpoint")
-    path = crud.safe_path(settings.data_dir, run.checkpoint_path)
-    if path is None or not path.is_file():
-        raise NotFound(f"run {run_id}: checkpoint file is missing")
+    path, episode = checkpoints.checkpoint_file(session, settings.data_dir, run_id)
     return FileResponse(
         path,
         media_type="application/octet-stream",
-        headers={"X-Checkpoint-Episode": str(run.checkpoint_episode)},
+        headers={"X-Checkpoint-Episode": str(episode)},
     )
 
 
-@router.post("/runs/{run_id}/finish")
+@router.post("/runs/{run_id}/finish", response_model=RunOut)
 def finish(run_id: int, body: FinishIn, session: SessionDep) -> dict[str, Any]:
     """Record the outcome of a held run (a repeated identical finish is a no-op)."""
-    run = crud.finish(session, run_id, body.worker, body.status, body.error, body.traceback)
+    run = leases.finish(session, run_id, body.worker, body.status, body.error, body.traceback)
     return run_out(run)

@@ -9,9 +9,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from apitest import Server, episode_row, eval_row
 
-from backend.compare import aggregate, align, trailing_mean
+from backend.storage.compare import aggregate, align, trailing_mean
+from tests.support.records import episode_row, eval_row
+from tests.support.server import LiveServer
 
 # --- explicit references ------------------------------------------------------------
 
@@ -132,15 +133,15 @@ def test_constant_values_have_a_point_interval() -> None:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = Server(tmp_path_factory.mktemp("compare"))
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    s = LiveServer(tmp_path_factory.mktemp("compare"))
     s.start()
     yield s
     s.stop()
 
 
 @pytest.fixture(scope="module")
-def data(server: Server) -> dict[str, Any]:
+def data(server: LiveServer) -> dict[str, Any]:
     """Two configs x three seeds with different step sizes, lengths and values."""
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {"runs": {}, "series": {}}
@@ -203,7 +204,7 @@ def _check_group(group: dict[str, Any], data: dict[str, Any], metric: str, smoot
 @pytest.mark.parametrize("smooth", [0, 5, 50])
 @pytest.mark.parametrize("metric", ["success", "test_success"])
 def test_compare_matches_reference(
-    server: Server, data: dict[str, Any], metric: str, smooth: int
+    server: LiveServer, data: dict[str, Any], metric: str, smooth: int
 ) -> None:
     ids = ",".join(map(str, data["runs"]))
     with server.client() as api:
@@ -222,7 +223,7 @@ def test_compare_matches_reference(
         _check_group(group, data, metric, smooth)
 
 
-def test_compare_ci_exact_when_aligned(server: Server, data: dict[str, Any]) -> None:
+def test_compare_ci_exact_when_aligned(server: LiveServer, data: dict[str, Any]) -> None:
     """Seeds 0 and 2 share step points; over their common span the CI is the documented one."""
     aligned = [
         rid for rid, r in data["runs"].items() if r["seed"] in (0, 2) and r["dropout"] == 0.1
@@ -240,7 +241,7 @@ def test_compare_ci_exact_when_aligned(server: Server, data: dict[str, Any]) -> 
     assert group["n"][common:] == [1] * (len(group["n"]) - common)
 
 
-def test_default_grouping_is_by_differing_fields(server: Server, data: dict[str, Any]) -> None:
+def test_default_grouping_is_by_differing_fields(server: LiveServer, data: dict[str, Any]) -> None:
     ids = ",".join(map(str, data["runs"]))
     with server.client() as api:
         body = api.get("/compare", params={"runs": ids, "metric": "return"}).json()
@@ -255,7 +256,7 @@ def test_default_grouping_is_by_differing_fields(server: Server, data: dict[str,
         assert all(v == -1.0 for g in by_json["groups"] for v in g["mean"])
 
 
-def test_compare_by_sweep(server: Server) -> None:
+def test_compare_by_sweep(server: LiveServer) -> None:
     with server.client() as api:
         sweep = api.post(
             "/sweeps", json={"base": {"task": "reach"}, "grid": {"seed": [0, 1]}}

@@ -11,25 +11,27 @@ from typing import Any
 
 import httpx
 import pytest
-from apitest import REPO, TINY, TOKEN, Server
+
+from tests.support.records import TINY
+from tests.support.server import REPO, TOKEN, LiveServer
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = Server(tmp_path_factory.mktemp("auth"), token=TOKEN)
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    s = LiveServer(tmp_path_factory.mktemp("auth"), token=TOKEN)
     s.start()
     yield s
     s.stop()
 
 
 @pytest.fixture(scope="module")
-def run_id(server: Server) -> int:
+def run_id(server: LiveServer) -> int:
     with server.client() as api:
         (run,) = api.post("/runs", json={"config": TINY}).json()["runs"]
     return run["id"]
 
 
-def _state(server: Server) -> Any:
+def _state(server: LiveServer) -> Any:
     with server.client() as api:
         return api.get("/runs", params={"limit": 1000}).json(), api.get("/sweeps").json()
 
@@ -69,7 +71,7 @@ def _mutations(rid: int) -> list[tuple[str, str, dict[str, Any]]]:
 
 @pytest.mark.parametrize("headers", BAD_HEADERS, ids=lambda h: h.get("Authorization", "none")[:16])
 def test_unauthorised_calls_get_401_and_change_nothing(
-    server: Server, run_id: int, headers: dict[str, str]
+    server: LiveServer, run_id: int, headers: dict[str, str]
 ) -> None:
     before = _state(server)
     with httpx.Client(base_url=server.url + "/api", headers=headers, timeout=30) as anon:
@@ -80,7 +82,7 @@ def test_unauthorised_calls_get_401_and_change_nothing(
     assert _state(server) == before
 
 
-def test_reads_are_open(server: Server, run_id: int) -> None:
+def test_reads_are_open(server: LiveServer, run_id: int) -> None:
     with httpx.Client(base_url=server.url + "/api", timeout=30) as anon:
         for path in (
             "/runs",
@@ -97,10 +99,10 @@ def test_reads_are_open(server: Server, run_id: int) -> None:
     assert httpx.get(server.url + "/").status_code == 200
 
 
-def test_the_token_works(server: Server, run_id: int) -> None:
+def test_the_token_works(server: LiveServer, run_id: int) -> None:
     with server.client() as api:
         assert api.post("/runs", json={"config": TINY}).status_code == 201
-        assert api.post("/sweeps/preview", json={"base": TINY}).json() == {"count": 1}
+        assert api.post("/sweeps/preview", json={"base": TINY}).json()["count"] == 1
         assert api.post("/worker/claim", json={"worker": "w"}).status_code in (200, 204)
     lower = {"Authorization": f"bearer {TOKEN}"}  # the scheme is case-insensitive
     assert httpx.post(server.url + "/api/sweeps/preview", json={}, headers=lower).status_code == 200
@@ -115,7 +117,7 @@ def _serve(tmp: Any, *args: str, token: str = "") -> subprocess.Popen[str]:
         "UGARL_TOKEN": token,
     }
     return subprocess.Popen(
-        [sys.executable, "-m", "backend.cli", "serve", "--port", "0", "--workers", "0", *args],
+        [sys.executable, "-m", "worker.cli.main", "serve", "--port", "0", "--workers", "0", *args],
         cwd=REPO,
         env=env,
         stdout=subprocess.PIPE,

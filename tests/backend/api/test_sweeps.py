@@ -9,20 +9,22 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
-from apitest import TINY, Server
+
+from tests.support.records import TINY
+from tests.support.server import LiveServer
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     # A small limit keeps the over-the-limit test cheap.
-    s = Server(tmp_path_factory.mktemp("sweeps"), env={"UGARL_MAX_SWEEP_RUNS": "24"})
+    s = LiveServer(tmp_path_factory.mktemp("sweeps"), env={"UGARL_MAX_SWEEP_RUNS": "24"})
     s.start()
     yield s
     s.stop()
 
 
 @pytest.fixture
-def api(server: Server) -> Iterator[httpx.Client]:
+def api(server: LiveServer) -> Iterator[httpx.Client]:
     with server.client() as client:
         yield client
 
@@ -51,8 +53,8 @@ def test_sweep_creates_every_combination(api: httpx.Client) -> None:
 
 def test_preview_counts_without_creating(api: httpx.Client) -> None:
     before = api.get("/runs", params={"limit": 1}).json()["total"]
-    assert api.post("/sweeps/preview", json={"base": TINY, "grid": GRID}).json() == {"count": 12}
-    assert api.post("/sweeps/preview", json={"base": TINY}).json() == {"count": 1}
+    assert api.post("/sweeps/preview", json={"base": TINY, "grid": GRID}).json()["count"] == 12
+    assert api.post("/sweeps/preview", json={"base": TINY}).json()["count"] == 1
     assert api.get("/runs", params={"limit": 1}).json()["total"] == before
 
 
@@ -77,9 +79,12 @@ def test_over_the_limit_is_422_with_a_clear_message(api: httpx.Client) -> None:
         (err,) = resp.json()["detail"]
         assert err["loc"] == ["body", "grid"]
         assert "25 combinations" in err["msg"] and "max_sweep_runs=24" in err["msg"]
-    assert api.post(
-        "/sweeps/preview", json={"base": TINY, "grid": {**grid, "seed": [0, 1, 2, 3]}}
-    ).json() == {"count": 20}
+    assert (
+        api.post(
+            "/sweeps/preview", json={"base": TINY, "grid": {**grid, "seed": [0, 1, 2, 3]}}
+        ).json()["count"]
+        == 20
+    )
     assert api.get("/runs", params={"limit": 1}).json()["total"] == before
 
 
@@ -127,7 +132,7 @@ def test_nan_in_a_grid_is_rejected(api: httpx.Client) -> None:
     assert resp.json()["detail"][0]["loc"][:3] == ["body", "grid", "dropout"]
 
 
-def test_list_get_cancel_delete(api: httpx.Client, server: Server) -> None:
+def test_list_get_cancel_delete(api: httpx.Client, server: LiveServer) -> None:
     sweep = api.post(
         "/sweeps", json={"base": TINY, "grid": {"seed": [0, 1, 2]}, "name": "life"}
     ).json()

@@ -12,12 +12,14 @@ from typing import Any
 
 import httpx
 import pytest
-from apitest import TINY, Server
+
+from tests.support.records import TINY
+from tests.support.server import LiveServer
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = Server(tmp_path_factory.mktemp("events"))
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    s = LiveServer(tmp_path_factory.mktemp("events"))
     s.start()
     yield s
     s.stop()
@@ -73,7 +75,7 @@ class Stream:
         self._stop.set()
 
 
-def test_status_and_progress_changes_are_pushed(server: Server) -> None:
+def test_status_and_progress_changes_are_pushed(server: LiveServer) -> None:
     stream = Stream(server.url + "/api/events")
     try:
         with server.client() as api:
@@ -107,7 +109,7 @@ def test_status_and_progress_changes_are_pushed(server: Server) -> None:
         stream.close()
 
 
-def test_reconnect_with_last_event_id_catches_up(server: Server) -> None:
+def test_reconnect_with_last_event_id_catches_up(server: LiveServer) -> None:
     with server.client() as api:
         (run,) = api.post("/runs", json={"config": TINY}).json()["runs"]
         first = Stream(server.url + "/api/events")
@@ -127,7 +129,7 @@ def test_reconnect_with_last_event_id_catches_up(server: Server) -> None:
 
 
 def test_open_streams_do_not_hold_the_shutdown(tmp_path_factory: pytest.TempPathFactory) -> None:
-    server = Server(tmp_path_factory.mktemp("events-stop"))
+    server = LiveServer(tmp_path_factory.mktemp("events-stop"))
     server.start()
     streams = [Stream(server.url + "/api/events") for _ in range(3)]
     t0 = time.monotonic()

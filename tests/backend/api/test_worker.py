@@ -14,11 +14,12 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from apitest import Server, create_runs, episode_row, eval_row
 
+from tests.support.records import create_runs, episode_row, eval_row
+from tests.support.server import LiveServer
 from worker.contract.grids import encode_grid_values
 
-StartServer = Callable[..., Server]
+StartServer = Callable[..., LiveServer]
 
 
 def claim(api: httpx.Client, worker: str) -> dict[str, Any] | None:
@@ -40,16 +41,18 @@ def _drain(api: httpx.Client) -> None:
 
 
 @pytest.fixture(scope="module")
-def wserver(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+def wserver(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """One server for the protocol tests that need no special lease settings."""
-    server = Server(tmp_path_factory.mktemp("worker"), env={"UGARL_MAX_CHECKPOINT_BYTES": "100000"})
+    server = LiveServer(
+        tmp_path_factory.mktemp("worker"), env={"UGARL_MAX_CHECKPOINT_BYTES": "100000"}
+    )
     server.start()
     yield server
     server.stop()
 
 
 @pytest.fixture
-def api(wserver: Server) -> Iterator[httpx.Client]:
+def api(wserver: LiveServer) -> Iterator[httpx.Client]:
     """A client of ``wserver`` that starts and ends with an empty queue."""
     with wserver.client() as client:
         _drain(client)
@@ -58,14 +61,14 @@ def api(wserver: Server) -> Iterator[httpx.Client]:
 
 
 @pytest.fixture(scope="module")
-def lease_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+def lease_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """Leases of 1 s checked every 0.2 s; two attempts per run."""
     env = {
         "UGARL_LEASE_SECONDS": "1",
         "UGARL_LEASE_CHECK_SECONDS": "0.2",
         "UGARL_MAX_ATTEMPTS": "2",
     }
-    server = Server(tmp_path_factory.mktemp("lease"), env=env)
+    server = LiveServer(tmp_path_factory.mktemp("lease"), env=env)
     server.start()
     yield server
     server.stop()
@@ -80,7 +83,7 @@ def wait_for(pred: Callable[[], Any], timeout: float = 10.0) -> Any:
     pytest.fail("timed out")
 
 
-def test_claim_is_atomic_under_concurrency(api: httpx.Client, wserver: Server) -> None:
+def test_claim_is_atomic_under_concurrency(api: httpx.Client, wserver: LiveServer) -> None:
     server = wserver
     runs = create_runs(api, 40)
     claimed: list[tuple[str, int]] = []
@@ -169,7 +172,7 @@ def test_delete_running_needs_cancel_first(api: httpx.Client) -> None:
     assert api.post(f"/worker/runs/{rid}/heartbeat", json={"worker": "w"}).status_code == 404
 
 
-def test_lease_expiry_requeues_then_fails_after_max_attempts(lease_server: Server) -> None:
+def test_lease_expiry_requeues_then_fails_after_max_attempts(lease_server: LiveServer) -> None:
     with lease_server.client() as api:
         (run,) = create_runs(api, 1)
         rid = run["id"]
@@ -212,7 +215,7 @@ def test_expired_lease_is_requeued_on_claim(start_server: StartServer) -> None:
         assert again["run"]["worker"] == "alive"
 
 
-def test_heartbeats_keep_a_run(lease_server: Server) -> None:
+def test_heartbeats_keep_a_run(lease_server: LiveServer) -> None:
     with lease_server.client() as api:
         (run,) = create_runs(api, 1)
         rid = run["id"]
@@ -322,7 +325,7 @@ def test_grids_upload_and_read(api: httpx.Client) -> None:
     assert api.get(f"/runs/{rid}/grids").json()["grids"] == index  # nothing stored
 
 
-def test_checkpoint_upload_download_and_resume(api: httpx.Client, wserver: Server) -> None:
+def test_checkpoint_upload_download_and_resume(api: httpx.Client, wserver: LiveServer) -> None:
     server = wserver
     (run,) = create_runs(api, 1)
     rid = run["id"]
@@ -375,7 +378,7 @@ def test_checkpoint_upload_download_and_resume(api: httpx.Client, wserver: Serve
     assert not folder.exists()
 
 
-def test_checkpoint_paths_cannot_escape(api: httpx.Client, wserver: Server) -> None:
+def test_checkpoint_paths_cannot_escape(api: httpx.Client, wserver: LiveServer) -> None:
     server = wserver
     (run,) = create_runs(api, 1)
     rid = run["id"]

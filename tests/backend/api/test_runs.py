@@ -6,8 +6,8 @@ from __future__ import annotations
 import uuid
 
 import httpx
-from apitest import TINY, create_runs
 
+from tests.support.records import TINY, create_runs
 from worker.contract.config import TrainConfig
 
 

@@ -1,7 +1,6 @@
 """Learning curves across seeds: alignment on env steps, mean, std, bootstrap CI.
 
-Everything is vectorised numpy over one SQL query, so 20 runs x 1000 episodes
-answer in a few tens of milliseconds. The maths (``docs/api.md``):
+Everything is vectorised numpy over one SQL query. The maths (``docs/api.md``):
 
 1. per run: points (env_steps, value) with null values dropped, sorted by
    env steps; optionally a trailing moving average over the last ``smooth``
@@ -33,7 +32,7 @@ from sqlalchemy.orm import Session
 
 from backend.db import raw_rows
 from backend.errors import Invalid, NotFound
-from backend.validation import CONFIG_FIELDS
+from worker.contract.config import TrainConfig
 
 #: metric -> (table, SQL expression). Real columns where they exist, else the stored JSON.
 EPISODE_METRICS: dict[str, str] = {
@@ -101,7 +100,7 @@ def load_points(
     }
     if not rows:
         return out
-    # fromiter over the flattened tuples: half the time of np.array(rows).
+    # fromiter over the flattened tuples skips np.array's per-row type inference.
     flat = itertools.chain.from_iterable(rows)
     arr = np.fromiter(flat, dtype=np.float64, count=3 * len(rows)).reshape(-1, 3)
     ids = arr[:, 0].astype(np.int64)
@@ -264,7 +263,7 @@ def compare(
     if len(run_ids) > MAX_COMPARE_RUNS:
         raise Invalid.at(["query", "runs"], f"at most {MAX_COMPARE_RUNS} runs")
     for field in group_by or ():
-        if field not in CONFIG_FIELDS:
+        if field not in TrainConfig.model_fields:
             raise Invalid.at(["query", "group_by"], f"unknown config field {field!r}")
     run_ids = list(dict.fromkeys(run_ids))
     marks = ",".join("?" * len(run_ids))

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from apitest import TINY, Server, episode_row, eval_row
 
+from tests.support.records import TINY, episode_row, eval_row
+from tests.support.server import LiveServer
 from worker.contract.grids import encode_grid_values
 
 DURATION = 30.0  # seconds of load, as the issue asks (4 writers, 20 readers)
@@ -21,7 +22,7 @@ READERS = 20
 
 
 def test_writers_and_readers_together(tmp_path: Path) -> None:
-    server = Server(tmp_path / "load").start()
+    server = LiveServer(tmp_path / "load").start()
     grid = {
         "shape": [8, 8],
         "extent": [1.0, 1.5, 0.5, 1.0],

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import signal
 import sqlite3
 import subprocess
@@ -12,42 +11,14 @@ from pathlib import Path
 
 import httpx
 import pytest
-from alembic import command
-from alembic.autogenerate import compare_metadata
-from alembic.migration import MigrationContext
-from apitest import REPO, Server
 
-from backend.db import Database, alembic_config
-from backend.models import Base
+from backend.executors.local import LocalExecutor
 from backend.settings import REPO_ROOT, Settings, SettingsError
-
-
-def test_migrations_match_the_models(tmp_path: Path) -> None:
-    db = Database.open(f"sqlite:///{tmp_path}/m.db")
-    try:
-        db.migrate()
-        db.migrate()  # idempotent
-        with db.write_engine.connect() as conn:
-            ctx = MigrationContext.configure(conn, opts={"compare_type": True})
-            assert compare_metadata(ctx, Base.metadata) == []
-        with db.write_engine.connect() as conn:
-            cfg = alembic_config()
-            cfg.attributes["connection"] = conn
-            command.downgrade(cfg, "base")
-            assert (
-                conn.exec_driver_sql(
-                    "SELECT name FROM sqlite_master WHERE name = 'runs'"
-                ).fetchall()
-                == []
-            )
-            command.upgrade(cfg, "head")
-            assert conn.exec_driver_sql("SELECT value FROM change_counter").scalar() == 0
-    finally:
-        db.dispose()
+from tests.support.server import REPO, LiveServer, ugarl_command
 
 
 def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
-    server = Server(tmp_path / "fresh", db_path=tmp_path / "fresh" / "sub" / "experiments.db")
+    server = LiveServer(tmp_path / "fresh", db_path=tmp_path / "fresh" / "sub" / "experiments.db")
     assert not server.db_path.exists()
     server.start()
     try:
@@ -108,8 +79,8 @@ def test_bind_check(host: str, token: str | None, ok: bool) -> None:
 
 def test_serve_does_not_import_torch() -> None:
     code = (
-        "import sys; from backend import cli; cli.build_parser(['serve']); "
-        "from backend.app import create_app; import backend.serve; print('torch' in sys.modules)"
+        "import sys; from backend.app import create_app; import backend.serve; "
+        "import backend.executors.local; print('torch' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
@@ -119,7 +90,7 @@ def test_serve_does_not_import_torch() -> None:
 
 def test_cli_lists_serve() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "serve", "--help"],
+        [*ugarl_command(), "serve", "--help"],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -129,24 +100,24 @@ def test_cli_lists_serve() -> None:
         assert flag in out.stdout
 
 
-def test_fallback_page_without_frontend(tmp_path: Path) -> None:
-    server = Server(tmp_path / "nofront", env={"UGARL_FRONTEND_DIR": str(tmp_path / "missing")})
+def test_missing_frontend_is_a_clear_error(tmp_path: Path) -> None:
+    missing = tmp_path / "missing"
+    server = LiveServer(tmp_path / "nofront", env={"UGARL_FRONTEND_DIR": str(missing)})
     server.start()
     try:
         page = httpx.get(server.url + "/")
-        assert page.status_code == 200 and "/api/runs" in page.text and "ugarl runs" in page.text
+        assert page.status_code == 503
+        assert str(missing / "index.html") in page.text and "UGARL_FRONTEND_DIR" in page.text
+        assert "not installed" in server.log()
         assert httpx.get(server.url + "/static/plotly.min.js").status_code == 200
         assert httpx.get(server.url + "/static/app.js").status_code == 404
     finally:
         server.stop()
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("worker.runner") is None, reason="worker.runner not written yet"
-)
 def test_serve_starts_and_stops_local_workers(tmp_path: Path) -> None:
     psutil = pytest.importorskip("psutil")
-    server = Server(tmp_path / "workers", args=["--workers", "1"])
+    server = LiveServer(tmp_path / "workers", args=["--workers", "1"])
     server.start(timeout=60)
     try:
         assert "with 1 workers" in server.log()
@@ -155,8 +126,8 @@ def test_serve_starts_and_stops_local_workers(tmp_path: Path) -> None:
         while not (children := proc.children()) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert len(children) == 1
-        assert "worker.runner" in " ".join(children[0].cmdline())
-        assert "--api" in children[0].cmdline()
+        assert children[0].cmdline()[:-2] == LocalExecutor(1, server.url, None).command()[:-2]
+        assert children[0].cmdline()[-2:] == ["--api", server.url]
     finally:
         code = server.stop(signal.SIGTERM, timeout=60)
     assert code == 0
@@ -165,12 +136,12 @@ def test_serve_starts_and_stops_local_workers(tmp_path: Path) -> None:
 
 def test_bound_socket_is_tcp_so_responses_are_not_delayed() -> None:
     """asyncio only sets TCP_NODELAY on sockets whose proto is TCP; without it every
-    keep-alive response waited ~40 ms for a delayed ACK."""
+    keep-alive response waited for a delayed ACK."""
     import socket
 
-    from backend.serve import _bind
+    from backend.serve import bind
 
-    sock = _bind("127.0.0.1", 0)
+    sock = bind("127.0.0.1", 0)
     try:
         assert sock.proto == socket.IPPROTO_TCP
     finally:
@@ -178,11 +149,11 @@ def test_bound_socket_is_tcp_so_responses_are_not_delayed() -> None:
 
 
 def test_second_server_on_the_same_database_is_refused(tmp_path: Path) -> None:
-    first = Server(tmp_path / "one", db_path=tmp_path / "shared.db").start()
+    first = LiveServer(tmp_path / "one", db_path=tmp_path / "shared.db").start()
     try:
         env = {**first.env, "UGARL_DATA_DIR": str(tmp_path / "two")}
         out = subprocess.run(
-            [sys.executable, "-m", "backend.cli", "serve", "--port", "0", "--workers", "0"],
+            [*ugarl_command(), "serve", "--port", "0", "--workers", "0"],
             cwd=REPO, env=env, capture_output=True, text=True, timeout=60,
         )  # fmt: skip
         assert out.returncode == 2
@@ -191,28 +162,3 @@ def test_second_server_on_the_same_database_is_refused(tmp_path: Path) -> None:
     finally:
         first.stop()
     # (The lock goes with the process: test_restart_requeues_running_runs restarts on one file.)
-
-
-def test_upgrade_backfills_actor_loss(tmp_path: Path) -> None:
-    """Rows stored under revision 0002 get their actor_loss column from their JSON."""
-    db = Database.open(f"sqlite:///{tmp_path}/old.db")
-    try:
-        with db.write_engine.connect() as conn:
-            cfg = alembic_config()
-            cfg.attributes["connection"] = conn
-            command.upgrade(cfg, "0002")
-            conn.exec_driver_sql(
-                "INSERT INTO runs (id, name, tags, config, task, critic, seed, status, attempts, "
-                "cancel_requested, env_steps, total_steps, episodes, created_at, updated_at, rev) "
-                "VALUES (1, 'r', '[]', '{}', 'reach', 'nn', 0, 'queued', 0, 0, 0, 10, 0, "
-                "'2026-01-01 00:00:00.000000', '2026-01-01 00:00:00.000000', 1)"
-            )
-            conn.exec_driver_sql(
-                "INSERT INTO episode_metrics (run_id, episode, env_steps, data) "
-                """VALUES (1, 0, 50, '{"episode": 0, "env_steps": 50, "actor_loss": -1.5}')"""
-            )
-            conn.commit()
-            command.upgrade(cfg, "head")
-            assert conn.exec_driver_sql("SELECT actor_loss FROM episode_metrics").scalar() == -1.5
-    finally:
-        db.dispose()

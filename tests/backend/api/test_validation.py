@@ -7,7 +7,8 @@ from typing import Any
 
 import httpx
 import pytest
-from apitest import TINY
+
+from tests.support.records import TINY
 
 JSON = {"content-type": "application/json"}
 

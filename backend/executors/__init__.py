@@ -1,0 +1,26 @@
+"""Executors: what runs the server's own workers. ``ugarl serve`` starts one and stops it.
+
+An executor owns worker processes that claim runs over the HTTP API like any
+remote worker; the server only starts it, asks whether it has live workers, and
+stops it (gracefully, or at once on a second Ctrl-C).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+
+class Executor(Protocol):
+    """What ``backend.serve`` needs from an executor."""
+
+    def start(self) -> None:
+        """Start the workers; returns once they are spawned."""
+
+    def stop(self, wait: bool = True) -> None:
+        """Ask the workers to stop (SIGTERM: they flush and finish); ``wait`` for them."""
+
+    def kill(self) -> None:
+        """Stop the workers at once (SIGKILL)."""
+
+    def has_workers(self) -> bool:
+        """Whether any worker was started (the server then stops them before itself)."""

@@ -1,0 +1,76 @@
+"""The worker protocol (``/api/worker``): claim, heartbeat, results, checkpoint, finish."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+from backend.schemas.common import STRICT, Timestamp, WorkerName
+from backend.schemas.records import EpisodeRecord, EvaluationRecord, GridRecord
+from backend.schemas.runs import RunOut
+
+FinishStatus = Literal["succeeded", "failed", "cancelled"]
+
+
+class ClaimIn(BaseModel):
+    model_config = STRICT
+
+    worker: WorkerName
+    code_version: str | None = Field(
+        None, max_length=100, description="The worker's git sha or package version."
+    )
+
+
+class ClaimedCheckpoint(BaseModel):
+    episode: int = Field(description="The checkpoint covers episodes < episode.")
+
+
+class ClaimOut(BaseModel):
+    run: RunOut
+    checkpoint: ClaimedCheckpoint | None = Field(description="Resume from it (null: start fresh).")
+
+
+class HeartbeatIn(BaseModel):
+    model_config = STRICT
+
+    worker: WorkerName
+    env_steps: int | None = Field(None, ge=0)
+    episodes: int | None = Field(None, ge=0)
+
+
+class HeartbeatOut(BaseModel):
+    cancelled: bool = Field(description="Stop and finish as cancelled.")
+    lost: bool = Field(description="The lease went elsewhere: stop, do not finish.")
+    lease_expires_at: Timestamp | None
+
+
+class ResultsIn(BaseModel):
+    model_config = STRICT
+
+    worker: WorkerName
+    episodes: list[EpisodeRecord] = Field(default_factory=list)
+    evaluations: list[EvaluationRecord] = Field(default_factory=list)
+    grids: list[GridRecord] = Field(default_factory=list)
+
+
+class ResultsOut(BaseModel):
+    """How many records of each kind were upserted."""
+
+    episodes: int
+    evaluations: int
+    grids: int
+
+
+class CheckpointOut(BaseModel):
+    episode: int
+    bytes: int
+
+
+class FinishIn(BaseModel):
+    model_config = STRICT
+
+    worker: WorkerName
+    status: FinishStatus
+    error: str | None = Field(None, max_length=20_000)
+    traceback: str | None = Field(None, max_length=200_000)

@@ -1,0 +1,235 @@
+"""Results: the metric and grid rows of a run, written as idempotent upserts and read back.
+
+Rows key on (run, episode) / (run, epoch) / (run, episode), so a retried or
+overlapping upload overwrites the same keys: no duplicates, nothing lost.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from datetime import timedelta
+from typing import Any, Literal
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.dialects.sqlite import insert
+from sqlalchemy.orm import Session
+
+from backend.db import raw_rows
+from backend.errors import Invalid, NotFound
+from backend.models import EpisodeMetric, EvalMetric, Grid, utcnow
+from backend.schemas.records import EpisodeRecord, EvaluationRecord, GridRecord
+from backend.settings import Settings
+from backend.storage.common import held, touch
+from worker.contract.grids import DTYPE, decode_grid_bytes, encode_grid_bytes
+from worker.contract.numbers import finite_or_none, jsonable
+
+GridEncoding = Literal["list", "b64"]
+
+
+def latest_test_success(session: Session, run_id: int) -> float | None:
+    """The test success of the run's latest evaluation epoch."""
+    return session.scalar(
+        select(EvalMetric.test_success)
+        .where(EvalMetric.run_id == run_id)
+        .order_by(EvalMetric.epoch.desc())
+        .limit(1)
+    )
+
+
+# --- writing -------------------------------------------------------------------------
+
+
+def _json(row: dict[str, Any]) -> str:
+    return json.dumps(jsonable(row), separators=(",", ":"), allow_nan=False)
+
+
+def _grid_values(g: GridRecord, index: int) -> bytes:
+    rows, cols = g.shape
+    loc = ["body", "grids", index]
+    if g.values_b64 is not None:
+        try:
+            return decode_grid_bytes(g.values_b64, g.shape)
+        except ValueError as exc:
+            raise Invalid.at([*loc, "values_b64"], str(exc)) from None
+    if g.values is None:
+        raise Invalid.at([*loc, "values"], "give values (nested list) or values_b64")
+    try:
+        arr = np.asarray([np.nan if v is None else v for v in _flatten(g.values)], dtype=DTYPE)
+    except (TypeError, ValueError):
+        raise Invalid.at([*loc, "values"], "values must be numbers") from None
+    if arr.size != rows * cols:
+        raise Invalid.at([*loc, "values"], f"{arr.size} values, expected {rows}x{cols}")
+    return arr.tobytes()
+
+
+def _flatten(values: Iterable[Any]) -> Iterable[Any]:
+    for v in values:
+        if isinstance(v, list):
+            yield from v
+        else:
+            yield v
+
+
+def upload_results(
+    session: Session,
+    run_id: int,
+    worker: str,
+    settings: Settings,
+    episodes: Sequence[EpisodeRecord],
+    evaluations: Sequence[EvaluationRecord],
+    grids: Sequence[GridRecord],
+) -> dict[str, int]:
+    """Upsert a batch of records; also extends the lease (results are a sign of life)."""
+    run = held(session, run_id, worker)
+    grid_rows = []
+    for i, g in enumerate(grids):
+        values = _grid_values(g, i)
+        extra = g.model_dump(exclude={"episode", "shape", "extent", "values", "values_b64"})
+        grid_rows.append(
+            {
+                "run_id": run_id,
+                "episode": g.episode,
+                "rows": g.shape[0],
+                "cols": g.shape[1],
+                "extent": list(g.extent),
+                "values": values,
+                "markers": jsonable(extra),
+            }
+        )
+    if episodes:
+        rows = [
+            {
+                "run_id": run_id,
+                "episode": r.episode,
+                "env_steps": r.env_steps,
+                "success": finite_or_none(r.success),
+                "return": finite_or_none(r.return_),
+                "critic_loss": finite_or_none(r.critic_loss),
+                "actor_loss": finite_or_none(r.actor_loss),
+                "q_mean": finite_or_none(r.q_mean),
+                "sigma_mean": finite_or_none(r.sigma_mean),
+                "collisions": r.collisions,
+                "data": _json(r.model_dump(by_alias=True)),
+            }
+            for r in episodes
+        ]
+        _upsert(session, EpisodeMetric, rows, ["run_id", "episode"])
+    if evaluations:
+        rows = [
+            {
+                "run_id": run_id,
+                "epoch": r.epoch,
+                "episode": r.episode,
+                "env_steps": r.env_steps,
+                "test_success": finite_or_none(r.test_success),
+                "safe_success": finite_or_none(r.safe_success),
+                "test_return": finite_or_none(r.test_return),
+                "data": _json(r.model_dump()),
+            }
+            for r in evaluations
+        ]
+        _upsert(session, EvalMetric, rows, ["run_id", "epoch"])
+    if grid_rows:
+        _upsert(session, Grid, grid_rows, ["run_id", "episode"])
+
+    now = utcnow()
+    if episodes:
+        run.episodes = max(run.episodes, max(r.episode for r in episodes) + 1)
+        run.env_steps = max(run.env_steps, max(r.env_steps for r in episodes))
+    if evaluations:
+        run.latest_test_success = latest_test_success(session, run_id)
+    run.lease_expires_at = now + timedelta(seconds=settings.lease_seconds)
+    touch(session, run, now)
+    session.commit()
+    return {"episodes": len(episodes), "evaluations": len(evaluations), "grids": len(grid_rows)}
+
+
+def _upsert(
+    session: Session, model: type[Any], rows: list[dict[str, Any]], keys: list[str]
+) -> None:
+    """``INSERT ... ON CONFLICT (keys) DO UPDATE SET <every other column> = excluded``."""
+    # When one batch repeats a key, the last row wins (as a later batch would).
+    unique = list({tuple(r[k] for k in keys): r for r in rows}.values())
+    stmt = insert(model.__table__)
+    cols = [c.name for c in model.__table__.columns if c.name not in keys]
+    stmt = stmt.on_conflict_do_update(index_elements=keys, set_={c: stmt.excluded[c] for c in cols})
+    session.execute(stmt, unique)
+
+
+# --- reading -------------------------------------------------------------------------
+
+
+def metrics_json(session: Session, run_id: int, since: int) -> str:
+    """``{"episodes": [...], "evaluations": [...]}`` with ``episode >= since``, in order.
+
+    The stored JSON rows are concatenated as they are: one indexed range scan
+    and a string join, no dicts rebuilt.
+    """
+    episodes = raw_rows(
+        session,
+        "SELECT data FROM episode_metrics WHERE run_id = ? AND episode >= ? ORDER BY episode",
+        (run_id, since),
+    )
+    evaluations = raw_rows(
+        session,
+        "SELECT data FROM eval_metrics WHERE run_id = ? AND episode >= ? ORDER BY epoch",
+        (run_id, since),
+    )
+    return (
+        '{"episodes":['
+        + ",".join(r[0] for r in episodes)
+        + '],"evaluations":['
+        + ",".join(r[0] for r in evaluations)
+        + "]}"
+    )
+
+
+def grid_index(session: Session, run_id: int, since: int) -> list[dict[str, Any]]:
+    """``[{"episode": e, "shape": [rows, cols]}, ...]`` of the run's grids from ``since``."""
+    rows = session.execute(
+        select(Grid.episode, Grid.rows, Grid.cols)
+        .where(Grid.run_id == run_id, Grid.episode >= since)
+        .order_by(Grid.episode)
+    ).all()
+    return [{"episode": e, "shape": [r, c]} for e, r, c in rows]
+
+
+def grids_json(session: Session, run_id: int, since: int, encoding: GridEncoding) -> str:
+    """``{"grids": [record, ...]}``: every grid record from episode ``since``."""
+    records = session.scalars(
+        select(Grid).where(Grid.run_id == run_id, Grid.episode >= since).order_by(Grid.episode)
+    ).all()
+    return '{"grids":[' + ",".join(grid_json(g, encoding) for g in records) + "]}"
+
+
+def one_grid_json(session: Session, run_id: int, episode: int, encoding: GridEncoding) -> str:
+    """One grid record, or 404."""
+    grid = session.get(Grid, (run_id, episode))
+    if grid is None:
+        raise NotFound(f"run {run_id} has no grid at episode {episode}")
+    return grid_json(grid, encoding)
+
+
+def grid_json(g: Grid, encoding: GridEncoding) -> str:
+    """The worker's grid record as JSON: values [rows][cols], rows along y, null for NaN."""
+    meta: dict[str, Any] = {
+        "episode": g.episode,
+        "shape": [g.rows, g.cols],
+        "extent": g.extent,
+        **g.markers,
+    }
+    if encoding == "b64":
+        meta["values_b64"] = encode_grid_bytes(g.values)
+        return json.dumps(meta)
+    # Splice the pre-encoded values into the object (meta is never empty).
+    return json.dumps(meta)[:-1] + ',"values":' + _float32_json(g.values, g.rows, g.cols) + "}"
+
+
+def _float32_json(values: bytes, rows: int, cols: int) -> str:
+    # numpy's float32 -> str is the shortest text that round-trips float32 ("0.1", not
+    # 0.10000000149011612), half the bytes of json.dumps.
+    text = np.frombuffer(values, dtype=DTYPE).reshape(rows, cols).astype(str)
+    text[(text == "nan") | (text == "inf") | (text == "-inf")] = "null"
+    return "[" + ",".join("[" + ",".join(row) + "]" for row in text.tolist()) + "]"

@@ -1,0 +1,138 @@
+"""Runs: create, list, cancel, retry and delete; the user's side of the state machine."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from backend.errors import Conflict
+from backend.models import Run, Sweep, utcnow
+from backend.storage.checkpoints import remove_run_files
+from backend.storage.common import get_run, next_rev, touch
+from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES
+
+#: Statuses from which ``cancel_run`` / ``retry_run`` move a run.
+CANCELLABLE: frozenset[str] = ACTIVE_STATUSES
+RETRYABLE: frozenset[str] = RETRYABLE_STATUSES
+
+
+def create_runs(
+    session: Session,
+    items: Sequence[tuple[dict[str, Any], str]],
+    tags: list[str],
+    code_version: str | None,
+    sweep: Sweep | None = None,
+) -> list[Run]:
+    """Queue one run per (validated config, name); commits."""
+    if sweep is not None:
+        session.add(sweep)
+    rev = next_rev(session)
+    now = utcnow()
+    runs = [
+        Run(
+            sweep=sweep,
+            name=name,
+            tags=list(tags),
+            config=cfg,
+            task=cfg["task"],
+            critic=cfg["critic"],
+            seed=cfg["seed"],
+            status="queued",
+            attempts=0,
+            env_steps=0,
+            total_steps=cfg["steps"],
+            episodes=0,
+            cancel_requested=False,
+            code_version=code_version,
+            created_at=now,
+            updated_at=now,
+            rev=rev,
+        )
+        for cfg, name in items
+    ]
+    session.add_all(runs)
+    session.commit()
+    return runs
+
+
+def list_runs(
+    session: Session,
+    *,
+    status: Sequence[str] = (),
+    task: str | None = None,
+    critic: str | None = None,
+    sweep_id: int | None = None,
+    tag: str | None = None,
+    q: str | None = None,
+    limit: int = 50,
+    offset: int = 0,
+) -> tuple[list[Run], int]:
+    """Runs matching every given filter, newest first, and the total count."""
+    query = select(Run)
+    if status:
+        query = query.where(Run.status.in_(status))
+    if task:
+        query = query.where(Run.task == task)
+    if critic:
+        query = query.where(Run.critic == critic)
+    if sweep_id is not None:
+        query = query.where(Run.sweep_id == sweep_id)
+    if tag:
+        tags = func.json_each(Run.tags).table_valued("value")
+        query = query.where(select(tags.c.value).where(tags.c.value == tag).exists())
+    if q:
+        query = query.where(Run.name.contains(q, autoescape=True))
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    runs = session.scalars(query.order_by(Run.id.desc()).limit(limit).offset(offset)).all()
+    return list(runs), int(total)
+
+
+def cancel_run(session: Session, run_id: int) -> Run:
+    """Queued -> cancelled now; running -> ``cancel_requested`` (the worker stops)."""
+    run = get_run(session, run_id)
+    now = utcnow()
+    if run.status == "queued":
+        run.status = "cancelled"
+        run.finished_at = now
+    elif run.status == "running":
+        run.cancel_requested = True
+    else:
+        raise Conflict(
+            f"run {run_id} is {run.status}; only queued or running runs can be cancelled"
+        )
+    touch(session, run, now)
+    session.commit()
+    return run
+
+
+def retry_run(session: Session, run_id: int) -> Run:
+    """Failed or cancelled -> queued with fresh attempts; rows and checkpoint are kept."""
+    run = get_run(session, run_id)
+    if run.status not in RETRYABLE:
+        raise Conflict(
+            f"run {run_id} is {run.status}; only failed or cancelled runs can be retried"
+        )
+    run.status = "queued"
+    run.attempts = 0
+    run.error = run.traceback = None
+    run.worker = None
+    run.lease_expires_at = None
+    run.cancel_requested = False
+    run.finished_at = None
+    touch(session, run)
+    session.commit()
+    return run
+
+
+def delete_run(session: Session, run_id: int, data_dir: Path) -> None:
+    """Delete a run, its rows and its checkpoints; 409 while it runs (cancel first)."""
+    run = get_run(session, run_id)
+    if run.status == "running" and not run.cancel_requested:
+        raise Conflict(f"run {run_id} is running; cancel it first")
+    session.delete(run)
+    session.commit()
+    remove_run_files(data_dir, run_id)

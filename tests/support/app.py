@@ -1,0 +1,51 @@
+"""The service in-process: the real app on a real SQLite file, without a subprocess.
+
+:func:`app_client` runs the app's lifespan (migration, restart recovery, lease
+loop) inside FastAPI's ``TestClient``; :func:`open_database` gives the storage
+layer a migrated database for unit tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi.testclient import TestClient
+
+from backend.app import create_app
+from backend.db import Database
+from backend.settings import Settings
+
+
+def settings_for(tmp: Path, **overrides: Any) -> Settings:
+    """Settings for a server whose database and data folder live in ``tmp``."""
+    values: dict[str, Any] = {
+        "database_url": f"sqlite:///{tmp / 'experiments.db'}",
+        "data_dir": tmp / "data",
+        "token": None,
+        "events_poll_seconds": 0.2,
+        **overrides,
+    }
+    return Settings(**values)
+
+
+@contextmanager
+def app_client(tmp: Path, *, token: str | None = None, **overrides: Any) -> Iterator[TestClient]:
+    """A ``TestClient`` of ``/api`` (bearer token set when given) on a fresh app in ``tmp``."""
+    app = create_app(settings_for(tmp, token=token, **overrides))
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    with TestClient(app, base_url="http://testserver/api", headers=headers) as client:
+        yield client
+
+
+@contextmanager
+def open_database(tmp: Path) -> Iterator[Database]:
+    """A migrated database file in ``tmp``, disposed afterwards."""
+    db = Database.open(f"sqlite:///{tmp / 'experiments.db'}")
+    try:
+        db.migrate()
+        yield db
+    finally:
+        db.dispose()
