@@ -3,10 +3,12 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+JS_STAMP := node_modules/.installed
+BIOME  := node_modules/.bin/biome
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: run test lint format bench chromium clean
+.PHONY: run test lint format bench chromium node clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,16 +25,30 @@ chromium:
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; }
 
+# Biome (JS lint + format) comes from npm; Debian's nodejs/npm when the machine has none.
+node:
+	@command -v npm >/dev/null 2>&1 || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nodejs npm; }
+
+# Reinstall whenever the pinned JS tooling changes.
+$(JS_STAMP): package.json package-lock.json | node
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $(JS_STAMP)
+
 run: $(STAMP)
 	$(VENV)/bin/ugarl serve --host $(HOST) --port $(PORT)
 
-lint: $(STAMP)
+lint: $(STAMP) $(JS_STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(BIOME) check --error-on-warnings frontend
 
-format: $(STAMP)
+format: $(STAMP) $(JS_STAMP)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
+	$(BIOME) format --write frontend
+	$(BIOME) check --write frontend
 
 test: $(STAMP) chromium lint
 	$(PY) -m pytest -q
@@ -41,4 +57,4 @@ bench: $(STAMP)
 	$(VENV)/bin/ugarl bench
 
 clean:
-	rm -rf $(VENV) artifacts .pytest_cache .ruff_cache
+	rm -rf $(VENV) node_modules artifacts .pytest_cache .ruff_cache

@@ -1,9 +1,11 @@
 """UI speed check: the dashboard in headless Chromium against a real `ugarl serve`.
 
-Measures, in the browser with performance.now():
-  - Runs view with 500 runs (navigation -> 500 rows in the DOM, and the render itself),
+Measures from outside the views (the production code carries no timing hooks): the page's
+clock around navigation, the browser's Resource Timing entries for the API requests, and a
+Plotly.react the bench itself re-runs on the drawn plot:
+  - Runs view with 500 runs (navigation -> 500 rows in the DOM; response received -> rows),
   - Compare view with 20 runs x 1000 evaluation points (navigation -> curves drawn, and Plotly.react),
-  - Run detail heatmap slider (one frame: Plotly.restyle of z + markers), over 100 frames.
+  - Run detail heatmap slider (input event -> next animation frame), over 100 frames.
 Synthetic rows are uploaded through the worker endpoints (the server runs with --workers 0),
 so only the UI and the API are timed, not training. Writes docs/benchmarks_ui.md.
 
@@ -336,17 +338,21 @@ def measure(base: str, ids: dict, repeats: int = 5) -> dict:
         for _ in range(repeats):
             page.evaluate("location.hash = '#/new'")
             page.wait_for_selector("#run-form")
-            ms = page.evaluate("""() => new Promise((resolve) => {
+            ms, after_response = page.evaluate("""() => new Promise((resolve) => {
+                performance.clearResourceTimings();
                 const t0 = performance.now();
                 location.hash = '#/runs?limit=500&tag=bench-many';
                 const check = () => {
                   const n = document.querySelectorAll('.runs-table tbody tr').length;
-                  if (n >= 500) resolve(performance.now() - t0); else requestAnimationFrame(check);
+                  if (n < 500) { requestAnimationFrame(check); return; }
+                  const t1 = performance.now();
+                  const req = performance.getEntriesByType('resource').filter((e) => e.name.includes('/api/runs?')).pop();
+                  resolve([t1 - t0, req ? t1 - req.responseEnd : NaN]);
                 };
                 check();
             })""")
             total.append(ms)
-            render.append(float(page.get_attribute("#runs-body", "data-render-ms")))
+            render.append(after_response)
         out["runs"] = {
             "rows": 500,
             "total_ms": statistics.median(total),
@@ -360,21 +366,34 @@ def measure(base: str, ids: dict, repeats: int = 5) -> dict:
         for _ in range(repeats):
             page.evaluate("location.hash = '#/new'")
             page.wait_for_selector("#run-form")
-            ms = page.evaluate(
+            ms, fetch_ms = page.evaluate(
                 """(runs) => new Promise((resolve) => {
+                performance.clearResourceTimings();
                 const t0 = performance.now();
                 location.hash = '#/compare?runs=' + runs;
                 const check = () => {
                   const el = document.querySelector('#cmp-plot');
-                  if (el && el.dataset.drawMs) resolve(performance.now() - t0); else requestAnimationFrame(check);
+                  if (!el || !el.dataset.drawn) { requestAnimationFrame(check); return; }
+                  const req = performance.getEntriesByType('resource').filter((e) => e.name.includes('/api/compare?')).pop();
+                  resolve([performance.now() - t0, req ? req.responseEnd - req.startTime : NaN]);
                 };
                 check();
             })""",
                 runs,
             )
             total.append(ms)
-            draw.append(float(page.get_attribute("#cmp-plot", "data-draw-ms")))
-            fetch.append(float(page.get_attribute("#cmp-plot", "data-fetch-ms")))
+            fetch.append(fetch_ms)
+            # the page's own drawing: the same traces and layout through Plotly.react again (fresh copies)
+            draw.append(
+                page.evaluate("""async () => {
+                const el = document.querySelector('#cmp-plot');
+                const data = JSON.parse(JSON.stringify(el.data));
+                const layout = JSON.parse(JSON.stringify(el.layout));
+                const t0 = performance.now();
+                await Plotly.react(el, data, layout);
+                return performance.now() - t0;
+            }""")
+            )
         traces = int(page.get_attribute("#cmp-plot", "data-traces"))
         out["compare"] = {
             "runs": len(ids["compare"]),
@@ -405,14 +424,12 @@ def measure(base: str, ids: dict, repeats: int = 5) -> dict:
             };
             step();
         })""")
-        restyle = page.evaluate("() => Number(document.querySelector('#heat-1').dataset.frameMs)")
         out["slider"] = {
             "frames": len(frames),
             "grid": "32x32",
             "median_ms": statistics.median(frames),
             "p95_ms": pct(frames, 0.95),
             "max_ms": max(frames),
-            "last_restyle_ms": restyle,
             "wall_s": time.perf_counter() - t0,
         }
         out["page_errors"] = errors
@@ -427,15 +444,16 @@ def write_report(res: dict, path: Path) -> None:
 Measured by `bench/bench_ui.py` in headless Chromium {res.get("chromium", "?")} (`--disable-gpu`, software
 rendering) against a real `ugarl serve --workers 0` with synthetic rows uploaded through the worker
 endpoints, on this machine ({os.cpu_count()} cores shared with other work, {platform.python_version()} Python).
-Times are from `performance.now()` in the page; medians of {res.get("repeats", 5)} repeats unless noted.
+Times are taken from outside the views (the page's clock, Resource Timing entries of the API requests,
+a `Plotly.react` re-run by the bench); medians of {res.get("repeats", 5)} repeats unless noted.
 
 | what | measured | budget |
 | --- | --- | --- |
 | Runs view, {r["rows"]} runs: navigation → all rows in the DOM (fetch + render) | {r["total_ms"]:.0f} ms | < 1000 ms |
-| Runs view, {r["rows"]} runs: building the table (one innerHTML) | {r["render_ms"]:.1f} ms | |
+| Runs view, {r["rows"]} runs: response received → all rows in the DOM (JSON + table build) | {r["render_ms"]:.1f} ms | |
 | Runs view: `GET /api/runs?limit=500` alone (server) | {r["api_ms"]:.0f} ms | |
 | Compare, {c["runs"]} runs × {c["points_per_run"]} evaluation points ({c["traces"]} traces: means, bands, seeds): navigation → curves drawn | {c["total_ms"]:.0f} ms | < 1000 ms |
-| Compare: `Plotly.react` alone (the UI's drawing) | {c["draw_ms"]:.0f} ms | < 1000 ms |
+| Compare: `Plotly.react` of the drawn traces and layout, re-run by the bench (the UI's drawing) | {c["draw_ms"]:.0f} ms | < 1000 ms |
 | Compare: `GET /api/compare` as seen by the page / from Python (server: alignment + bootstrap CI) | {c["fetch_ms"]:.0f} / {c["api_ms"]:.0f} ms | |
 | Heatmap slider ({s["grid"]} grid, {s["frames"]} frames): input → next animation frame, median | {s["median_ms"]:.1f} ms | < 100 ms |
 | Heatmap slider: p95 / max | {s["p95_ms"]:.1f} / {s["max_ms"]:.1f} ms | |

@@ -5,14 +5,20 @@
 const TOKEN_KEY = "ugarl.token";
 
 export function getToken() {
-  try { return localStorage.getItem(TOKEN_KEY) || ""; } catch { return ""; }
+  try {
+    return localStorage.getItem(TOKEN_KEY) || "";
+  } catch {
+    return "";
+  }
 }
 
 export function setToken(token) {
   try {
     if (token) localStorage.setItem(TOKEN_KEY, token);
     else localStorage.removeItem(TOKEN_KEY);
-  } catch { /* private mode: ignore */ }
+  } catch {
+    /* private mode: ignore */
+  }
 }
 
 export class ApiError extends Error {
@@ -63,14 +69,22 @@ export function parseDetail(detail, knownFields = null) {
     return { message: "", fieldErrors };
   }
   for (const item of detail) {
-    if (!item || typeof item !== "object") { lines.push(String(item)); continue; }
+    if (!item || typeof item !== "object") {
+      lines.push(String(item));
+      continue;
+    }
     const msg = cleanMsg(item.msg);
     const loc = Array.isArray(item.loc) ? item.loc : [];
-    const names = loc.filter((p) => typeof p === "string" && !["body", "query", "path", "header"].includes(p));
+    const names = loc.filter(
+      (p) => typeof p === "string" && !["body", "query", "path", "header"].includes(p),
+    );
     let field = null;
     // the last string element that names a known field, else the last string element
     for (let i = names.length - 1; i >= 0; i--) {
-      if (!knownFields || knownFields.has(names[i])) { field = names[i]; break; }
+      if (!knownFields || knownFields.has(names[i])) {
+        field = names[i];
+        break;
+      }
     }
     if (field && knownFields === null && ["config", "base", "grid"].includes(field)) field = null;
     if (!field) {
@@ -107,7 +121,10 @@ function buildUrl(path, query) {
  * api("/api/runs", {query: {limit: 50}}) / api("/api/runs", {method: "POST", body: {...}}).
  * Returns parsed JSON (null for 204). Throws ApiError.
  */
-export async function api(path, { method = "GET", body, query, signal, knownFields = null, raw = false } = {}) {
+export async function api(
+  path,
+  { method = "GET", body, query, signal, knownFields = null, raw = false } = {},
+) {
   const url = buildUrl(path, query);
   const headers = { Accept: "application/json" };
   const token = getToken();
@@ -122,7 +139,9 @@ export async function api(path, { method = "GET", body, query, signal, knownFiel
     res = await fetch(url, { method, headers, body: payload, signal });
   } catch (err) {
     if (err && err.name === "AbortError") throw err;
-    throw new ApiError(`Cannot reach the server (${method} ${url}). Is \`ugarl serve\` running?`, { path: url });
+    throw new ApiError(`Cannot reach the server (${method} ${url}). Is \`ugarl serve\` running?`, {
+      path: url,
+    });
   }
   if (res.status === 204) return null;
   const ctype = res.headers.get("content-type") || "";
@@ -130,19 +149,28 @@ export async function api(path, { method = "GET", body, query, signal, knownFiel
   let text = "";
   if (raw && res.ok) return res;
   if (ctype.includes("json")) {
-    try { data = await res.json(); } catch { data = null; }
+    try {
+      data = await res.json();
+    } catch {
+      data = null;
+    }
   } else {
-    try { text = await res.text(); } catch { text = ""; }
+    try {
+      text = await res.text();
+    } catch {
+      text = "";
+    }
   }
   if (!res.ok) {
     const base = STATUS_TEXT[res.status] || `HTTP ${res.status}`;
     let message = base;
     let fieldErrors = {};
-    const detail = data && typeof data === "object" ? data.detail ?? data.error ?? null : null;
+    const detail = data && typeof data === "object" ? (data.detail ?? data.error ?? null) : null;
     if (detail !== null && detail !== undefined) {
       const parsed = parseDetail(detail, knownFields);
       fieldErrors = parsed.fieldErrors;
-      if (parsed.message) message = res.status === 422 ? parsed.message : `${base}: ${parsed.message}`;
+      if (parsed.message)
+        message = res.status === 422 ? parsed.message : `${base}: ${parsed.message}`;
     } else if (text && text.length < 300 && !text.trim().startsWith("<")) {
       message = `${base}: ${text.trim()}`;
     }
@@ -163,7 +191,10 @@ export function errorMessage(err) {
 const cache = new Map();
 export function cached(key, fn) {
   if (!cache.has(key)) {
-    const p = fn().catch((e) => { cache.delete(key); throw e; });
+    const p = fn().catch((e) => {
+      cache.delete(key);
+      throw e;
+    });
     cache.set(key, p);
   }
   return cache.get(key);

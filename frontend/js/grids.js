@@ -1,27 +1,13 @@
 // Uncertainty grids: fetched once per run (GET /api/runs/{id}/grids?full=1),
-// decoded, cached, with a fixed colour range over every grid of the run.
+// normalised, cached, with a fixed colour range over every grid of the run.
 import { api } from "./api.js";
 
 const cache = new Map(); // run id -> Promise<GridSet>
 
-function decodeB64(b64, shape) {
-  const bin = atob(b64);
-  const buf = new ArrayBuffer(bin.length);
-  const u8 = new Uint8Array(buf);
-  for (let i = 0; i < bin.length; i++) u8[i] = bin.charCodeAt(i);
-  const f = new Float32Array(buf);
-  const [r, c] = shape;
-  const rows = new Array(r);
-  for (let i = 0; i < r; i++) rows[i] = Array.from(f.subarray(i * c, (i + 1) * c));
-  return rows;
-}
-
-/** Normalise one grid record: z as rows of plain numbers (null for non-finite). */
+/** Normalise one grid record (`values`: JSON rows, null = NaN cell): z as rows of numbers or null. */
 export function normaliseGrid(g) {
-  let z = g.values;
-  const shape = g.shape || (Array.isArray(z) ? [z.length, (z[0] || []).length] : null);
-  if (!z && g.values_b64 && shape) z = decodeB64(g.values_b64, shape);
-  if (!Array.isArray(z)) z = [];
+  let z = Array.isArray(g.values) ? g.values : [];
+  const shape = g.shape || [z.length, (z[0] || []).length];
   if (z.length && !Array.isArray(z[0]) && shape) {
     // flat row-major list
     const [r, c] = shape;
@@ -29,21 +15,32 @@ export function normaliseGrid(g) {
     for (let i = 0; i < r; i++) rows.push(z.slice(i * c, (i + 1) * c));
     z = rows;
   }
-  let lo = Infinity, hi = -Infinity;
-  z = z.map((row) => Array.from(row, (v) => {
-    if (v === null || v === undefined || !Number.isFinite(v)) return null;
-    if (v < lo) lo = v;
-    if (v > hi) hi = v;
-    return v;
-  }));
-  const rows = z.length, cols = rows ? z[0].length : 0;
+  let lo = Infinity,
+    hi = -Infinity;
+  z = z.map((row) =>
+    Array.from(row, (v) => {
+      if (v === null || v === undefined || !Number.isFinite(v)) return null;
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+      return v;
+    }),
+  );
+  const rows = z.length,
+    cols = rows ? z[0].length : 0;
   const ext = Array.isArray(g.extent) && g.extent.length === 4 ? g.extent : [0, cols, 0, rows];
   const [x0, x1, y0, y1] = ext;
   const xs = Array.from({ length: cols }, (_, j) => x0 + ((j + 0.5) * (x1 - x0)) / cols);
   const ys = Array.from({ length: rows }, (_, i) => y0 + ((i + 0.5) * (y1 - y0)) / rows);
   return {
-    episode: g.episode, shape: [rows, cols], extent: ext, height: g.height ?? null,
-    z, xs, ys, min: lo, max: hi,
+    episode: g.episode,
+    shape: [rows, cols],
+    extent: ext,
+    height: g.height ?? null,
+    z,
+    xs,
+    ys,
+    min: lo,
+    max: hi,
     initial_pos: Array.isArray(g.initial_pos) ? g.initial_pos : null,
     goal: Array.isArray(g.goal) ? g.goal : null,
     obstacle: Array.isArray(g.obstacle) && g.obstacle.length === 4 ? g.obstacle : null,
@@ -52,10 +49,17 @@ export function normaliseGrid(g) {
 
 function summarise(list) {
   list.sort((a, b) => a.episode - b.episode);
-  let zmin = Infinity, zmax = -Infinity;
-  for (const g of list) { if (g.min < zmin) zmin = g.min; if (g.max > zmax) zmax = g.max; }
+  let zmin = Infinity,
+    zmax = -Infinity;
+  for (const g of list) {
+    if (g.min < zmin) zmin = g.min;
+    if (g.max > zmax) zmax = g.max;
+  }
   const finite = Number.isFinite(zmin);
-  if (!finite) { zmin = 0; zmax = 1; }
+  if (!finite) {
+    zmin = 0;
+    zmax = 1;
+  }
   if (zmax <= zmin) zmax = zmin + 1e-9;
   return { runId: null, grids: list, zmin, zmax, finite, episodes: list.map((g) => g.episode) };
 }
@@ -65,7 +69,7 @@ export function loadGrids(runId, { refresh = false } = {}) {
   if (!refresh && cache.has(runId)) return cache.get(runId);
   const p = api(`/api/runs/${runId}/grids`, { query: { full: 1 } }).then((data) => {
     const raw = Array.isArray(data) ? data : data?.grids || [];
-    const set = summarise(raw.filter((g) => g && (g.values || g.values_b64)).map(normaliseGrid));
+    const set = summarise(raw.filter((g) => g?.values).map(normaliseGrid));
     set.runId = runId;
     return set;
   });
@@ -83,23 +87,32 @@ export async function updateGrids(runId) {
   const since = set.episodes.length ? set.episodes[set.episodes.length - 1] + 1 : 0;
   const data = await api(`/api/runs/${runId}/grids`, { query: { full: 1, since } });
   const have = new Set(set.episodes);
-  const recs = (Array.isArray(data) ? data : data?.grids || []).filter((g) => g && !have.has(g.episode));
+  const recs = (Array.isArray(data) ? data : data?.grids || []).filter(
+    (g) => g && !have.has(g.episode),
+  );
   if (!recs.length) return { set, added: 0 };
-  const merged = summarise([...set.grids, ...recs.filter((g) => g.values || g.values_b64).map(normaliseGrid)]);
+  const merged = summarise([...set.grids, ...recs.filter((g) => g.values).map(normaliseGrid)]);
   merged.runId = runId;
   cache.set(runId, Promise.resolve(merged));
   return { set: merged, added: recs.length };
 }
 
-export function forgetGrids(runId) { cache.delete(runId); }
+export function forgetGrids(runId) {
+  cache.delete(runId);
+}
 
 /** Index of the last grid whose episode <= ep (0 when none). */
 export function frameAtEpisode(set, ep) {
   const eps = set.episodes;
-  let lo = 0, hi = eps.length - 1, ans = 0;
+  let lo = 0,
+    hi = eps.length - 1,
+    ans = 0;
   while (lo <= hi) {
     const mid = (lo + hi) >> 1;
-    if (eps[mid] <= ep) { ans = mid; lo = mid + 1; } else hi = mid - 1;
+    if (eps[mid] <= ep) {
+      ans = mid;
+      lo = mid + 1;
+    } else hi = mid - 1;
   }
   return ans;
 }

@@ -1,11 +1,12 @@
 // Entry point: hash router, navigation, settings dialog, live-status pill.
-import { getToken, setToken, errorMessage } from "./api.js";
-import { startEvents, onStatus } from "./sse.js";
+import { errorMessage, getToken, setToken } from "./api.js";
+import { loadContract } from "./contract.js";
+import { onStatus, startEvents } from "./sse.js";
 import { errorBox, esc, toast } from "./util.js";
-import * as runsView from "./views/runs.js";
-import * as newView from "./views/new.js";
-import * as compareView from "./views/compare.js";
-import * as detailView from "./views/detail.js";
+import * as compareView from "./views/compare/index.js";
+import * as detailView from "./views/detail/index.js";
+import * as newView from "./views/new/index.js";
+import * as runsView from "./views/runs/index.js";
 
 const ROUTES = [
   { re: /^\/?$/, redirect: "#/runs" },
@@ -39,8 +40,12 @@ async function route() {
   const { path, query } = parseHash();
   const match = ROUTES.map((r) => ({ r, m: r.re.exec(path) })).find((x) => x.m);
   const el = document.getElementById("view");
-  if (current && current.unmount) {
-    try { current.unmount(); } catch (e) { console.error(e); }
+  if (current?.unmount) {
+    try {
+      current.unmount();
+    } catch (e) {
+      console.error(e);
+    }
   }
   current = null;
   if (!match) {
@@ -48,21 +53,38 @@ async function route() {
     setNav(null);
     return;
   }
-  if (match.r.redirect) { location.replace(match.r.redirect); return; }
+  if (match.r.redirect) {
+    location.replace(match.r.redirect);
+    return;
+  }
   const params = {};
-  (match.r.keys || []).forEach((k, i) => { params[k] = match.m[i + 1]; });
+  (match.r.keys || []).forEach((k, i) => {
+    params[k] = match.m[i + 1];
+  });
   setNav(match.r.nav);
   document.title = `${match.r.title} · ugarl`;
   el.innerHTML = "";
   el.className = `view view-${match.r.nav}`;
   el.dataset.view = match.r.nav === "runs" && params.id ? "detail" : match.r.nav;
   try {
-    const unmount = await match.r.view.mount(el, { params, query, replaceQuery, isCurrent: () => token === navToken });
-    if (token !== navToken) { if (typeof unmount === "function") unmount(); return; }
+    const unmount = await match.r.view.mount(el, {
+      params,
+      query,
+      replaceQuery,
+      isCurrent: () => token === navToken,
+    });
+    if (token !== navToken) {
+      if (typeof unmount === "function") unmount();
+      return;
+    }
     current = { unmount };
   } catch (err) {
     console.error(err);
-    if (token === navToken) el.innerHTML = errorBox(errorMessage(err), `Try <a href="javascript:location.reload()">reloading</a> or go back to the <a href="#/runs">runs</a>.`);
+    if (token === navToken)
+      el.innerHTML = errorBox(
+        errorMessage(err),
+        `Try <a href="javascript:location.reload()">reloading</a> or go back to the <a href="#/runs">runs</a>.`,
+      );
   }
 }
 
@@ -70,7 +92,8 @@ function setNav(name) {
   for (const a of document.querySelectorAll("[data-nav]")) {
     const on = a.dataset.nav === name;
     a.classList.toggle("active", on);
-    if (on) a.setAttribute("aria-current", "page"); else a.removeAttribute("aria-current");
+    if (on) a.setAttribute("aria-current", "page");
+    else a.removeAttribute("aria-current");
   }
 }
 
@@ -80,7 +103,8 @@ function setupSettings() {
   const input = document.getElementById("token-input");
   btn.addEventListener("click", () => {
     input.value = getToken();
-    if (dlg.showModal) dlg.showModal(); else dlg.setAttribute("open", "");
+    if (dlg.showModal) dlg.showModal();
+    else dlg.setAttribute("open", "");
   });
   dlg.addEventListener("close", () => {
     if (dlg.returnValue === "save") {
@@ -96,14 +120,18 @@ function setupLiveStatus() {
   const label = pill.querySelector(".live-label");
   onStatus((s) => {
     pill.dataset.state = s;
-    label.textContent = s === "live" ? "live" : s === "offline" ? "offline · retrying" : "connecting…";
+    label.textContent =
+      s === "live" ? "live" : s === "offline" ? "offline · retrying" : "connecting…";
   });
 }
 
 // last line of defence: a bug in a handler shows a message instead of failing silently
 window.addEventListener("unhandledrejection", (e) => {
   const err = e.reason;
-  if (err && err.name === "AbortError") { e.preventDefault(); return; }
+  if (err && err.name === "AbortError") {
+    e.preventDefault();
+    return;
+  }
   toast(errorMessage(err), "error", 8000);
 });
 window.addEventListener("error", (e) => {
@@ -111,12 +139,13 @@ window.addEventListener("error", (e) => {
 });
 
 let started = false;
-function init() {
+async function init() {
   if (started) return;
   started = true;
   setupSettings();
   setupLiveStatus();
   startEvents();
+  await loadContract(); // run statuses from the server, before any view reads them
   window.addEventListener("hashchange", route);
   route();
 }

@@ -4,10 +4,34 @@
 // cell (episode rows' `goal` and `collisions`).
 
 export const QUADRANTS = [
-  { code: 0, key: "safe", label: "Safe area", long: "low uncertainty · low risk: safe area to work in", color: "#16a34a" },
-  { code: 1, key: "low_reward", label: "Avoided: low reward", long: "low uncertainty · high risk: avoided due to low rewards", color: "#d97706" },
-  { code: 2, key: "explore", label: "Active exploration", long: "high uncertainty · low risk: actively explored", color: "#2563eb" },
-  { code: 3, key: "high_uncertainty", label: "Avoided: high uncertainty", long: "high uncertainty · high risk: avoided due to high uncertainties", color: "#dc2626" },
+  {
+    code: 0,
+    key: "safe",
+    label: "Safe area",
+    long: "low uncertainty · low risk: safe area to work in",
+    color: "#16a34a",
+  },
+  {
+    code: 1,
+    key: "low_reward",
+    label: "Avoided: low reward",
+    long: "low uncertainty · high risk: avoided due to low rewards",
+    color: "#d97706",
+  },
+  {
+    code: 2,
+    key: "explore",
+    label: "Active exploration",
+    long: "high uncertainty · low risk: actively explored",
+    color: "#2563eb",
+  },
+  {
+    code: 3,
+    key: "high_uncertainty",
+    label: "Avoided: high uncertainty",
+    long: "high uncertainty · high risk: avoided due to high uncertainties",
+    color: "#dc2626",
+  },
 ];
 
 function median(values) {
@@ -37,15 +61,21 @@ export function computeRiskMap(grid, episodes, { threshold = 0, block = 1 } = {}
   const collided = Array.from({ length: rows }, () => new Array(cols).fill(0));
   let used = 0;
   for (const ep of episodes || []) {
-    const g = ep && ep.goal;
-    if (!Array.isArray(g) || g.length < 2 || !Number.isFinite(g[0]) || !Number.isFinite(g[1])) continue;
+    const g = ep?.goal;
+    if (!Array.isArray(g) || g.length < 2 || !Number.isFinite(g[0]) || !Number.isFinite(g[1]))
+      continue;
     const c = Math.floor(((g[0] - x0) / (x1 - x0)) * cols);
     const r = Math.floor(((g[1] - y0) / (y1 - y0)) * rows);
     if (r < 0 || c < 0 || r >= rows || c >= cols) {
       // goals on the far edge belong to the last cell
       if (r === rows || c === cols) {
-        const rr = Math.min(r, rows - 1), cc = Math.min(c, cols - 1);
-        if (rr >= 0 && cc >= 0) { visits[rr][cc]++; if ((ep.collisions || 0) > 0) collided[rr][cc]++; used++; }
+        const rr = Math.min(r, rows - 1),
+          cc = Math.min(c, cols - 1);
+        if (rr >= 0 && cc >= 0) {
+          visits[rr][cc]++;
+          if ((ep.collisions || 0) > 0) collided[rr][cc]++;
+          used++;
+        }
       }
       continue;
     }
@@ -57,24 +87,39 @@ export function computeRiskMap(grid, episodes, { threshold = 0, block = 1 } = {}
     // risk is estimated over block x block squares of cells (sparse goals)
     for (let br = 0; br < rows; br += block) {
       for (let bc = 0; bc < cols; bc += block) {
-        let n = 0, k = 0;
-        for (let r = br; r < Math.min(rows, br + block); r++) for (let c = bc; c < Math.min(cols, bc + block); c++) { n += visits[r][c]; k += collided[r][c]; }
-        for (let r = br; r < Math.min(rows, br + block); r++) for (let c = bc; c < Math.min(cols, bc + block); c++) { visits[r][c] = n; collided[r][c] = k; }
+        let n = 0,
+          k = 0;
+        for (let r = br; r < Math.min(rows, br + block); r++)
+          for (let c = bc; c < Math.min(cols, bc + block); c++) {
+            n += visits[r][c];
+            k += collided[r][c];
+          }
+        for (let r = br; r < Math.min(rows, br + block); r++)
+          for (let c = bc; c < Math.min(cols, bc + block); c++) {
+            visits[r][c] = n;
+            collided[r][c] = k;
+          }
       }
     }
   }
   const med = median(grid.z.flat());
-  const codes = [], rates = [];
+  const codes = [],
+    rates = [];
   const counts = [0, 0, 0, 0];
   let visitedCells = 0;
   for (let r = 0; r < rows; r++) {
-    const rowCodes = [], rowRates = [];
+    const rowCodes = [],
+      rowRates = [];
     for (let c = 0; c < cols; c++) {
       const s = grid.z[r][c];
       const n = visits[r][c];
       const rate = n ? collided[r][c] / n : null;
       if (n) visitedCells++;
-      if (s === null || med === null) { rowCodes.push(null); rowRates.push(rate); continue; }
+      if (s === null || med === null) {
+        rowCodes.push(null);
+        rowRates.push(rate);
+        continue;
+      }
       const highU = s > med;
       const highR = rate !== null && rate > threshold;
       const code = (highU ? 2 : 0) + (highR ? 1 : 0);
@@ -85,5 +130,15 @@ export function computeRiskMap(grid, episodes, { threshold = 0, block = 1 } = {}
     codes.push(rowCodes);
     rates.push(rowRates);
   }
-  return { codes, visits, collided, rates, median: med, counts, visitedCells, episodesUsed: used, block };
+  return {
+    codes,
+    visits,
+    collided,
+    rates,
+    median: med,
+    counts,
+    visitedCells,
+    episodesUsed: used,
+    block,
+  };
 }

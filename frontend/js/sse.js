@@ -14,41 +14,76 @@ let state = "connecting";
 function setState(s) {
   if (s === state) return;
   state = s;
-  for (const fn of statusListeners) { try { fn(s); } catch (e) { console.error(e); } }
+  for (const fn of statusListeners) {
+    try {
+      fn(s);
+    } catch (e) {
+      console.error(e);
+    }
+  }
 }
 
 function dispatch(run) {
   for (const fn of listeners) {
-    try { fn(run); } catch (e) { console.error("sse listener", e); }
+    try {
+      fn(run);
+    } catch (e) {
+      console.error("sse listener", e);
+    }
   }
 }
 
 function connect() {
   clearTimeout(retryTimer);
-  if (source) { try { source.close(); } catch { /* ignore */ } }
+  if (source) {
+    try {
+      source.close();
+    } catch {
+      /* ignore */
+    }
+  }
   setState("connecting");
   let es;
   try {
     es = new EventSource("/api/events");
-  } catch (e) {
+  } catch (_e) {
     scheduleReconnect();
     return;
   }
   source = es;
-  es.onopen = () => { retryMs = 1000; setState("live"); };
+  es.onopen = () => {
+    retryMs = 1000;
+    setState("live");
+  };
   es.addEventListener("run", (ev) => {
     let run;
-    try { run = JSON.parse(ev.data); } catch { return; }
+    try {
+      run = JSON.parse(ev.data);
+    } catch {
+      return;
+    }
     if (run && typeof run === "object" && run.id !== undefined) dispatch(run);
   });
   es.addEventListener("run_deleted", (ev) => {
     let msg;
-    try { msg = JSON.parse(ev.data); } catch { return; }
-    for (const fn of deleteListeners) { try { fn(msg.id); } catch (e) { console.error(e); } }
+    try {
+      msg = JSON.parse(ev.data);
+    } catch {
+      return;
+    }
+    for (const fn of deleteListeners) {
+      try {
+        fn(msg.id);
+      } catch (e) {
+        console.error(e);
+      }
+    }
   });
   es.onerror = () => {
-    if (es.readyState === EventSource.CLOSED) { setState("offline"); scheduleReconnect(); }
-    else setState("connecting");
+    if (es.readyState === EventSource.CLOSED) {
+      setState("offline");
+      scheduleReconnect();
+    } else setState("connecting");
   };
 }
 
@@ -63,7 +98,12 @@ export function startEvents() {
   if (!source) connect();
   // a page coming back from the background reconnects at once
   document.addEventListener("visibilitychange", () => {
-    if (document.visibilityState === "visible" && source && source.readyState === EventSource.CLOSED) connect();
+    if (
+      document.visibilityState === "visible" &&
+      source &&
+      source.readyState === EventSource.CLOSED
+    )
+      connect();
   });
 }
 
@@ -86,4 +126,6 @@ export function onStatus(fn) {
   return () => statusListeners.delete(fn);
 }
 
-export function eventsState() { return state; }
+export function eventsState() {
+  return state;
+}

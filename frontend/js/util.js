@@ -1,4 +1,5 @@
 // Shared helpers: escaping, formatting, DOM bits, toasts.
+import { allStatuses } from "./contract.js";
 
 const ESC = { "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" };
 export const esc = (v) => String(v ?? "").replace(/[&<>"']/g, (c) => ESC[c]);
@@ -8,7 +9,7 @@ export function parseTime(s) {
   if (!s) return null;
   if (typeof s === "number") return s > 1e12 ? s : s * 1000;
   let t = String(s);
-  if (/^\d{4}-\d\d-\d\d[T ]\d\d:\d\d(:\d\d(\.\d+)?)?$/.test(t)) t = t.replace(" ", "T") + "Z";
+  if (/^\d{4}-\d\d-\d\d[T ]\d\d:\d\d(:\d\d(\.\d+)?)?$/.test(t)) t = `${t.replace(" ", "T")}Z`;
   const ms = Date.parse(t);
   return Number.isFinite(ms) ? ms : null;
 }
@@ -17,9 +18,11 @@ export function fmtDuration(sec) {
   if (sec === null || sec === undefined || !Number.isFinite(sec) || sec < 0) return "–";
   sec = Math.round(sec);
   if (sec < 60) return `${sec}s`;
-  const m = Math.floor(sec / 60), s = sec % 60;
+  const m = Math.floor(sec / 60),
+    s = sec % 60;
   if (m < 60) return `${m}m ${String(s).padStart(2, "0")}s`;
-  const h = Math.floor(m / 60), mm = m % 60;
+  const h = Math.floor(m / 60),
+    mm = m % 60;
   if (h < 48) return `${h}h ${String(mm).padStart(2, "0")}m`;
   return `${Math.floor(h / 24)}d ${h % 24}h`;
 }
@@ -28,13 +31,15 @@ export function fmtNum(v, digits = 3) {
   if (v === null || v === undefined || v === "") return "–";
   if (typeof v !== "number") return String(v);
   if (!Number.isFinite(v)) return String(v);
-  if (Number.isInteger(v)) return Math.abs(v) >= 1e6 ? v.toExponential(2) : v.toLocaleString("en-US");
+  if (Number.isInteger(v))
+    return Math.abs(v) >= 1e6 ? v.toExponential(2) : v.toLocaleString("en-US");
   const a = Math.abs(v);
   if (a !== 0 && (a < 1e-3 || a >= 1e6)) return v.toExponential(2);
   return String(Number(v.toPrecision(digits)));
 }
 
-export const fmtPct = (v) => (v === null || v === undefined || !Number.isFinite(v) ? "–" : `${(v * 100).toFixed(0)}%`);
+export const fmtPct = (v) =>
+  v === null || v === undefined || !Number.isFinite(v) ? "–" : `${(v * 100).toFixed(0)}%`;
 
 export function fmtSteps(n) {
   if (!Number.isFinite(n)) return "–";
@@ -73,61 +78,42 @@ export function runProgress(run, now = Date.now()) {
   return { frac, eta, done, total };
 }
 
-export const STATUSES = ["queued", "running", "succeeded", "failed", "cancelled"];
-
 export function statusBadge(status) {
-  const s = STATUSES.includes(status) ? status : "unknown";
+  const s = allStatuses().includes(status) ? status : "unknown";
   return `<span class="badge badge-${s}" data-status="${esc(s)}">${esc(status ?? "unknown")}</span>`;
-}
-
-/** Parse "0-4", "0,2,5", "1-3, 7" -> [0,1,2,3,7]; throws with a readable message. */
-export function parseIntList(text, { max = 10000 } = {}) {
-  const out = [];
-  const t = String(text ?? "").trim();
-  if (!t) return out;
-  for (const part of t.split(/[,\s]+/).filter(Boolean)) {
-    const m = /^(-?\d+)\s*(?:-|\.\.|:)\s*(-?\d+)$/.exec(part);
-    if (m) {
-      const a = Number(m[1]), b = Number(m[2]);
-      if (b < a) throw new Error(`range "${part}" goes backwards`);
-      if (b - a + 1 > max) throw new Error(`range "${part}" is too long`);
-      for (let i = a; i <= b; i++) out.push(i);
-    } else if (/^-?\d+$/.test(part)) out.push(Number(part));
-    else throw new Error(`"${part}" is not an integer or a range like 0-4`);
-  }
-  return [...new Set(out)];
-}
-
-/** Parse "0.05, 0.1,0.2" -> [0.05, 0.1, 0.2]. */
-export function parseFloatList(text) {
-  const out = [];
-  const t = String(text ?? "").trim();
-  if (!t) return out;
-  for (const part of t.split(/[,\s]+/).filter(Boolean)) {
-    const v = Number(part);
-    if (!Number.isFinite(v)) throw new Error(`"${part}" is not a number`);
-    out.push(v);
-  }
-  return [...new Set(out)];
 }
 
 export function debounce(fn, ms) {
   let t = null;
-  const d = (...args) => { clearTimeout(t); t = setTimeout(() => fn(...args), ms); };
+  const d = (...args) => {
+    clearTimeout(t);
+    t = setTimeout(() => fn(...args), ms);
+  };
   d.cancel = () => clearTimeout(t);
   return d;
 }
 
 /** Call fn at most once per `ms`, trailing call guaranteed. */
 export function throttle(fn, ms) {
-  let last = 0, timer = null;
+  let last = 0,
+    timer = null;
   const t = () => {
     const now = Date.now();
     const wait = last + ms - now;
-    if (wait <= 0) { last = now; fn(); }
-    else if (!timer) timer = setTimeout(() => { timer = null; last = Date.now(); fn(); }, wait);
+    if (wait <= 0) {
+      last = now;
+      fn();
+    } else if (!timer)
+      timer = setTimeout(() => {
+        timer = null;
+        last = Date.now();
+        fn();
+      }, wait);
   };
-  t.cancel = () => { clearTimeout(timer); timer = null; };
+  t.cancel = () => {
+    clearTimeout(timer);
+    timer = null;
+  };
   return t;
 }
 
@@ -160,39 +146,73 @@ export function emptyState(title, body) {
 /** Moving average over a trailing window (display only, one series). */
 export function movingAverage(values, window) {
   const out = new Array(values.length);
-  let sum = 0, n = 0;
+  let sum = 0,
+    n = 0;
   const q = [];
   for (let i = 0; i < values.length; i++) {
     const v = values[i];
     const ok = v !== null && v !== undefined && Number.isFinite(v);
     q.push(ok ? v : null);
-    if (ok) { sum += v; n++; }
+    if (ok) {
+      sum += v;
+      n++;
+    }
     if (q.length > window) {
       const old = q.shift();
-      if (old !== null) { sum -= old; n--; }
+      if (old !== null) {
+        sum -= old;
+        n--;
+      }
     }
     out[i] = n ? sum / n : null;
   }
   return out;
 }
 
-export const PALETTE = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2", "#db2777", "#65a30d", "#475569", "#ea580c"];
+export const PALETTE = [
+  "#2563eb",
+  "#dc2626",
+  "#059669",
+  "#d97706",
+  "#7c3aed",
+  "#0891b2",
+  "#db2777",
+  "#65a30d",
+  "#475569",
+  "#ea580c",
+];
 
 export function hexToRgba(hex, a) {
   const h = hex.replace("#", "");
-  const n = parseInt(h.length === 3 ? h.split("").map((c) => c + c).join("") : h, 16);
+  const n = parseInt(
+    h.length === 3
+      ? h
+          .split("")
+          .map((c) => c + c)
+          .join("")
+      : h,
+    16,
+  );
   return `rgba(${(n >> 16) & 255},${(n >> 8) & 255},${n & 255},${a})`;
 }
 
 /** Plotly config shared by every chart. */
-export const PLOT_CONFIG = { displaylogo: false, responsive: true, modeBarButtonsToRemove: ["lasso2d", "select2d", "autoScale2d"] };
+export const PLOT_CONFIG = {
+  displaylogo: false,
+  responsive: true,
+  modeBarButtonsToRemove: ["lasso2d", "select2d", "autoScale2d"],
+};
 
 export function baseLayout(extra = {}) {
   return {
     margin: { l: 52, r: 16, t: 32, b: 40 },
     paper_bgcolor: "rgba(0,0,0,0)",
     plot_bgcolor: "#ffffff",
-    font: { family: "Inter, system-ui, -apple-system, Segoe UI, Roboto, sans-serif", size: 12, color: "#1f2937" },
+    font: {
+      family: "Inter, system-ui, -apple-system, Segoe UI, Roboto, sans-serif",
+      size: 12,
+      color: "#1f2937",
+    },
     hovermode: "x unified",
     legend: { orientation: "h", y: -0.22, x: 0, font: { size: 11 } },
     xaxis: { gridcolor: "#eef0f4", zerolinecolor: "#d1d5db", automargin: true },
@@ -201,7 +221,27 @@ export function baseLayout(extra = {}) {
   };
 }
 
-export const CONFIG_GROUP_FIELDS = ["critic", "dropout", "goal_selection", "ucb_rho", "task", "mc_samples", "ensemble_size", "n_candidates", "hidden", "layers", "lr_actor", "lr_critic", "batch_size", "her_k", "target_samples", "alpha1", "alpha2", "steps", "seed"];
+export const CONFIG_GROUP_FIELDS = [
+  "critic",
+  "dropout",
+  "goal_selection",
+  "ucb_rho",
+  "task",
+  "mc_samples",
+  "ensemble_size",
+  "n_candidates",
+  "hidden",
+  "layers",
+  "lr_actor",
+  "lr_critic",
+  "batch_size",
+  "her_k",
+  "target_samples",
+  "alpha1",
+  "alpha2",
+  "steps",
+  "seed",
+];
 
 export const OBSTACLE_TASKS = new Set(["reach_obstacle", "reach_obstacle_2d"]);
 

@@ -59,7 +59,7 @@ def _ugarl() -> list[str]:
     if exe.exists():
         return [str(exe)]
     found = shutil.which("ugarl")
-    return [found] if found else [sys.executable, "-m", "backend.cli"]
+    return [found] if found else [sys.executable, "-m", "worker.cli.main"]
 
 
 class Server:

@@ -13,10 +13,11 @@ from __future__ import annotations
 import json
 import math
 import re
+import subprocess
 
 import pytest
 
-from .conftest import TINY, screenshot
+from .conftest import TINY, _ugarl, screenshot
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -233,14 +234,15 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     page.wait_for_selector("#run-form")
     page.click("button[data-mode='sweep']")
     fill_tiny(page)
-    page.fill("#g-seed", "0-1")
+    # the range text goes to the server as typed; its parse (stop excluded) gives the count
+    page.fill("#g-seed", "0:2")
     page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '2'")
     page.wait_for_function(
         "() => /server: 2 valid/.test(document.querySelector('#sweep-server').textContent)"
     )
-    page.fill("#g-seed", "0-4")
+    page.fill("#g-seed", "0:5")
     page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '5'")
-    page.fill("#g-seed", "0-1")
+    page.fill("#g-seed", "0:2")
     page.fill("#run-tags", "ui-sweep")
     page.wait_for_function("() => document.querySelector('#sweep-count').textContent === '2'")
     screenshot(page, "new_sweep_form")
@@ -293,7 +295,7 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     assert page.inner_text("#compare-btn") == "Compare 2 runs"
     page.click("#compare-btn")
     page.wait_for_url(re.compile(rf".*#/compare\?runs={ids[0]},{ids[1]}"))
-    page.wait_for_function("() => document.querySelector('#cmp-plot').dataset.drawMs")
+    page.wait_for_function("() => document.querySelector('#cmp-plot').dataset.drawn")
 
     traces = plot_data(page, "#cmp-plot")
     means = [t for t in traces if t["meta"] and t["meta"]["kind"] == "mean"]
@@ -330,12 +332,12 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     # the whole sweep by id
     page.goto(f"/#/compare?sweep={body['sweep']['id']}")
     page.wait_for_function(
-        "() => document.querySelector('#cmp-plot') && document.querySelector('#cmp-plot').dataset.drawMs"
+        "() => document.querySelector('#cmp-plot') && document.querySelector('#cmp-plot').dataset.drawn"
     )
     assert "Compare 2 runs" in page.inner_text("h1")
     page.goto(f"/#/compare?runs={ids[0]},{ids[1]}&seeds=0")
     page.wait_for_function(
-        "() => document.querySelector('#cmp-plot') && document.querySelector('#cmp-plot').dataset.drawMs"
+        "() => document.querySelector('#cmp-plot') && document.querySelector('#cmp-plot').dataset.drawn"
     )
     # group by seed: one group per run
     page.click("label.chip:has(input[value='seed'])")
@@ -529,34 +531,30 @@ def test_pure_modules_in_the_browser(page, server) -> None:
              const u = await import('/static/js/util.js');
              const r = await import('/static/js/riskmap.js');
              const g = await import('/static/js/grids.js');
-             const err = (f) => { try { f(); return null; } catch (e) { return e.message; } };
              const now = Date.parse('2026-01-01T00:10:00Z');
              const run = {status: 'running', env_steps: 250, total_steps: 1000, started_at: '2026-01-01T00:00:00'};
-             // float32 [1, 2, 3, 4] little-endian, base64
-             const b64 = btoa(String.fromCharCode(...new Uint8Array(new Float32Array([1, 2, 3, 4]).buffer)));
-             const grid = g.normaliseGrid({episode: 3, shape: [2, 2], extent: [0, 1, 0, 1], values_b64: b64, initial_pos: [0.5, 0.5], goal: null, obstacle: null});
+             // grids arrive as JSON rows; null is a NaN cell
+             const grid = g.normaliseGrid({episode: 3, shape: [2, 2], extent: [0, 1, 0, 1], values: [[1, 2], [3, 4]], initial_pos: [0.5, 0.5], goal: null, obstacle: null});
+             const holed = g.normaliseGrid({episode: 4, shape: [1, 2], extent: [0, 1, 0, 1], values: [[null, 5]]});
              const rm = r.computeRiskMap(grid, [{goal: [0.9, 0.9, 0.4], collisions: 2}, {goal: [0.1, 0.1, 0.4], collisions: 0}, {goal: [1.0, 1.0, 0.4], collisions: 0}]);
              return {
-               seeds: u.parseIntList('0-4'), mixed: u.parseIntList('1-3, 7,7'), bad: err(() => u.parseIntList('a')),
-               backwards: err(() => u.parseIntList('4-0')), floats: u.parseFloatList('0.05, 0.1,0.2'),
                progress: u.runProgress(run, now), succeeded: u.runProgress({...run, status: 'succeeded'}, now).frac,
                duration: u.fmtDuration(3725), ma: u.movingAverage([0, 1, 1, null, 1], 2),
                grid: {z: grid.z, xs: grid.xs, min: grid.min, max: grid.max},
+               holed: {z: holed.z, min: holed.min, max: holed.max},
                risk: {codes: rm.codes, visits: rm.visits, median: rm.median, used: rm.episodesUsed},
                block: r.autoBlock([32, 32], 150), block1: r.autoBlock([8, 8], 1000),
                labels: r.QUADRANTS.map((q) => q.label),
              };
            }"""
     )
-    assert res["seeds"] == [0, 1, 2, 3, 4] and res["mixed"] == [1, 2, 3, 7]
-    assert "not an integer" in res["bad"] and "backwards" in res["backwards"]
-    assert res["floats"] == [0.05, 0.1, 0.2]
     # 250 of 1000 steps in 600 s: 1800 s to go
     assert res["progress"]["frac"] == 0.25 and abs(res["progress"]["eta"] - 1800) < 1e-6
     assert res["succeeded"] == 1 and res["duration"] == "1h 02m"
     assert res["ma"] == [0, 0.5, 1, 1, 1]
     assert res["grid"]["z"] == [[1, 2], [3, 4]] and res["grid"]["xs"] == [0.25, 0.75]
     assert (res["grid"]["min"], res["grid"]["max"]) == (1, 4)
+    assert res["holed"] == {"z": [[None, 5]], "min": 5, "max": 5}
     # median 2.5: top row (y high) is high uncertainty; the goal at (0.9, 0.9) collided
     assert res["risk"]["codes"] == [[0, 0], [2, 3]] and res["risk"]["median"] == 2.5
     assert res["risk"]["visits"] == [[1, 0], [0, 2]] and res["risk"]["used"] == 3
@@ -618,3 +616,65 @@ def test_api_token_from_the_settings_box(browser, tmp_path) -> None:
             page.wait_for_selector("#d-title .badge[data-status='queued']")
         finally:
             ctx.close()
+
+
+def test_sweep_form_range_is_the_servers_parse_like_cli_and_api(page, server) -> None:
+    """`seed=0:3` is seeds 0, 1, 2 (stop excluded) from the form, the API and `ugarl sweep`:
+    the form sends the text, the server parses it, and all three queue the same runs."""
+    base = {**TINY, "steps": 50}
+    with server.api() as api:
+        by_api = api.post("/sweeps/preview", json={"base": base, "grid": {"seed": "0:3"}}).json()
+    assert by_api["count"] == 3 and by_api["grid"]["seed"] == [0, 1, 2]
+
+    page.goto("/#/new")
+    page.wait_for_selector("#run-form")
+    page.click("button[data-mode='sweep']")
+    page.click("button[data-preset='tiny']")
+    page.fill("#f-steps", "50")
+    page.fill("#run-tags", "ui-range")
+    # a range the server cannot parse: its 422 message next to the grid input, no count
+    page.fill("#g-seed", "0:x")
+    page.wait_for_function("() => document.querySelector('#ge-seed').textContent.length > 0")
+    assert page.inner_text("#sweep-count") == "–"
+    page.fill("#g-seed", "0:3")
+    page.wait_for_function(
+        "() => /server: 3 valid/.test(document.querySelector('#sweep-server').textContent)"
+    )
+    assert page.inner_text("#sweep-count") == "3" and page.inner_text("#ge-seed") == ""
+    with page.expect_request(lambda r: r.url.endswith("/api/sweeps") and r.method == "POST") as req:
+        page.click("#submit-btn")
+    assert req.value.post_data_json["grid"] == {"seed": "0:3"}  # the text, not a parsed list
+    resp = req.value.response()
+    assert resp.status == 201, resp.text()
+    by_form = resp.json()
+
+    args = [
+        "--api",
+        server.url,
+        "--base",
+        json.dumps(base),
+        "--grid",
+        "seed=0:3",
+        "--tag",
+        "cli-range",
+    ]
+    cli = subprocess.run(
+        [*_ugarl(), "sweep", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert cli.returncode == 0, cli.stderr
+    with server.api() as api:
+        sweeps = api.get("/sweeps").json()["sweeps"]
+        by_cli = api.get(f"/sweeps/{max(s['id'] for s in sweeps)}").json()
+        for sw in (by_form["sweep"]["id"], by_cli["id"]):
+            api.post(f"/sweeps/{sw}/cancel")  # the runs themselves are not the point
+
+    def seeds_and_names(runs: list[dict]) -> list[tuple[int, str]]:
+        return sorted((r["config"]["seed"], r["name"]) for r in runs)
+
+    expected = sorted(zip([0, 1, 2], sorted(by_api["names"]), strict=True))
+    assert seeds_and_names(by_form["runs"]) == expected
+    assert seeds_and_names(by_cli["runs"]) == expected
+    assert by_form["sweep"]["grid"]["seed"] == by_cli["grid"]["seed"] == [0, 1, 2]

@@ -1,0 +1,117 @@
+// Run header: title, meta line, progress bar, actions (cancel/retry/clone/CSV/delete), error.
+import { api, errorMessage } from "../../api.js";
+import { canCancel, canRetry } from "../../contract.js";
+import { html, raw, setHtml, when } from "../../html.js";
+import {
+  fmtDuration,
+  fmtSteps,
+  fmtTime,
+  runElapsed,
+  runProgress,
+  statusBadge,
+  toast,
+} from "../../util.js";
+
+function metaHtml(r) {
+  const c = r.config || {};
+  const items = [
+    html`task <strong>${c.task}</strong>`,
+    html`critic <strong>${c.critic}</strong>`,
+    html`seed ${c.seed}`,
+    r.sweep_id ? html`<a href="#/runs?sweep=${r.sweep_id}">sweep #${r.sweep_id}</a>` : null,
+    html`created ${fmtTime(r.created_at)}`,
+    r.started_at ? html`ran ${fmtDuration(runElapsed(r))}` : null,
+    r.worker ? html`worker ${r.worker}` : null,
+    r.attempts ? html`attempt ${r.attempts}` : null,
+    r.code_version ? html`code ${String(r.code_version).slice(0, 10)}` : null,
+    (r.tags || []).length ? r.tags.map((t) => html`<span class="tag">${t}</span>`) : null,
+  ];
+  return items.filter(Boolean).map((x) => html`<span>${x}</span>`);
+}
+
+function progressHtml(r) {
+  const { frac, eta, done, total } = runProgress(r);
+  let right = "";
+  if (r.status === "running") right = eta !== null ? `ETA ${fmtDuration(eta)}` : "starting…";
+  return html`<div class="progress" role="progressbar" aria-valuemin="0" aria-valuemax="100"
+      aria-valuenow="${Math.round(frac * 100)}" aria-label="Progress">
+      <div class="progress-bar status-${r.status}" style="width:${(frac * 100).toFixed(1)}%"></div></div>
+    <div class="progress-text"><span>${fmtSteps(done)} / ${fmtSteps(total)} env steps · ${r.episodes ?? 0} episodes</span>
+      <span>${right}</span></div>`;
+}
+
+function actionsHtml(r) {
+  const cancelLabel = r.cancel_requested ? "Cancelling…" : "Cancel";
+  const cancel = html`<button type="button" class="btn" data-act="cancel"${raw(r.cancel_requested ? " disabled" : "")}>
+    ${cancelLabel}</button>`;
+  return html`${when(canCancel(r.status), () => cancel)}
+    ${when(canRetry(r.status), () => html`<button type="button" class="btn" data-act="retry">Retry</button>`)}
+    <a class="btn" href="#/new?from=${r.id}">Clone…</a>
+    <a class="btn" href="/api/runs/${r.id}/metrics.csv" download>CSV</a>
+    ${when(
+      r.status !== "running" || r.cancel_requested,
+      () =>
+        html`<button type="button" class="btn btn-danger-ghost" data-act="delete">Delete</button>`,
+    )}`;
+}
+
+function errorHtml(r) {
+  if (!r.error && !r.traceback) return "";
+  const tb = html`<details><summary>Traceback</summary><pre class="error-pre">${r.traceback}</pre></details>`;
+  return html`<div class="error-box" role="alert"><strong>Run failed:</strong> <span>${r.error || ""}</span>
+    ${when(r.traceback, () => tb)}</div>`;
+}
+
+export function renderHeader($, r) {
+  const c = r.config || {};
+  const name = r.name || `${c.task}/${c.critic}`;
+  setHtml(
+    $("#d-title"),
+    html`#${r.id} <span class="run-title-name">${name}</span> ${raw(statusBadge(r.status))}`,
+  );
+  setHtml($("#d-meta"), metaHtml(r));
+  setHtml($("#d-progress"), progressHtml(r));
+  setHtml($("#d-actions"), actionsHtml(r));
+  setHtml($("#d-error"), errorHtml(r));
+}
+
+/** The run was deleted elsewhere: say so and leave only the way back. */
+export function renderDeleted($) {
+  setHtml(
+    $("#d-error"),
+    html`<div class="notice" role="status">This run was deleted (from another tab or by a sweep deletion).
+      <a href="#/runs">Back to the runs</a>.</div>`,
+  );
+  setHtml($("#d-actions"), html`<a class="btn" href="#/runs">← Runs</a>`);
+}
+
+/** Button clicks in the header; `onRetried` clears what the retry rewrites. */
+export function mountActions($, store, { onRetried }) {
+  const runId = store.get("run").id;
+  $("#d-actions").addEventListener("click", async (e) => {
+    const b = e.target.closest("button[data-act]");
+    if (!b) return;
+    const act = b.dataset.act;
+    if (act === "delete" && !confirm(`Delete run #${runId} and all its metrics?`)) return;
+    b.disabled = true;
+    try {
+      if (act === "delete") {
+        await api(`/api/runs/${runId}`, { method: "DELETE" });
+        toast(`Run #${runId} deleted`, "ok");
+        location.hash = "#/runs";
+        return;
+      }
+      const res = await api(`/api/runs/${runId}/${act}`, { method: "POST" });
+      const upd = res && res.id !== undefined ? res : res?.run;
+      if (act === "retry") onRetried();
+      store.set({ run: upd ? { ...store.get("run"), ...upd } : { ...store.get("run") } });
+      toast(
+        act === "cancel" ? "Cancel requested" : "Queued again; resumes from the last checkpoint",
+        "ok",
+      );
+    } catch (err) {
+      toast(`${act}: ${errorMessage(err)}`, "error", 8000);
+      b.disabled = false;
+    }
+  });
+}
