@@ -1,0 +1,57 @@
+"""Checkpoint files: stored under server-made names, older ones refused, paths kept inside."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from backend.db import Database
+from backend.errors import Conflict, NotFound
+from backend.settings import Settings
+from backend.storage import checkpoints, leases
+
+from .conftest import load, queue
+
+
+def _upload(db: Database, settings: Settings, rid: int, episode: int, data: bytes) -> dict:
+    tmp = settings.data_dir / f"upload-{episode}.tmp"
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    tmp.write_bytes(data)
+    with db.write() as s:
+        return checkpoints.store_checkpoint(s, settings.data_dir, rid, "w:1", episode, tmp)
+
+
+def test_store_replace_and_read_back(db: Database, settings: Settings) -> None:
+    (rid,) = queue(db)
+    with db.write() as s:
+        leases.claim(s, "w:1", settings)
+    with db.read() as s, pytest.raises(NotFound, match="has no checkpoint"):
+        checkpoints.checkpoint_file(s, settings.data_dir, rid)
+    assert _upload(db, settings, rid, 2, b"first") == {"episode": 2, "bytes": 5}
+    with db.read() as s:
+        first, _ = checkpoints.checkpoint_file(s, settings.data_dir, rid)
+    assert _upload(db, settings, rid, 4, b"second!") == {"episode": 4, "bytes": 7}
+    with db.read() as s:
+        path, episode = checkpoints.checkpoint_file(s, settings.data_dir, rid)
+    assert (path.read_bytes(), episode) == (b"second!", 4)
+    assert not first.exists()  # the replaced file is gone
+    assert path.parent == checkpoints.run_dir(settings.data_dir, rid).resolve()
+    assert load(db, rid).checkpoint_episode == 4
+    with pytest.raises(Conflict, match="older than the stored one"):
+        _upload(db, settings, rid, 3, b"old")
+
+
+def test_only_a_running_run_takes_a_checkpoint(db: Database, settings: Settings) -> None:
+    (rid,) = queue(db)
+    with pytest.raises(Conflict, match="is not running"):
+        _upload(db, settings, rid, 1, b"x")
+
+
+def test_safe_path_stays_inside_the_data_folder(tmp_path: Path) -> None:
+    assert (
+        checkpoints.safe_path(tmp_path, "run-1/ckpt.bin") == tmp_path.resolve() / "run-1/ckpt.bin"
+    )
+    assert checkpoints.safe_path(tmp_path, "../escape.bin") is None
+    assert checkpoints.safe_path(tmp_path, "/etc/passwd") is None
+    assert checkpoints.safe_path(tmp_path, ".") is None
