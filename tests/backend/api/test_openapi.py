@@ -1,0 +1,44 @@
+"""OpenAPI documents every route's response and the run statuses the UI reads (in-process app)."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+
+from worker.contract.statuses import ACTIVE_STATUSES, FINISHED_STATUSES, RUN_STATUSES
+
+#: Routes whose success response is not JSON (they declare their media type instead).
+NOT_JSON = {
+    ("delete", "/api/runs/{run_id}"),
+    ("delete", "/api/sweeps/{sweep_id}"),
+    ("get", "/api/runs/{run_id}/metrics.csv"),
+    ("get", "/api/sweeps/{sweep_id}/metrics.csv"),
+    ("get", "/api/worker/runs/{run_id}/checkpoint"),
+    ("get", "/api/events"),
+}
+
+
+def test_every_json_route_declares_its_response_model(app: TestClient) -> None:
+    spec = app.get("http://testserver/openapi.json").json()
+    missing = []
+    for path, methods in spec["paths"].items():
+        for method, op in methods.items():
+            if (method, path) in NOT_JSON:
+                continue
+            ok = next((op["responses"][c] for c in ("200", "201") if c in op["responses"]), {})
+            schema = ok.get("content", {}).get("application/json", {}).get("schema", {})
+            if "$ref" not in schema:
+                missing.append(f"{method.upper()} {path}")
+    assert missing == []
+    assert len(spec["paths"]) >= 20
+
+
+def test_schema_lists_the_run_statuses(app: TestClient) -> None:
+    body = app.get("/schema").json()
+    assert body["properties"]["critic"] and body["defaults"]["task"]
+    assert body["run_statuses"] == {
+        "all": list(RUN_STATUSES),
+        "active": [s for s in RUN_STATUSES if s in ACTIVE_STATUSES],
+        "finished": [s for s in RUN_STATUSES if s in FINISHED_STATUSES],
+        "cancellable": ["queued", "running"],
+        "retryable": ["failed", "cancelled"],
+    }
