@@ -1,7 +1,7 @@
 """Overhead of streaming a run to the API (issue target: <= 3% of a run's wall time).
 
 The same ``train()`` call (same config and seed, so bit-for-bit the same work)
-is timed with ``NullReporter`` and with ``worker.runner.HttpReporter`` talking
+is timed with ``NullReporter`` and with ``worker.client.reporter.HttpReporter`` talking
 to a live API server (a ``uvicorn backend.app:create_app`` subprocess on a
 temporary SQLite file), repetitions interleaved (the order rotates) so
 machine noise hits both alike; medians are compared. The HTTP time includes
@@ -35,15 +35,11 @@ sys.path.insert(0, str(ROOT))
 
 from common import load, machine  # noqa: E402  (bench/common.py)
 
+from worker.client.lease import DEFAULT_HEARTBEAT  # noqa: E402
+from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter, ReporterStats  # noqa: E402
 from worker.contract.config import TrainConfig  # noqa: E402
 from worker.core.reporting import NullReporter  # noqa: E402
 from worker.core.train import train  # noqa: E402
-from worker.runner import (  # noqa: E402
-    DEFAULT_BATCH_SECONDS,
-    DEFAULT_HEARTBEAT,
-    HttpReporter,
-    ReporterStats,
-)
 
 WORKER = f"bench:{os.getpid()}"
 

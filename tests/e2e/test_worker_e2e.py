@@ -197,7 +197,7 @@ def test_failing_run_records_traceback_and_next_run_succeeds(live_server, api, s
     assert "misses the plane" in error
     tb = failed["traceback"]
     assert tb.startswith("Traceback (most recent call last)"), tb
-    assert "worker/train.py" in tb and "make_task" in tb and "misses the plane" in tb
+    assert "worker/core/train.py" in tb and "make_task" in tb and "misses the plane" in tb
     good = wait_status(api, good_id, {"failed", "succeeded", "cancelled"}, timeout=60)
     assert good["status"] == "succeeded", good
     assert_complete(api, good_id, TINY)

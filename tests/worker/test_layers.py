@@ -18,6 +18,7 @@ WORKER = Path(__file__).resolve().parents[2] / "worker"
 FORBIDDEN = {
     "contract": ("worker.core", "worker.client", "worker.cli", "backend", "torch"),
     "core": ("worker.client", "worker.cli", "backend"),
+    "client": ("worker.cli", "backend"),
 }
 
 
@@ -50,3 +51,20 @@ def test_layer_imports(layer: str) -> None:
             ):
                 bad.append(f"{path.relative_to(WORKER.parent)}: {name}")
     assert not bad, "\n".join(bad)
+
+
+def test_cli_imports_backend_only_inside_functions() -> None:
+    paths = _modules("cli")
+    assert paths
+    bad = [
+        f"{p.relative_to(WORKER.parent)}: {n}"
+        for p in paths
+        for n in _imports(p, top_level_only=True)
+        if n == "backend" or n.startswith("backend.")
+    ]
+    assert not bad, "\n".join(bad)
+
+
+def test_no_flat_modules_left_in_worker() -> None:
+    """Every worker module belongs to a layer: only the package marker sits at the top."""
+    assert sorted(p.name for p in WORKER.glob("*.py")) == ["__init__.py"]

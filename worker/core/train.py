@@ -239,31 +239,22 @@ def train(
     out: Path,
     reporter: Reporter | None = None,
     resume: Path | None = None,
-    progress: bool = False,
 ) -> TrainResult:
     """Train one run into the folder ``out``; see the module docstring.
 
     ``resume`` is a checkpoint written by an earlier call with the same config;
     training continues exactly where it stopped and re-emits the records from
-    that point on. ``progress`` shows a terminal progress bar.
+    that point on.
     """
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.model_dump(mode="json"), indent=2) + "\n")
     reporter = reporter if reporter is not None else NullReporter()
-    if progress:
-        from worker.progress import ProgressReporter
-
-        reporter = ProgressReporter(reporter, cfg.steps)
     keep_freed_memory()  # the learner's process (worker.core.processes)
     with learner_threads(cfg.torch_threads):
         trainer = Trainer(cfg, out, reporter)
         try:
             if resume is not None:
                 trainer.restore(resume)
-            if progress:
-                reporter.start(trainer.env_steps)  # type: ignore[attr-defined]
             return trainer.run(resumed=resume is not None)
         finally:
             trainer.close()
-            if progress:
-                reporter.close()  # type: ignore[attr-defined]

@@ -13,7 +13,7 @@ from worker.contract.config import TrainConfig
 from worker.core.collector import CollectorDied, InlineCollector, ProcessCollector
 from worker.core.ddpg import Policy
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 CFG = TrainConfig(task="reach_2d", critic="mc_dropout", hidden=32, layers=2, n_candidates=16,
                   grid_size=4, eval_every=2, eval_episodes=1)  # fmt: skip
 

@@ -1,39 +1,38 @@
-"""``ugarl sweep``: submit a grid of runs to the API and optionally wait for it.
+"""The sweep client: submit a grid of runs to the API, follow it, summarise it.
 
-    ugarl sweep --api http://127.0.0.1:8000 --base '{"task": "reach_2d", "steps": 2000}' \\
-        --grid seed=0:3 --grid dropout=0.1,0.2 --grid critic=nn,mc_dropout --wait
-
-Grid values are parsed with the type of their ``TrainConfig`` field (ints,
-floats, strings, ``null``), so ``--grid seed=0.5`` or ``--grid dropuot=0.1``
-fails here with the field's name before anything is queued. Combinations are
-validated by the API (e.g. ``ucb_rho`` with the ``nn`` critic); its 422 detail
-is printed one problem per line.
-
-Value syntax, per ``--grid NAME=VALUES``:
-
-- ``a,b,c``: a list (``dropout=0.1,0.2``, ``critic=nn,mc_dropout``);
-- ``start:stop[:step]``: a Python-style integer range, stop excluded
-  (``seed=0:3`` is seeds 0, 1, 2);
-- ``[...]``: a JSON list, for tuple fields (``obstacle_pos=[[1.3,0.9,0.5],[1.2,0.9,0.5]]``).
+Grid values are the text a user typed (``seed=0:3``, ``dropout=0.1,0.2``),
+parsed with the one parser of the contract (``worker.contract.ranges``), so a
+bad field or value fails here with the field's name before anything is queued.
+Combinations are validated by the API (e.g. ``ucb_rho`` with the ``nn``
+critic); its 422 detail is shown one problem per line.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import httpx
 
+from worker.client.http import error_detail, make_client
 from worker.contract import ranges
 from worker.contract.statuses import FINISHED_STATUSES
 
-DESCRIPTION = "Submit a grid of runs to the ugarl API and optionally wait for it."
-TERMINAL = FINISHED_STATUSES
+__all__ = [
+    "SweepError",
+    "format_api_error",
+    "id_ranges",
+    "load_base",
+    "make_client",
+    "parse_grid",
+    "preview",
+    "submit",
+    "summary_table",
+    "sweep_runs",
+    "wait",
+]
 
 
 class SweepError(Exception):
@@ -50,23 +49,20 @@ def _check_field(name: str) -> None:
         raise SweepError(str(exc)) from None
 
 
-def parse_grid_item(text: str) -> tuple[str, list[Any]]:
-    """``'seed=0:3'`` -> ``('seed', [0, 1, 2])`` with ``worker.contract.ranges``."""
-    try:
-        name, spec = ranges.parse_grid_item(text)
-        return name, ranges.parse_values(name, spec)
-    except ranges.RangeError as exc:
-        raise SweepError(str(exc)) from None
-
-
-def parse_grid(items: list[str]) -> dict[str, list[Any]]:
-    grid: dict[str, list[Any]] = {}
+def parse_grid(items: list[str]) -> tuple[dict[str, str], dict[str, list[Any]]]:
+    """``--grid`` items as typed (``{'seed': '0:3'}``) and as values (``{'seed': [0, 1, 2]}``)."""
+    texts: dict[str, str] = {}
+    values: dict[str, list[Any]] = {}
     for item in items:
-        name, values = parse_grid_item(item)
-        if name in grid:
-            raise SweepError(f"{name}: given twice in --grid")
-        grid[name] = values
-    return grid
+        try:
+            name, spec = ranges.parse_grid_item(item)
+            if name in texts:
+                raise SweepError(f"{name}: given twice in --grid")
+            values[name] = ranges.parse_values(name, spec)
+        except ranges.RangeError as exc:
+            raise SweepError(str(exc)) from None
+        texts[name] = spec
+    return texts, values
 
 
 def load_base(text: str | None) -> dict[str, Any]:
@@ -91,10 +87,7 @@ def load_base(text: str | None) -> dict[str, Any]:
 
 def format_api_error(resp: httpx.Response) -> str:
     """FastAPI's 422 ``detail`` as one ``field: message`` line per problem."""
-    try:
-        detail = resp.json().get("detail", resp.text)
-    except (ValueError, AttributeError):
-        detail = resp.text
+    detail = error_detail(resp)
     if isinstance(detail, str):
         return detail
     lines = []
@@ -112,14 +105,6 @@ def format_api_error(resp: httpx.Response) -> str:
 
 
 # --------------------------------------------------------------------------- API
-
-
-def _client(api: str, token: str | None) -> httpx.Client:
-    base = api.rstrip("/")
-    if not base.endswith("/api"):
-        base += "/api"
-    headers = {"Authorization": f"Bearer {token}"} if token else {}
-    return httpx.Client(base_url=base, headers=headers, timeout=30.0, trust_env=False)
 
 
 def submit(
@@ -143,7 +128,18 @@ def submit(
     return resp.json()
 
 
-def _sweep_runs(data: dict[str, Any]) -> list[dict[str, Any]]:
+def preview(client: httpx.Client, base: dict[str, Any], grid: dict[str, Any]) -> int:
+    """How many runs the sweep would create (``POST /sweeps/preview``)."""
+    try:
+        resp = client.post("/sweeps/preview", json={"base": base, "grid": grid})
+    except httpx.TransportError as exc:
+        raise SweepError(f"cannot reach the API at {client.base_url}: {exc}") from None
+    if resp.status_code >= 400:
+        raise SweepError("the API rejected the sweep:\n" + format_api_error(resp))
+    return int(resp.json()["count"])
+
+
+def sweep_runs(data: dict[str, Any]) -> list[dict[str, Any]]:
     runs = data.get("runs")
     if runs is None and isinstance(data.get("sweep"), dict):
         runs = data["sweep"].get("runs")
@@ -156,7 +152,9 @@ def _progress(runs: list[dict[str, Any]]) -> tuple[int, int]:
     done = 0
     for r in runs:
         steps = int(r.get("total_steps") or r["config"]["steps"])
-        done += steps if r["status"] in TERMINAL else min(int(r.get("env_steps") or 0), steps)
+        done += (
+            steps if r["status"] in FINISHED_STATUSES else min(int(r.get("env_steps") or 0), steps)
+        )
     return done, total
 
 
@@ -182,7 +180,7 @@ def wait(client: httpx.Client, sweep_id: int, interval: float = 2.0) -> list[dic
                 delay = min(delay * 2, 30.0)
                 continue
             delay = interval
-            runs = _sweep_runs(resp.json())
+            runs = sweep_runs(resp.json())
             done, total = _progress(runs)
             if bar is None:
                 bar = tqdm(total=total, unit="step", unit_scale=True, desc=f"sweep {sweep_id}")
@@ -194,7 +192,7 @@ def wait(client: httpx.Client, sweep_id: int, interval: float = 2.0) -> list[dic
                 bar.set_postfix_str(postfix, refresh=False)
                 last_postfix = postfix
             bar.update(done - bar.n)
-            if runs and all(r["status"] in TERMINAL for r in runs):
+            if runs and all(r["status"] in FINISHED_STATUSES for r in runs):
                 return runs
             time.sleep(interval)
     finally:
@@ -225,95 +223,7 @@ def summary_table(runs: list[dict[str, Any]]) -> str:
     )
 
 
-# --------------------------------------------------------------------------- CLI
-
-
-def _add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--api",
-        default=os.environ.get("UGARL_API", "http://127.0.0.1:8000"),
-        help="API root (env UGARL_API)",
-    )
-    p.add_argument(
-        "--token", default=os.environ.get("UGARL_TOKEN"), help="bearer token (env UGARL_TOKEN)"
-    )
-    p.add_argument(
-        "--base",
-        default=None,
-        metavar="JSON_OR_FILE",
-        help="base config: inline JSON object or a JSON file",
-    )
-    p.add_argument(
-        "--grid",
-        action="append",
-        default=[],
-        metavar="NAME=VALUES",
-        help="a swept field: a,b,c | start:stop[:step] (stop excluded) | JSON list; repeatable",
-    )
-    p.add_argument("--name", default=None, help="sweep name shown in the UI")
-    p.add_argument("--tag", action="append", default=[], help="tag for every run; repeatable")
-    p.add_argument(
-        "--wait",
-        action="store_true",
-        help="show progress until every run finished, then print a summary",
-    )
-    p.add_argument("--interval", type=float, default=2.0, help="seconds between polls with --wait")
-    p.add_argument("--preview", action="store_true", help="only print how many runs the sweep has")
-    p.set_defaults(func=run_cli)
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``ugarl sweep`` on an ``argparse`` subparsers object."""
-    p = subparsers.add_parser(
-        "sweep",
-        help="submit a grid of runs to the API (and wait for it)",
-        description=DESCRIPTION,
-        epilog="Value syntax: a,b,c | start:stop[:step] (integers, stop excluded) | JSON list.",
-    )
-    _add_arguments(p)
-    return p
-
-
-def run_cli(args: argparse.Namespace) -> int:
-    try:
-        base = load_base(args.base)
-        grid = parse_grid(args.grid)
-        count = 1
-        for values in grid.values():
-            count *= len(values)
-        for name, values in grid.items():
-            print(f"  {name}: {json.dumps(values)}", file=sys.stderr)
-        with _client(args.api, args.token) as client:
-            if args.preview:
-                resp = client.post("/sweeps/preview", json={"base": base, "grid": grid})
-                if resp.status_code >= 400:
-                    raise SweepError("the API rejected the sweep:\n" + format_api_error(resp))
-                print(f"{resp.json()['count']} runs")
-                return 0
-            data = submit(client, base, grid, args.name, args.tag)
-            sweep = data.get("sweep", {})
-            runs = _sweep_runs(data)
-            ids = [r["id"] for r in runs]
-            print(f"sweep {sweep.get('id')}: {len(runs)} runs queued (ids {_id_ranges(ids)})")
-            if count != len(runs):
-                print(
-                    f"note: expected {count} combinations, the API created {len(runs)}",
-                    file=sys.stderr,
-                )
-            if not args.wait:
-                return 0
-            runs = wait(client, int(sweep["id"]), args.interval)
-        print(summary_table(runs))
-        return 0 if all(r["status"] == "succeeded" for r in runs) else 1
-    except SweepError as exc:
-        print(f"ugarl sweep: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("\ninterrupted; the sweep keeps running on the server", file=sys.stderr)
-        return 130
-
-
-def _id_ranges(ids: list[int]) -> str:
+def id_ranges(ids: list[int]) -> str:
     """``[1, 2, 3, 7]`` -> ``'1-3, 7'``."""
     if not ids:
         return "none"
@@ -327,14 +237,3 @@ def _id_ranges(ids: list[int]) -> str:
         if i is not None:
             start = prev = i
     return ", ".join(parts)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="ugarl sweep", description=DESCRIPTION)
-    _add_arguments(parser)
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

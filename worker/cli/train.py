@@ -128,6 +128,7 @@ def run_train(args: argparse.Namespace) -> int:
     name = run_name(cfg.model_dump(mode="json"))
     out = args.out or Path("runs") / f"{folder_name(name)}-{time.strftime('%Y%m%d-%H%M%S')}"
     resume_episode = resume_epoch = None
+    done_steps = 0
     if args.resume is not None:
         if not args.resume.exists():
             print(f"--resume: no checkpoint at {args.resume}", file=sys.stderr)
@@ -136,15 +137,21 @@ def run_train(args: argparse.Namespace) -> int:
 
         state = load_checkpoint(args.resume)
         resume_episode, resume_epoch = int(state["episodes"]), int(state["epoch"])
+        done_steps = int(state["env_steps"])
     folder = RunFolderReporter(out, resume_episode=resume_episode, resume_epoch=resume_epoch)
     reporter: Reporter = folder
     if args.rerun is not None:
-        from worker.rerun_log import RerunReporter
+        from worker.cli.rerun_log import RerunReporter
 
         obstacle = (cfg.obstacle_pos, cfg.obstacle_size) if cfg.has_obstacle else None
-        reporter = RerunReporter(folder, args.rerun, name, obstacle)
+        reporter = rerun = RerunReporter(folder, args.rerun, name, obstacle)
+    progress = None
+    if not args.no_progress:
+        from worker.cli.progress import ProgressReporter
+
+        reporter = progress = ProgressReporter(reporter, cfg.steps, done_steps)
     try:
-        result = train(cfg, out, reporter, resume=args.resume, progress=not args.no_progress)
+        result = train(cfg, out, reporter, resume=args.resume)
     except TrainingDiverged as err:
         print(f"training diverged: {err}", file=sys.stderr)
         return 1
@@ -152,9 +159,11 @@ def run_train(args: argparse.Namespace) -> int:
         print(f"--resume: {err}", file=sys.stderr)
         return 2
     finally:
+        if progress is not None:
+            progress.close()
         folder.close()
         if args.rerun is not None:
-            reporter.close()  # type: ignore[attr-defined]
+            rerun.close()
     print(
         f"{out}: {result.episodes} episodes, {result.env_steps} env steps "
         f"in {result.wall_time:.1f} s; "

@@ -19,19 +19,10 @@ import httpx
 import numpy as np
 import pytest
 
-from worker.runner import HttpReporter
-
-from .support import (
-    TINY,
-    TOKEN,
-    LiveServer,
-    TcpGate,
-    checkpoint_episode,
-    create_run,
-    get_run,
-    metrics,
-    wait_until,
-)
+from tests.e2e.support import checkpoint_episode, create_run, get_run, metrics
+from tests.support.records import TRAINABLE as TINY
+from tests.support.server import TOKEN, LiveServer, TcpGate, wait_until
+from worker.client.reporter import HttpReporter
 
 pytestmark = pytest.mark.slow
 

@@ -6,21 +6,26 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from worker.core.reporting import Record, Reporter
+from worker.contract.records import Record
+from worker.core.reporting import Reporter
 
 
 class ProgressReporter:
     """Wraps another reporter and draws a tqdm bar over env steps."""
 
-    def __init__(self, inner: Reporter, total_steps: int) -> None:
+    def __init__(self, inner: Reporter, total_steps: int, done_steps: int = 0) -> None:
         self.inner = inner
         self.total = total_steps
+        self.done = done_steps
         self.bar: tqdm | None = None
         self.success: list[float] = []
         self.test_success: float | None = None
 
-    def start(self, done_steps: int) -> None:
-        self.bar = tqdm(total=self.total, initial=done_steps, unit="step", dynamic_ncols=True)
+    def _start(self) -> tqdm:
+        """The bar, drawn at the first episode (not before a resume's checks passed)."""
+        if self.bar is None:
+            self.bar = tqdm(total=self.total, initial=self.done, unit="step", dynamic_ncols=True)
+        return self.bar
 
     def _postfix(self) -> None:
         if self.bar is None:
@@ -34,9 +39,9 @@ class ProgressReporter:
     def episode(self, row: Record) -> None:
         self.inner.episode(row)
         self.success.append(row["success"])
-        if self.bar is not None:
-            self.bar.update(row["env_steps"] - self.bar.n)
-            self._postfix()
+        bar = self._start()
+        bar.update(row["env_steps"] - bar.n)
+        self._postfix()
 
     def evaluation(self, row: Record) -> None:
         self.inner.evaluation(row)

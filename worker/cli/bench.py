@@ -13,12 +13,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: name -> what it measures; the order of docs/benchmarks.md.
 BENCHMARKS: dict[str, str] = {
     "train": "whole runs of the learning core, the simulator floor, learning targets",
     "critics": "per-call training and inference cost of every critic (paper Table I)",
-    "envs": "env steps per second of every task",
     "reporting": "overhead of streaming a run to the API",
     "api": "latency of compare and metrics endpoints",
     "ui": "in-browser render and redraw times",

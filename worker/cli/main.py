@@ -1,0 +1,43 @@
+"""The ``ugarl`` console entry point: ``train``, ``worker``, ``sweep``, ``bench``, ``serve``.
+
+Each command lives in its own module of ``worker.cli`` and registers itself with
+``add_parser(subparsers)`` (setting ``func``). The modules import only the
+contract and the HTTP client at import time; torch and the service are loaded
+by the command that needs them, so ``ugarl --help`` and ``ugarl serve`` stay light.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from worker.cli import bench, serve, sweep, train, worker
+
+COMMANDS = (train, worker, sweep, bench, serve)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ugarl",
+        description="Uncertainty-guided active RL: training, sweeps and the dashboard.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for command in COMMANDS:
+        command.add_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 2
+    return int(func(args) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,69 @@
+"""``ugarl serve``: the API, the dashboard and local workers (``backend.serve``).
+
+The only command of ``worker.cli`` that touches the service, and only inside
+:func:`run_serve`, so every other command works where ``backend`` is absent.
+Settings come from flags, then the environment, then defaults
+(``backend.settings.Settings``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from backend.settings import Settings
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``ugarl serve``."""
+    p = subparsers.add_parser(
+        "serve",
+        help="run the experiment API, the dashboard and local workers",
+        description="Serve the REST API and UI; start local workers that train queued runs.",
+    )
+    p.add_argument("--host", help="address to bind (default 127.0.0.1, env UGARL_HOST)")
+    p.add_argument("--port", type=int, help="port (default 8000, env UGARL_PORT)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="local worker processes (default: CPU count, env UGARL_WORKERS; 0 = API and UI only)",
+    )
+    p.add_argument("--token", help="bearer token for mutating and worker calls (env UGARL_TOKEN)")
+    p.add_argument("--database-url", help="SQLAlchemy URL (env DATABASE_URL)")
+    p.add_argument("--data-dir", help="checkpoint folder (env UGARL_DATA_DIR)")
+    p.add_argument("--lease-seconds", type=float, help="run lease (env UGARL_LEASE_SECONDS)")
+    p.add_argument("--access-log", action="store_true", help="log every request")
+    p.set_defaults(func=run_serve)
+    return p
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """The service's settings: these flags over the environment over the defaults."""
+    from backend.settings import Settings
+
+    return Settings.load(
+        {
+            "host": args.host,
+            "port": args.port,
+            "workers": args.workers,
+            "token": args.token,
+            "database_url": args.database_url,
+            "data_dir": args.data_dir,
+            "lease_seconds": args.lease_seconds,
+        }
+    )
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    from backend.serve import serve
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        settings = settings_from_args(args)
+    except ValueError as exc:
+        print(f"ugarl serve: invalid setting: {exc}", file=sys.stderr)
+        return 2
+    return serve(settings, access_log=args.access_log)

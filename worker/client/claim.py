@@ -1,0 +1,270 @@
+"""The claim loop of ``ugarl worker``: claim a queued run, train it, report it, repeat.
+
+One worker process trains one run at a time in its main thread (so SIGTERM and
+SIGINT reach it between episodes); the network work of a run happens on the
+threads of its :class:`worker.client.reporter.HttpReporter`. A first signal
+stops training after the current episode, flushes and leaves the run for
+requeue; a second one exits without waiting for the API.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import signal
+import tempfile
+import threading
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from worker.client.http import Aborted, make_client, worker_id
+from worker.client.lease import DEFAULT_HEARTBEAT
+from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter
+from worker.core.version import code_version
+
+log = logging.getLogger("ugarl.worker")
+
+#: Default seconds between claims while the queue is empty.
+DEFAULT_POLL = float(os.environ.get("UGARL_POLL_SECONDS", "2"))
+
+
+def error_text(exc: BaseException) -> str:
+    """``Type: message`` in one line for the run's ``error`` (the traceback has the rest).
+
+    A multi-line message (e.g. a child process's traceback wrapped by the
+    collector) is summarised by its last line, which names the original error.
+    """
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
+
+
+_AT_FORK_REGISTERED = False
+
+
+def _default_signals() -> None:
+    """In a forked child: SIGTERM and SIGINT back to their default actions."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@dataclass
+class WorkerOptions:
+    api: str
+    token: str | None = None
+    once: bool = False
+    poll: float = DEFAULT_POLL
+    heartbeat: float = DEFAULT_HEARTBEAT
+    batch_seconds: float = DEFAULT_BATCH_SECONDS
+    work_dir: Path | None = None
+    keep_work: bool = False
+    shutdown_flush_timeout: float = 30.0
+
+
+class Worker:
+    """The claim -> train -> finish loop (``ugarl worker``)."""
+
+    def __init__(self, opts: WorkerOptions) -> None:
+        self.opts = opts
+        self.id = worker_id()
+        self.shutdown = threading.Event()
+        self._signals = 0
+        self.reporter: HttpReporter | None = None
+        self.runs_done = 0
+
+    # -- signals ---------------------------------------------------------------
+
+    def install_signal_handlers(self) -> None:
+        global _AT_FORK_REGISTERED
+        signal.signal(signal.SIGTERM, self._on_signal)
+        signal.signal(signal.SIGINT, self._on_signal)
+        if not _AT_FORK_REGISTERED:
+            # train() forks its collector process; inheriting these handlers would
+            # make the child swallow SIGTERM (it would only set flags in its copy
+            # of this object), so an orphaned child could only be SIGKILLed.
+            os.register_at_fork(after_in_child=_default_signals)
+            _AT_FORK_REGISTERED = True
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self._signals += 1
+        name = signal.Signals(signum).name
+        if self._signals == 1:
+            log.info("%s: stopping after the current episode, flushing, then exiting", name)
+            self.shutdown.set()
+            if self.reporter is not None:
+                self.reporter.request_stop()
+        else:
+            # A second signal: do not wait for an unreachable API any longer.
+            log.warning("%s again: exiting without flushing", name)
+            self.shutdown.set()
+            if self.reporter is not None:
+                self.reporter.abort()
+
+    # -- loop ------------------------------------------------------------------
+
+    def serve(self) -> int:
+        version = code_version()
+        # Load torch, MuJoCo and the training loop (seconds) before holding any
+        # lease, so a claimed run starts training at once. A worker that cannot
+        # import them must not claim: it would fail every queued run in turn.
+        try:
+            import worker.core.train  # noqa: F401
+        except Exception:
+            log.exception("cannot import the training code (worker.core.train); not claiming runs")
+            return 1
+        log.info("worker %s (code %s) polling %s", self.id, version, self.opts.api)
+        delay = self.opts.poll
+        with make_client(self.opts.api, self.opts.token) as client:
+            while not self.shutdown.is_set():
+                try:
+                    resp = client.post(
+                        "/worker/claim", json={"worker": self.id, "code_version": version}
+                    )
+                except httpx.TransportError as exc:
+                    log.warning("claim failed (%s); retrying in %.1f s", exc, delay)
+                    self.shutdown.wait(delay)
+                    delay = min(delay * 2, max(30.0, self.opts.poll))
+                    continue
+                delay = self.opts.poll
+                if resp.status_code == 204:
+                    if self.opts.once:
+                        log.info("nothing queued; exiting (--once)")
+                        return 0
+                    self.shutdown.wait(self.opts.poll)
+                    continue
+                if resp.status_code >= 400:
+                    log.error("claim: HTTP %s %s", resp.status_code, resp.text[:500])
+                    if resp.status_code in (401, 403):
+                        return 2  # a wrong token will not fix itself
+                    self.shutdown.wait(self.opts.poll)
+                    continue
+                claim = resp.json()
+                self.run_claim(claim)
+                self.runs_done += 1
+                if self.opts.once:
+                    break
+        log.info("worker %s exiting", self.id)
+        return 0
+
+    def run_claim(self, claim: dict[str, Any]) -> str:
+        """Train one claimed run end to end; returns what happened (for logs and tests)."""
+        run = claim["run"]
+        run_id = int(run["id"])
+        work = Path(tempfile.mkdtemp(prefix=f"ugarl-run{run_id}-", dir=self.opts.work_dir))
+        rep = HttpReporter(
+            self.opts.api,
+            run_id,
+            self.id,
+            self.opts.token,
+            heartbeat_seconds=self.opts.heartbeat,
+            batch_seconds=self.opts.batch_seconds,
+            shutdown_flush_timeout=self.opts.shutdown_flush_timeout,
+            spool_dir=work / "spool",
+            env_steps=int(run.get("env_steps") or 0),
+            episodes=int(run.get("episodes") or 0),
+        )
+        self.reporter = rep
+        if self.shutdown.is_set():
+            rep.request_stop()
+        log.info(
+            "run %s claimed (%s, attempt %s)%s",
+            run_id,
+            run.get("name"),
+            run.get("attempts"),
+            f", resuming from episode {claim['checkpoint']['episode']}"
+            if claim.get("checkpoint")
+            else "",
+        )
+        outcome = "?"
+        try:
+            rep.start()
+            outcome = self._train_and_finish(claim, rep, work)
+        finally:
+            rep.close()
+            self.reporter = None
+            if not self.opts.keep_work:
+                shutil.rmtree(work, ignore_errors=True)
+        log.info("run %s: %s", run_id, outcome)
+        return outcome
+
+    def _train_and_finish(self, claim: dict[str, Any], rep: HttpReporter, work: Path) -> str:
+        run = claim["run"]
+        error: str | None = None
+        tb: str | None = None
+        result = None
+        try:
+            # Imported here, not at module level: `ugarl worker --help` and the
+            # CLI of the server should not pay for torch (serve() preloads it).
+            from worker.contract.config import TrainConfig
+            from worker.core.train import train
+
+            cfg = TrainConfig.model_validate(run["config"])
+            resume = self._download_checkpoint(rep, work) if claim.get("checkpoint") else None
+            if not rep.stopping:
+                result = train(cfg, out=work / "out", reporter=rep, resume=resume)
+        except Aborted:
+            pass
+        except Exception as exc:
+            error = error_text(exc)
+            tb = traceback.format_exc()
+            log.error("run %s failed: %s", rep.run_id, error)
+
+        if rep.lost:
+            rep.abort()
+            return "lost (left to the worker that holds the lease)"
+        if error is None and rep.fatal:
+            error, tb = rep.fatal, None
+        if error is not None:
+            ok = rep.finish("failed", error, tb, flush_timeout=self._flush_timeout())
+            return self._outcome(rep, "failed", ok)
+        if rep.cancelled:
+            ok = rep.finish("cancelled", flush_timeout=self._flush_timeout())
+            return self._outcome(rep, "cancelled", ok)
+        if rep.stop_requested or self.shutdown.is_set():
+            # Leave the run `running`: its lease expires (or the server restarts)
+            # and it is requeued and resumed from the checkpoint we flush now.
+            flushed = rep.flush(self.opts.shutdown_flush_timeout)
+            return f"interrupted, left for requeue ({'flushed' if flushed else 'NOT flushed'})"
+        if result is not None and getattr(result, "stopped", False):
+            return "stopped (left for requeue)"
+        ok = rep.finish("succeeded", flush_timeout=self._flush_timeout())
+        return self._outcome(rep, "succeeded", ok)
+
+    @staticmethod
+    def _outcome(rep: HttpReporter, status: str, recorded: bool) -> str:
+        if recorded:
+            return status
+        if rep.lost:
+            # E.g. the API restarted and requeued the run while we flushed.
+            return f"{status} locally, but the lease was lost before finishing; the run is requeued"
+        return f"{status} locally, NOT recorded (left for requeue)"
+
+    def _flush_timeout(self) -> float | None:
+        # Normally wait as long as it takes for the API; after a signal, bounded.
+        return self.opts.shutdown_flush_timeout if self.shutdown.is_set() else None
+
+    def _download_checkpoint(self, rep: HttpReporter, work: Path) -> Path | None:
+        """Fetch the run's latest checkpoint into ``work``; None if the API has none."""
+        dest = work / "resume.ckpt"
+        with make_client(self.opts.api, self.opts.token, timeout=300.0) as client:
+            resp = rep._retry(  # retry through API outages like any other call
+                lambda: client.get(f"/worker/runs/{rep.run_id}/checkpoint"),
+                "checkpoint download",
+                accept=frozenset({404}),
+            )
+        if resp.status_code == 404:
+            # Training is deterministic, so starting over re-creates identical rows.
+            log.warning("run %s: the claim promised a checkpoint but there is none", rep.run_id)
+            return None
+        dest.write_bytes(resp.content)
+        log.info(
+            "run %s: resuming from checkpoint at episode %s (%.1f kB)",
+            rep.run_id,
+            resp.headers.get("X-Checkpoint-Episode"),
+            len(resp.content) / 1e3,
+        )
+        return dest

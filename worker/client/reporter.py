@@ -1,0 +1,505 @@
+"""The HTTP reporter: a run's records and checkpoints streamed to the API.
+
+:class:`HttpReporter` is the :class:`worker.core.reporting.Reporter` of a run
+claimed from the API. The training thread only appends to a queue; a *sender*
+thread uploads the records in batches (every ``batch_seconds`` or
+``batch_records`` records) and the checkpoints in the same order, retrying
+through outages (:class:`worker.client.http.Retry`), so training never waits
+for the network. A :class:`worker.client.lease.LeaseKeeper` renews the lease
+and learns about cancellation or a lost lease; either makes
+:meth:`HttpReporter.should_stop` true, and the training loop polls that once
+per episode.
+
+Guarantees, in order of importance:
+
+1. A record handed to the reporter is either acknowledged by the API or the
+   run is not finished by this worker (it stays ``running`` until its lease
+   expires and is then requeued and resumed from the last checkpoint, which
+   re-emits identical rows). ``finish`` is only posted after every record and
+   checkpoint was acknowledged.
+2. A checkpoint covering episodes ``< E`` is uploaded only after every record
+   emitted before it, so the server never holds a checkpoint that is ahead of
+   its rows (a resume from it re-emits nothing that was not already stored or
+   still queued).
+3. Reporting costs the training thread a dict copy and a deque append per
+   record; JSON encoding and HTTP happen on the sender thread.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import os
+import shutil
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from worker.client.http import Aborted, ApiRejected, Retry, make_client, worker_id
+from worker.client.lease import DEFAULT_HEARTBEAT, LeaseKeeper
+from worker.contract.grids import encode_grid
+from worker.contract.numbers import jsonable
+from worker.contract.records import Record
+
+log = logging.getLogger("ugarl.worker")
+
+#: Default longest wait before queued records are uploaded: every upload costs
+#: the API CPU whatever its size (docs/benchmarks_reporting.md), so batching
+#: keeps a co-located API cheap. Checkpoints and full batches
+#: (``batch_records``) go at once regardless.
+DEFAULT_BATCH_SECONDS = float(os.environ.get("UGARL_BATCH_SECONDS", "3"))
+
+#: Limits of the finish call's text fields (docs/api.md, backend FinishIn), with margin.
+MAX_ERROR_CHARS = 10_000
+MAX_TRACEBACK_CHARS = 150_000
+
+
+@dataclass
+class _Item:
+    kind: str  # "episodes" | "evaluations" | "grids" | "checkpoint"
+    payload: Any  # a record, or (spooled_path, episode) for checkpoints
+    superseded: bool = False  # checkpoints: a newer one is queued behind it
+
+
+@dataclass
+class ReporterStats:
+    """Counters for logs, tests and the overhead benchmark."""
+
+    records: int = 0
+    requests: int = 0
+    failed_requests: int = 0
+    checkpoints: int = 0
+    bytes_checkpoints: int = 0
+    heartbeats: int = 0
+    outage_seconds: float = 0.0
+    enqueue_seconds: float = 0.0  # time spent on the training thread inside the reporter
+    sender_cpu_seconds: float = 0.0  # CPU time of the sender thread (set when it exits)
+    heartbeat_cpu_seconds: float = 0.0  # CPU time of the heartbeat thread (set when it exits)
+    #: (checkpoint episode, episodes acknowledged when it was uploaded) per upload:
+    #: the second is never smaller than the first (rows before checkpoints).
+    checkpoint_acks: list[tuple[int, int]] = field(default_factory=list)
+
+
+class HttpReporter:
+    """Streams a run's records, checkpoints and heartbeats to the API (see the module docstring).
+
+    Construct it right after the claim; :meth:`start` launches the threads. The
+    training thread only calls the :class:`worker.core.reporting.Reporter` methods;
+    the runner then calls :meth:`finish` (flush and post the final status),
+    :meth:`flush` alone (shutdown: leave the run for requeue) or :meth:`abort`
+    (lease lost: drop everything), and finally :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        api: str,
+        run_id: int,
+        worker: str | None = None,
+        token: str | None = None,
+        *,
+        batch_seconds: float = DEFAULT_BATCH_SECONDS,
+        batch_records: int = 50,
+        max_request_records: int = 500,
+        max_request_grids: int = 32,
+        heartbeat_seconds: float = DEFAULT_HEARTBEAT,
+        backoff_initial: float = 0.25,
+        backoff_max: float = 10.0,
+        spool_dir: Path | None = None,
+        env_steps: int = 0,
+        episodes: int = 0,
+        timeout: float = 30.0,
+        shutdown_flush_timeout: float = 30.0,
+    ) -> None:
+        self.api = api
+        self.run_id = run_id
+        self.worker = worker or worker_id()
+        self.token = token
+        self.batch_seconds = batch_seconds
+        self.batch_records = batch_records
+        self.max_request_records = max_request_records
+        self.max_request_grids = max_request_grids
+        self.heartbeat_seconds = heartbeat_seconds
+        self.backoff_initial = backoff_initial
+        self.backoff_max = backoff_max
+        self.timeout = timeout
+        self.shutdown_flush_timeout = shutdown_flush_timeout
+        self._own_spool = spool_dir is None
+        self.spool_dir = Path(spool_dir or tempfile.mkdtemp(prefix=f"ugarl-spool-{run_id}-"))
+        self.spool_dir.mkdir(parents=True, exist_ok=True)
+
+        # deque.append/popleft are atomic, so the training thread takes no lock.
+        self._queue: collections.deque[_Item] = collections.deque()
+        self._inflight = 0  # items taken off the queue but not acknowledged yet
+        self._wake = threading.Event()  # sender: a batch is full / flush requested
+        self._idle = threading.Condition()  # flush waits here for queue + inflight == 0
+        self._closing = threading.Event()  # sender: exit once drained
+        self._aborted = threading.Event()  # everything: stop now, drop what is queued
+        self._stop = threading.Event()  # should_stop() for the training loop
+        self._finishing = False  # finish posted: the heartbeat may now see "lost"
+
+        self.cancelled = False
+        self.lost = False
+        self.stop_requested = False  # by a signal (runner) rather than the API
+        #: Training episodes the reporter had seen when it learnt about the
+        #: cancellation or lost lease (training stops within one more episode).
+        self.stop_ack_episodes: int | None = None
+        self.fatal: str | None = None  # set when the API rejected an upload for good
+        self.episodes = episodes  # training progress as emitted (for heartbeats)
+        self.env_steps = env_steps
+        self.acked_episodes = 0  # 1 + highest episode index acknowledged by the API
+        self.acked_checkpoint: int | None = None
+        self.stats = ReporterStats()
+        self._retry = Retry(
+            backoff_initial,
+            backoff_max,
+            self._aborted,
+            self._mark_lost,
+            self.stats,
+            f"run {run_id}",
+        )
+        self.lease = LeaseKeeper(
+            api,
+            token,
+            run_id,
+            self.worker,
+            seconds=heartbeat_seconds,
+            timeout=timeout,
+            progress=lambda: (self.env_steps, self.episodes),
+            on_cancelled=self._on_cancelled,
+            on_lost=self._mark_lost,
+            stats=self.stats,
+        )
+        self._sender_thread: threading.Thread | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> HttpReporter:
+        """Start the sender and heartbeat threads (idempotent)."""
+        if self._sender_thread is not None:
+            return self
+        self._sender_thread = threading.Thread(
+            target=self._sender, name=f"ugarl-sender-{self.run_id}", daemon=True
+        )
+        self._sender_thread.start()
+        self.lease.start()
+        return self
+
+    def __enter__(self) -> HttpReporter:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ Reporter protocol
+
+    def episode(self, row: Record) -> None:
+        t0 = time.perf_counter()
+        row = jsonable(row)
+        self.episodes = int(row.get("episode", self.episodes - 1)) + 1
+        if row.get("env_steps") is not None:
+            self.env_steps = int(row["env_steps"])
+        self._put(_Item("episodes", row))
+        self.stats.enqueue_seconds += time.perf_counter() - t0
+
+    def evaluation(self, row: Record) -> None:
+        t0 = time.perf_counter()
+        self._put(_Item("evaluations", jsonable(row)))
+        self.stats.enqueue_seconds += time.perf_counter() - t0
+
+    def grid(self, grid: Record) -> None:
+        t0 = time.perf_counter()
+        self._put(_Item("grids", encode_grid(grid)))
+        self.stats.enqueue_seconds += time.perf_counter() - t0
+
+    def checkpoint(self, path: Path, episode: int) -> None:
+        """Queue ``path`` for upload behind every record emitted so far.
+
+        The training loop rewrites its checkpoint file before the sender may
+        get to it (the API can be down for minutes), so the file is first
+        pinned in the spool directory. ``worker.core.checkpoint.save_checkpoint``
+        replaces the file atomically (temp file + rename), so a hard link keeps
+        this version's bytes for free; a copy is the fallback across devices.
+        """
+        t0 = time.perf_counter()
+        spooled = self.spool_dir / f"checkpoint-{episode:09d}.bin"
+        spooled.unlink(missing_ok=True)
+        try:
+            os.link(path, spooled)
+        except OSError:
+            tmp = spooled.with_suffix(".tmp")
+            shutil.copyfile(path, tmp)
+            os.replace(tmp, spooled)
+        # Older checkpoints still waiting (API down) are obsolete: this one goes
+        # up after the same records and more. Drop their copies from the disk.
+        with self._idle:  # rare (every checkpoint_every episodes), so a lock is fine
+            for item in self._queue:
+                if item.kind == "checkpoint" and not item.superseded:
+                    item.superseded = True
+                    item.payload[0].unlink(missing_ok=True)
+        self._put(_Item("checkpoint", (spooled, int(episode))), wake=True)
+        self.stats.enqueue_seconds += time.perf_counter() - t0
+
+    def should_stop(self) -> bool:
+        """True once cancelled, lost, rejected or signalled (an Event read: train() polls often)."""
+        return self._stop.is_set()
+
+    @property
+    def stopping(self) -> bool:
+        """The same as :meth:`should_stop`, for the runner and tests."""
+        return self._stop.is_set()
+
+    # ------------------------------------------------------------------ runner API
+
+    def request_stop(self) -> None:
+        """Stop training at the next episode (SIGTERM/SIGINT); the run is left for requeue."""
+        self.stop_requested = True
+        self._stop.set()
+
+    def pending(self) -> int:
+        """Records and checkpoints not yet acknowledged by the API."""
+        return len(self._queue) + self._inflight
+
+    def flush(self, timeout: float | None = None) -> bool:
+        """Wait until everything queued so far is acknowledged; False on timeout, abort or lost."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        self._wake.set()
+        with self._idle:
+            while self.pending() and not self._aborted.is_set():
+                if deadline is None and self.stop_requested:
+                    # A signal arrived while we were waiting for the API: the
+                    # worker must exit in bounded time.
+                    deadline = time.monotonic() + self.shutdown_flush_timeout
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return False
+                self._wake.set()
+                self._idle.wait(0.5 if remaining is None else min(0.5, remaining))
+        return not self.pending() and not self._aborted.is_set()
+
+    def finish(
+        self,
+        status: str,
+        error: str | None = None,
+        traceback_text: str | None = None,
+        flush_timeout: float | None = None,
+    ) -> bool:
+        """Flush everything, then post the final ``status``; True once the API acknowledged it.
+
+        Waits (with backoff) for the API to come back if it is down, unless the
+        lease is lost or :meth:`abort` is called meanwhile.
+        """
+        if not self.flush(flush_timeout) and not self.fatal:
+            return False
+        self._finishing = True
+        # The API caps error (20k) and traceback (200k) text; a 422 here would
+        # leave the run unfinished, so keep the head of the message and the
+        # tail of the traceback (where the failing frame is).
+        if error is not None and len(error) > MAX_ERROR_CHARS:
+            error = error[: MAX_ERROR_CHARS - 20] + " ... [truncated]"
+        if traceback_text is not None and len(traceback_text) > MAX_TRACEBACK_CHARS:
+            traceback_text = "[truncated] ...\n" + traceback_text[-(MAX_TRACEBACK_CHARS - 20) :]
+        body = {
+            "worker": self.worker,
+            "status": status,
+            "error": error,
+            "traceback": traceback_text,
+        }
+        try:
+            with make_client(self.api, self.token, self.timeout) as client:
+                self._retry(
+                    lambda: client.post(f"/worker/runs/{self.run_id}/finish", json=body), "finish"
+                )
+        except (Aborted, ApiRejected) as exc:
+            log.error("run %s: finish(%s) not recorded: %s", self.run_id, status, exc)
+            return False
+        log.info("run %s: finished as %s", self.run_id, status)
+        return True
+
+    def abort(self) -> None:
+        """Stop both threads now and drop everything queued (the lease is gone or we must exit)."""
+        self._aborted.set()
+        self._stop.set()
+        self._wake.set()
+        self.lease.stop()
+        with self._idle:
+            self._idle.notify_all()
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop the threads (after :meth:`finish`/:meth:`flush`, or dropping what is left)."""
+        self._closing.set()
+        self.lease.stop()
+        if self.pending():
+            # Whatever is still queued cannot be delivered by a reporter that
+            # is going away; the run's lease expiry and resume re-create it.
+            self._aborted.set()
+        self._wake.set()
+        if self._sender_thread is not None:
+            self._sender_thread.join(timeout)
+        self.lease.join(timeout)
+        if self._own_spool:
+            shutil.rmtree(self.spool_dir, ignore_errors=True)
+
+    # ------------------------------------------------------------------ internals
+
+    def _put(self, item: _Item, wake: bool = False) -> None:
+        if self._aborted.is_set() or self.fatal:
+            return
+        self._queue.append(item)
+        self.stats.records += item.kind != "checkpoint"
+        # Waking the sender per record would cost the training thread GIL
+        # hand-offs; it wakes on its own every batch_seconds.
+        if wake or len(self._queue) >= self.batch_records:
+            self._wake.set()
+
+    def _mark_lost(self, why: str) -> None:
+        if self._finishing:
+            return  # a finished run is not ours any more; that is expected
+        if not self.lost:
+            log.warning("run %s: lease lost (%s); stopping without finishing", self.run_id, why)
+        self.lost = True
+        if self.stop_ack_episodes is None:
+            self.stop_ack_episodes = self.episodes
+        self.abort()
+
+    def _take_batch(self) -> tuple[dict[str, list[Record]], int]:
+        """Pop records up to the next checkpoint (or the request cap); ordered, per kind."""
+        batch: dict[str, list[Record]] = {"episodes": [], "evaluations": [], "grids": []}
+        n = 0
+        # Under the lock so flush() never sees an item neither queued nor in flight.
+        with self._idle:
+            while self._queue and n < self.max_request_records:
+                item = self._queue[0]
+                if item.kind == "checkpoint":
+                    break
+                if item.kind == "grids" and len(batch["grids"]) >= self.max_request_grids:
+                    break
+                self._queue.popleft()
+                self._inflight += 1
+                batch[item.kind].append(item.payload)
+                n += 1
+        return batch, n
+
+    def _done(self, n: int) -> None:
+        with self._idle:
+            self._inflight -= n
+            self._idle.notify_all()
+
+    def _sender(self) -> None:
+        try:
+            self._sender_loop()
+        finally:
+            self.stats.sender_cpu_seconds = time.thread_time()
+
+    def _sender_loop(self) -> None:
+        with make_client(self.api, self.token, self.timeout) as client:
+            try:
+                while not self._aborted.is_set():
+                    self._wake.wait(self.batch_seconds)
+                    self._wake.clear()
+                    self._drain(client)
+                    if self._closing.is_set() and not self._queue:
+                        break
+            except Aborted:
+                pass
+            except ApiRejected as exc:
+                log.error("run %s: %s; stopping the run", self.run_id, exc)
+                self._give_up(str(exc))
+            except Exception as exc:  # a bug here must not hang the run silently
+                log.exception("run %s: sender thread crashed", self.run_id)
+                self._give_up(f"reporter sender crashed: {type(exc).__name__}: {exc}")
+            finally:
+                with self._idle:
+                    self._idle.notify_all()
+
+    def _give_up(self, why: str) -> None:
+        """The API refuses our records for good: stop training; the runner posts ``failed``."""
+        with self._idle:
+            self.fatal = why
+            self._queue.clear()
+            self._inflight = 0
+            self._stop.set()
+            self._idle.notify_all()
+
+    def _drain(self, client: httpx.Client) -> None:
+        while self._queue and not self._aborted.is_set():
+            batch, n = self._take_batch()
+            if n:
+                body = {"worker": self.worker, **batch}
+                self._retry(
+                    lambda body=body: client.post(f"/worker/runs/{self.run_id}/results", json=body),
+                    f"upload of {n} records",
+                )
+                if batch["episodes"]:
+                    self.acked_episodes = max(
+                        self.acked_episodes,
+                        1 + max(r.get("episode", -1) for r in batch["episodes"]),
+                    )
+                self._done(n)
+            with self._idle:
+                item = None
+                if self._queue and self._queue[0].kind == "checkpoint":
+                    item = self._queue.popleft()
+                    self._inflight += 1
+            if item is not None:
+                # A superseded checkpoint is skipped: the newer one queued behind
+                # it still goes after its rows, and an outage costs one upload.
+                if not item.superseded:
+                    self._upload_checkpoint(client, item)
+                self._done(1)
+
+    def _upload_checkpoint(self, client: httpx.Client, item: _Item) -> None:
+        path, episode = item.payload
+
+        def send() -> httpx.Response:
+            # Re-read per attempt: the file stays on disk until acknowledged.
+            return client.put(
+                f"/worker/runs/{self.run_id}/checkpoint",
+                params={"episode": episode, "worker": self.worker},
+                content=path.read_bytes(),
+                headers={"Content-Type": "application/octet-stream"},
+            )
+
+        try:
+            size = path.stat().st_size
+            self._retry(send, f"checkpoint upload (episode {episode})")
+        except FileNotFoundError:
+            return  # superseded (and deleted) by a newer checkpoint while we retried
+        except ApiRejected as exc:
+            # E.g. 413 above the server's max_checkpoint_bytes. The rows matter
+            # more than resumability: keep training, say so loudly.
+            log.error(
+                "run %s: checkpoint at episode %d refused, run not resumable from it: %s",
+                self.run_id,
+                episode,
+                exc,
+            )
+            path.unlink(missing_ok=True)
+            return
+        self.acked_checkpoint = episode
+        self.stats.checkpoint_acks.append((episode, self.acked_episodes))
+        self.stats.checkpoints += 1
+        self.stats.bytes_checkpoints += size
+        path.unlink(missing_ok=True)
+        log.info(
+            "run %s: checkpoint at episode %d uploaded (%.1f kB)", self.run_id, episode, size / 1e3
+        )
+
+    def heartbeat_once(self, client: httpx.Client) -> dict[str, Any] | None:
+        """One heartbeat now (see :class:`LeaseKeeper`); None if the API did not answer."""
+        return self.lease.beat_once(client)
+
+    def _on_cancelled(self) -> None:
+        self.cancelled = True
+        self.stop_ack_episodes = self.episodes
+        self._stop.set()
+        log.info(
+            "run %s: cancellation received after %d episodes (%d env steps)",
+            self.run_id,
+            self.episodes,
+            self.env_steps,
+        )
