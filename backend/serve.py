@@ -1,5 +1,7 @@
 """``ugarl serve``: the API + UI under uvicorn, plus N local worker subprocesses.
 
+The flags are parsed by ``worker.cli.serve``, which calls :func:`serve`.
+
 Start-up: settings (flags > env > defaults) -> refuse an open non-loopback bind
 -> migrate -> bind the socket -> spawn workers -> serve. The socket is bound
 before the workers start so their first requests wait in the listen backlog
@@ -14,7 +16,6 @@ killed local worker leaves ``running`` are requeued at the next start
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import logging
 import signal
@@ -32,42 +33,6 @@ from backend.executors.local import LocalExecutor
 from backend.settings import Settings, SettingsError
 
 log = logging.getLogger("ugarl.serve")
-
-
-def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Register ``ugarl serve``."""
-    p = subparsers.add_parser(
-        "serve",
-        help="run the experiment API, the dashboard and local workers",
-        description="Serve the REST API and UI; start local workers that train queued runs.",
-    )
-    p.add_argument("--host", help="address to bind (default 127.0.0.1, env UGARL_HOST)")
-    p.add_argument("--port", type=int, help="port (default 8000, env UGARL_PORT)")
-    p.add_argument(
-        "--workers",
-        type=int,
-        help="local worker processes (default: CPU count, env UGARL_WORKERS; 0 = API and UI only)",
-    )
-    p.add_argument("--token", help="bearer token for mutating and worker calls (env UGARL_TOKEN)")
-    p.add_argument("--database-url", help="SQLAlchemy URL (env DATABASE_URL)")
-    p.add_argument("--data-dir", help="checkpoint folder (env UGARL_DATA_DIR)")
-    p.add_argument("--lease-seconds", type=float, help="run lease (env UGARL_LEASE_SECONDS)")
-    p.add_argument("--access-log", action="store_true", help="log every request")
-    p.set_defaults(func=main)
-
-
-def settings_from_args(args: argparse.Namespace) -> Settings:
-    return Settings.load(
-        {
-            "host": args.host,
-            "port": args.port,
-            "workers": args.workers,
-            "token": args.token,
-            "database_url": args.database_url,
-            "data_dir": args.data_dir,
-            "lease_seconds": args.lease_seconds,
-        }
-    )
 
 
 def _api_url(host: str, port: int) -> str:
@@ -188,20 +153,3 @@ def serve(settings: Settings, access_log: bool = False) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0
-
-
-def main(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        settings = settings_from_args(args)
-    except ValueError as exc:
-        print(f"ugarl serve: invalid setting: {exc}", file=sys.stderr)
-        return 2
-    return serve(settings, access_log=args.access_log)
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="python -m backend.serve")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    ns = parser.parse_args(["serve", *sys.argv[1:]])
-    raise SystemExit(ns.func(ns))

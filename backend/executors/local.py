@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import importlib.util
 import logging
 import os
 import signal
@@ -25,18 +24,8 @@ RESTART_BACKOFF_SECONDS = (1, 2, 5, 10, 30, 60)
 
 
 def worker_command(api_url: str) -> list[str]:
-    """``python -m <the ugarl entry point's module> worker --api URL``."""
-    module = next(
-        (m for m in ("worker.cli.main", "backend.cli") if _module_exists(m)), "backend.cli"
-    )
-    return [sys.executable, "-m", module, "worker", "--api", api_url]
-
-
-def _module_exists(name: str) -> bool:
-    try:
-        return importlib.util.find_spec(name) is not None
-    except ModuleNotFoundError:
-        return False
+    """``ugarl worker --api URL`` through the entry point's module (no install needed)."""
+    return [sys.executable, "-m", "worker.cli.main", "worker", "--api", api_url]
 
 
 def _die_with_parent() -> None:

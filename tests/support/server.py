@@ -11,7 +11,6 @@ without stopping the server.
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import os
 import signal
 import socket
@@ -38,12 +37,8 @@ def free_port() -> int:
 
 
 def ugarl_command() -> list[str]:
-    """``python -m <the ugarl entry point's module>`` of this checkout (no install needed)."""
-    for module in ("worker.cli.main", "backend.cli"):
-        with contextlib.suppress(ModuleNotFoundError):
-            if importlib.util.find_spec(module) is not None:
-                return [sys.executable, "-m", module]
-    raise RuntimeError("no ugarl entry point module found")
+    """``ugarl`` as ``python -m`` of the entry point's module: this checkout, no install needed."""
+    return [sys.executable, "-m", "worker.cli.main"]
 
 
 def wait_until(
