@@ -161,7 +161,7 @@ EPISODE_METRIC_COLUMNS = (
 
 
 class EpisodeMetric(Base):
-    """One training episode's record (schema in ``worker/reporting.py``)."""
+    """One training episode's record (keys in ``worker/contract/records.py``)."""
 
     __tablename__ = "episode_metrics"
     __table_args__ = (
