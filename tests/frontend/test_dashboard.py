@@ -17,7 +17,9 @@ import subprocess
 
 import pytest
 
-from .conftest import TINY, _ugarl, screenshot
+from tests.support.server import LiveServer, ugarl_command
+
+from .conftest import TINY, screenshot
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -51,7 +53,7 @@ def test_launch_run_from_form_and_watch_it_finish(page, server) -> None:
     page.goto("/#/new")
     page.wait_for_selector("#run-form")
     # the form is built from the schema: every field with its default and description
-    schema = server.api().get("/schema").json()
+    schema = server.client().get("/schema").json()
     for name, prop in schema["properties"].items():
         field = page.locator(f".field[data-name='{name}']")
         assert field.count() == 1, name
@@ -114,7 +116,7 @@ def test_launch_run_from_form_and_watch_it_finish(page, server) -> None:
 
 
 def _succeeded_run(server, critic: str = "mc_dropout") -> dict:
-    with server.api() as api:
+    with server.client() as api:
         runs = api.get(
             "/runs",
             params={"status": "succeeded", "task": "reach_2d", "critic": critic, "limit": 1},
@@ -308,7 +310,7 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     assert len(mean) == len(hi) == len(lo) >= 3
     assert all(lo[i] <= mean[i] + 1e-9 and mean[i] <= hi[i] + 1e-9 for i in range(len(mean)))
     # the means are the API's (no statistics are recomputed in the page)
-    with server.api() as api:
+    with server.client() as api:
         cmp = api.get(
             "/compare",
             params={"runs": f"{ids[0]},{ids[1]}", "metric": "test_success", "band": "ci"},
@@ -393,7 +395,7 @@ def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
 
 
 def test_live_progress_cancel_retry_delete(page, server) -> None:
-    with server.api() as api:
+    with server.client() as api:
         # a longer run so it is still going while we watch it
         long = api.post(
             "/runs", json={"config": {**TINY, "steps": 20_000}, "tags": ["ui-live"]}
@@ -433,7 +435,7 @@ def test_live_progress_cancel_retry_delete(page, server) -> None:
     assert not page.locator(".toast-error").count(), page.inner_text(".toast-error")
     page.wait_for_selector(".empty-state")
     assert "No runs match these filters" in page.inner_text(".empty-state")
-    with server.api() as api:
+    with server.client() as api:
         assert api.get(f"/runs/{rid}").status_code == 404
 
 
@@ -455,7 +457,7 @@ def test_empty_states_and_readable_errors(page, server) -> None:
     page.wait_for_selector(".empty-state")
     assert "No runs match these filters" in page.inner_text(".empty-state")
     # a queued run's detail page explains what happens next
-    with server.api() as api:
+    with server.client() as api:
         run = api.post(
             "/runs", json={"config": {**TINY, "steps": 50}, "tags": ["ui-empty"]}
         ).json()["runs"][0]
@@ -488,7 +490,7 @@ def test_parse_detail_maps_locations_to_fields(page, server) -> None:
 
 def test_obstacle_task_safe_success_obstacle_and_risk_map(page, server) -> None:
     cfg = {**TINY, "task": "reach_obstacle_2d", "eval_every": 1}
-    with server.api() as api:
+    with server.client() as api:
         run = api.post("/runs", json={"config": cfg, "tags": ["ui-obstacle"]}).json()["runs"][0]
     page.goto(f"/#/runs/{run['id']}")
     page.wait_for_selector("#d-title .badge[data-status='succeeded']", timeout=RUN_TIMEOUT_MS)
@@ -568,7 +570,7 @@ def test_pure_modules_in_the_browser(page, server) -> None:
 
 
 def test_run_deleted_elsewhere_disappears_live(page, server) -> None:
-    with server.api() as api:
+    with server.client() as api:
         run = api.post(
             "/runs", json={"config": {**TINY, "steps": 50}, "tags": ["ui-deleted"]}
         ).json()["runs"][0]
@@ -589,9 +591,8 @@ def test_run_deleted_elsewhere_disappears_live(page, server) -> None:
 
 def test_api_token_from_the_settings_box(browser, tmp_path) -> None:
     """With a token on the server, mutations fail readably until the token is set in Settings."""
-    from .conftest import run_server
-
-    with run_server(tmp_path, workers=0, token="ui-secret") as srv:
+    srv = LiveServer(tmp_path, token="ui-secret").start()
+    try:
         ctx = browser.new_context(viewport={"width": 1440, "height": 900}, base_url=srv.url)
         page = ctx.new_page()
         page.set_default_timeout(20_000)
@@ -616,13 +617,15 @@ def test_api_token_from_the_settings_box(browser, tmp_path) -> None:
             page.wait_for_selector("#d-title .badge[data-status='queued']")
         finally:
             ctx.close()
+    finally:
+        srv.stop()
 
 
 def test_sweep_form_range_is_the_servers_parse_like_cli_and_api(page, server) -> None:
     """`seed=0:3` is seeds 0, 1, 2 (stop excluded) from the form, the API and `ugarl sweep`:
     the form sends the text, the server parses it, and all three queue the same runs."""
     base = {**TINY, "steps": 50}
-    with server.api() as api:
+    with server.client() as api:
         by_api = api.post("/sweeps/preview", json={"base": base, "grid": {"seed": "0:3"}}).json()
     assert by_api["count"] == 3 and by_api["grid"]["seed"] == [0, 1, 2]
 
@@ -659,13 +662,13 @@ def test_sweep_form_range_is_the_servers_parse_like_cli_and_api(page, server) ->
         "cli-range",
     ]
     cli = subprocess.run(
-        [*_ugarl(), "sweep", *args],
+        [*ugarl_command(), "sweep", *args],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert cli.returncode == 0, cli.stderr
-    with server.api() as api:
+    with server.client() as api:
         sweeps = api.get("/sweeps").json()["sweeps"]
         by_cli = api.get(f"/sweeps/{max(s['id'] for s in sweeps)}").json()
         for sw in (by_form["sweep"]["id"], by_cli["id"]):
