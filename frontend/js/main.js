@@ -49,7 +49,8 @@ async function route() {
   }
   current = null;
   if (!match) {
-    el.innerHTML = `<div class="empty-state"><h2>Page not found</h2><p>No view at <code>#${esc(path)}</code>. Go to the <a href="#/runs">runs</a>.</p></div>`;
+    const where = `No view at <code>#${esc(path)}</code>. Go to the <a href="#/runs">runs</a>.`;
+    el.innerHTML = `<div class="empty-state"><h2>Page not found</h2><p>${where}</p></div>`;
     setNav(null);
     return;
   }

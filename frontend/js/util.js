@@ -136,11 +136,14 @@ export function toast(message, kind = "info", ms = 5000) {
 }
 
 export function errorBox(message, hint = "") {
-  return `<div class="error-box" role="alert"><strong>Something went wrong.</strong><pre class="error-msg">${esc(message)}</pre>${hint ? `<p>${hint}</p>` : ""}</div>`;
+  const more = hint ? `<p>${hint}</p>` : "";
+  const head = `<div class="error-box" role="alert"><strong>Something went wrong.</strong>`;
+  return `${head}<pre class="error-msg">${esc(message)}</pre>${more}</div>`;
 }
 
 export function emptyState(title, body) {
-  return `<div class="empty-state"><div class="empty-icon" aria-hidden="true"></div><h2>${esc(title)}</h2>${body}</div>`;
+  const icon = `<div class="empty-icon" aria-hidden="true"></div>`;
+  return `<div class="empty-state">${icon}<h2>${esc(title)}</h2>${body}</div>`;
 }
 
 /** Moving average over a trailing window (display only, one series). */

@@ -47,7 +47,10 @@ export function varyingFields(runs) {
   return CONFIG_GROUP_FIELDS.filter((f) => new Set(cfgs.map((c) => JSON.stringify(c[f]))).size > 1);
 }
 
-/** Default grouping: fields that vary, minus those that only restate an earlier one (goal_selection follows critic for nn). */
+/**
+ * Default grouping: fields that vary, minus those that only restate an earlier one
+ * (goal_selection follows critic for nn).
+ */
 export function defaultGroupBy(runs) {
   const cfgs = [...runs.values()].map((r) => r.config || {});
   const distinct = (fs) =>
@@ -73,7 +76,8 @@ export function groupByHtml(runs, groupBy) {
     return html`<label class="chip${vary.includes(f) ? " varies" : ""}${on ? " on" : ""}" title="${title}">
       <input type="checkbox" value="${f}"${attr("checked", on)}>${f}</label>`;
   };
-  const more = html`<select class="chip-more" aria-label="Group by another config field"><option value="">+ field…</option>
+  const more = html`<select class="chip-more" aria-label="Group by another config field">
+    <option value="">+ field…</option>
     ${others.map((f) => html`<option>${f}</option>`)}</select>`;
   return html`${fields.map(chip)}${others.length ? more : ""}
     <span class="muted small" style="align-self:center;margin-left:6px">• differs between runs</span>`;

@@ -43,13 +43,15 @@ function initialState(q) {
 }
 
 function shellHtml(ids, sweepName, state) {
+  const sweep = sweepName ? html` <span class="muted">· ${sweepName}</span>` : "";
   return html`<div class="page-head">
-      <div><h1>Compare ${ids.length} run${ids.length === 1 ? "" : "s"}${sweepName ? html` <span class="muted">· ${sweepName}</span>` : ""}</h1>
+      <div><h1>Compare ${ids.length} run${ids.length === 1 ? "" : "s"}${sweep}</h1>
         <p class="muted" id="cmp-sub">Mean across seeds with a band, aligned on env steps by the API.</p></div>
       <div class="page-actions"><a class="btn" href="#/runs">← Runs</a></div>
     </div>
     ${controlsHtml(state)}
-    <div class="card plot-card"><div id="cmp-plot" class="plot" style="height:460px" role="img" aria-label="Learning curves"></div>
+    <div class="card plot-card"><div id="cmp-plot" class="plot" style="height:460px" role="img"
+      aria-label="Learning curves"></div>
       <div id="cmp-msg"></div></div>
     <div class="card card-pad" style="margin-top:14px"><div class="section-title"><h2>Groups</h2>
       <span class="muted small">last point of each group's curve</span></div><div id="cmp-table"></div></div>

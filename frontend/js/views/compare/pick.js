@@ -18,7 +18,8 @@ export function mountPicker(el) {
   const body = html`<p>Tick runs on the <a href="#/runs">Runs</a> page and press <strong>Compare</strong>,
       or type run ids here:</p>
     <form id="ids-form" class="inline-form"><label class="sr-only" for="ids-input">Run ids</label>
-      <input id="ids-input" placeholder="e.g. 1-4, 9" size="18"> <button class="btn btn-primary" type="submit">Compare</button></form>
+      <input id="ids-input" placeholder="e.g. 1-4, 9" size="18">${" "}<button class="btn btn-primary"
+        type="submit">Compare</button></form>
     <div id="recent-sweeps"></div>
     <p class="muted small">Tip: filter the Runs page by a sweep and press <em>Compare all</em> in its banner
       (paper Fig. 4 for a dropout sweep).</p>`;
@@ -31,7 +32,8 @@ export function mountPicker(el) {
       if (!list.length) return;
       const links = list.map(
         (sw, i) => html`${i ? " " : ""}<a class="btn btn-sm"
-          href="#/compare?sweep=${sw.id}">#${sw.id}${sw.name ? ` ${sw.name}` : ""} <span class="muted">(${sw.total ?? "?"} runs)</span></a>`,
+          href="#/compare?sweep=${sw.id}">#${sw.id}${sw.name ? ` ${sw.name}` : ""}
+          ${" "}<span class="muted">(${sw.total ?? "?"} runs)</span></a>`,
       );
       el.querySelector("#recent-sweeps").innerHTML =
         html`<p>Or compare a recent sweep: ${links}</p>`.text;

@@ -31,7 +31,8 @@ export function groupsTableHtml(groups, { metric, band, colors }) {
     ? (v) => (v === null ? "–" : `${(v * 100).toFixed(1)}%`)
     : (v) => fmtNum(v);
   return html`<div class="table-wrap"><table class="groups-table"><thead><tr><th>Group</th><th>Task</th>
-    <th class="num">Seeds (n)</th><th class="num">Final mean</th><th class="num">${band === "std" ? "± std" : "95% CI"}</th>
+    <th class="num">Seeds (n)</th><th class="num">Final mean</th>
+    <th class="num">${band === "std" ? "± std" : "95% CI"}</th>
     <th class="num">at env steps</th><th>Runs</th></tr></thead>
     <tbody>${groups.map((g) => groupRow(g, { fmt, band, colors }))}</tbody></table></div>`;
 }
@@ -47,5 +48,6 @@ function runRow(id, r) {
 export function runsTableHtml(ids, runs) {
   return html`<div class="table-wrap"><table class="groups-table"><thead><tr><th>Run</th><th>Status</th>
     <th>Task</th><th>Critic</th><th class="num">Dropout</th><th>Goal sel.</th><th class="num">Seed</th>
-    <th class="num">Test succ.</th></tr></thead><tbody>${ids.map((id) => runRow(id, runs.get(id)))}</tbody></table></div>`;
+    <th class="num">Test succ.</th></tr></thead>
+    <tbody>${ids.map((id) => runRow(id, runs.get(id)))}</tbody></table></div>`;
 }

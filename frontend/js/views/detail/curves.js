@@ -62,7 +62,8 @@ function react(div, traces, lay, emptyText = NO_VALUES) {
 /** The card markup of every panel; `obstacle` only changes the collisions title. */
 export function curvesHtml(obstacle) {
   const card = (title, id, extra = "") =>
-    html`<div class="card plot-card"${extra}><h3>${title}</h3><div class="plot" id="${id}" style="height:280px"></div></div>`;
+    html`<div class="card plot-card"${extra}><h3>${title}</h3>
+      <div class="plot" id="${id}" style="height:280px"></div></div>`;
   const noObstacle = html` <span class="muted small">(no obstacle on this task)</span>`;
   return html`${card("Success", "p-success")}${card("Return", "p-return")}
     ${card("Critic / actor loss", "p-loss")}${card("Mean Q", "p-q")}${card("Uncertainty σ", "p-sigma")}
@@ -285,7 +286,8 @@ export function drawCurves($, { run, episodes, evals }, obstacle) {
   const win = Math.max(1, Math.min(50, Math.ceil(eps.length / 5)));
   const plural = win === 1 ? "" : "s";
   $("#curves-note").textContent =
-    `${eps.length} episodes · ${evs.length} evaluation epochs · train curves are moving averages over ${win} episode${plural}`;
+    `${eps.length} episodes · ${evs.length} evaluation epochs · ` +
+    `train curves are moving averages over ${win} episode${plural}`;
   const critic = run.config?.critic;
   drawSuccess($, eps, evs, win, obstacle);
   drawLearning($, eps, critic);

@@ -36,7 +36,8 @@ function progressHtml(r) {
   return html`<div class="progress" role="progressbar" aria-valuemin="0" aria-valuemax="100"
       aria-valuenow="${Math.round(frac * 100)}" aria-label="Progress">
       <div class="progress-bar status-${r.status}" style="width:${(frac * 100).toFixed(1)}%"></div></div>
-    <div class="progress-text"><span>${fmtSteps(done)} / ${fmtSteps(total)} env steps · ${r.episodes ?? 0} episodes</span>
+    <div class="progress-text"><span>${fmtSteps(done)} / ${fmtSteps(total)} env steps
+      · ${r.episodes ?? 0} episodes</span>
       <span>${right}</span></div>`;
 }
 

@@ -73,183 +73,194 @@ function shellHtml(set, { frame, run }) {
       red: the goal chosen for that episode${obstacle}.</p>`;
 }
 
+// The section's parts: `h` = {$, store, body, runId, heat1, heat2} (heat1/heat2: the plot divs).
+const currentGrid = (store) => {
+  const { grids, frame } = store.get();
+  return grids?.grids[frame];
+};
+
+function updateLabel({ $, store }) {
+  const { grids, frame } = store.get();
+  const lab = $("#ep-label");
+  if (lab)
+    lab.textContent = `episode ${grids.grids[frame].episode} · frame ${frame + 1}/${grids.grids.length}`;
+}
+
+function renderShell(h) {
+  const { grids: set, run } = h.store.get();
+  if (!set?.grids.length) {
+    h.body.innerHTML = noGridsHtml(run);
+    h.heat1 = h.heat2 = null;
+    return;
+  }
+  h.body.innerHTML = shellHtml(set, h.store.get()).text;
+  h.heat1 = h.$("#heat-1");
+  h.heat2 = h.$("#heat-2");
+  if (!set.grids.some((x) => x.obstacle))
+    for (const k of h.body.querySelectorAll(".obst-key")) k.hidden = true;
+  const g = currentGrid(h.store);
+  const config = { ...PLOT_CONFIG, responsive: true };
+  Plotly.newPlot(h.heat1, heatTraces(set, g), heatLayout(g, panelTitle(run, set)), config);
+  attachMarkers(h.heat1, () => currentGrid(h.store));
+  if (h.store.get("other")) drawOther(h, true);
+  h.$("#ep-slider").addEventListener("input", (e) => {
+    h.store.set({ follow: false });
+    stopPlay(h);
+    showFrame(h, Number(e.target.value));
+  });
+  h.$("#play-btn").addEventListener("click", () =>
+    h.store.get("playing") ? stopPlay(h) : startPlay(h),
+  );
+  h.$("#play-speed").addEventListener("change", () => {
+    if (!h.store.get("playing")) return;
+    stopPlay(h);
+    startPlay(h);
+  });
+  updateLabel(h);
+}
+
+/** The second run's panel at the episode of the first run's frame. */
+function drawOther(h, fresh) {
+  const panel = h.$("#heat-2-panel");
+  if (!panel) return;
+  const { other, otherId, otherRun } = h.store.get();
+  if (!other?.grids.length) {
+    panel.hidden = !otherId;
+    if (otherId && h.heat2) {
+      h.heat2.innerHTML =
+        html`<div class="empty-state compact"><h2>Run #${otherId} has no grids</h2>
+        <p>Pick a run with a Bayesian critic that has trained at least one episode.</p></div>`.text;
+    }
+    return;
+  }
+  panel.hidden = false;
+  const otherFrame = () => {
+    const st = h.store.get();
+    return st.other?.grids[frameAtEpisode(st.other, st.grids.grids[st.frame].episode)];
+  };
+  const g = otherFrame();
+  if (fresh || !h.heat2.data) {
+    h.heat2.innerHTML = "";
+    Plotly.newPlot(
+      h.heat2,
+      heatTraces(other, g),
+      heatLayout(g, panelTitle(otherRun, other)),
+      PLOT_CONFIG,
+    );
+    attachMarkers(h.heat2, otherFrame);
+  } else {
+    restyleFrame(h.heat2, g);
+  }
+  h.heat2.dataset.episode = String(g.episode);
+}
+
+function showFrame(h, i) {
+  const set = h.store.get("grids");
+  if (!set || !h.heat1) return;
+  const frame = Math.max(0, Math.min(set.grids.length - 1, i));
+  h.store.set({ frame });
+  restyleFrame(h.heat1, set.grids[frame]);
+  h.heat1.dataset.frame = String(frame);
+  if (h.store.get("other")) drawOther(h, false);
+  const sl = h.$("#ep-slider");
+  if (sl && Number(sl.value) !== frame) sl.value = String(frame);
+  updateLabel(h);
+}
+
+function setPlayButton({ $ }, playing) {
+  const b = $("#play-btn");
+  if (!b) return;
+  b.textContent = playing ? "❚❚ Pause" : "▶ Play";
+  b.setAttribute("aria-label", playing ? "Pause" : "Play");
+}
+
+function startPlay(h) {
+  const set = h.store.get("grids");
+  if (!set) return;
+  if (h.store.get("frame") >= set.grids.length - 1) showFrame(h, 0);
+  const ms = Number(h.$("#play-speed")?.value) || 150;
+  setPlayButton(h, true);
+  const timer = setInterval(() => {
+    const { frame, grids } = h.store.get();
+    if (frame >= grids.grids.length - 1) stopPlay(h);
+    else showFrame(h, frame + 1);
+  }, ms);
+  h.store.set({ playing: timer });
+}
+
+function stopPlay(h) {
+  const timer = h.store.get("playing");
+  if (timer) clearInterval(timer);
+  h.store.set({ playing: null });
+  setPlayButton(h, false);
+}
+
+async function init(h) {
+  try {
+    const grids = await loadGrids(h.runId);
+    h.store.set({ grids, frame: grids.grids.length ? grids.grids.length - 1 : 0 });
+    renderShell(h);
+  } catch (err) {
+    const hint = "The grids come from <code>GET /api/runs/{id}/grids?full=1</code>.";
+    h.body.innerHTML = errorBox(errorMessage(err), hint);
+  }
+}
+
+/** New grids of a training run: follow the latest frame unless the user moved the slider. */
+async function refresh(h) {
+  const old = h.store.get("grids");
+  if (!old) return;
+  const had = old.grids.length;
+  const atEnd = h.store.get("frame") >= had - 1;
+  const { set, added } = await updateGrids(h.runId);
+  if (!added) return;
+  h.store.set({ grids: set });
+  if (!had || !h.heat1) {
+    h.store.set({ frame: set.grids.length - 1 });
+    renderShell(h);
+    return;
+  }
+  const sl = h.$("#ep-slider");
+  if (sl) sl.max = String(set.grids.length - 1);
+  if (set.zmin !== old.zmin || set.zmax !== old.zmax) {
+    Plotly.restyle(h.heat1, { zmin: [set.zmin], zmax: [set.zmax] }, [0]);
+  }
+  const { follow, playing } = h.store.get();
+  if (atEnd && follow && !playing) showFrame(h, set.grids.length - 1);
+  else updateLabel(h);
+}
+
+async function pickOther(h, id) {
+  h.store.set({ otherId: id, other: null, otherRun: null });
+  if (h.heat2 && plotlyReady()) Plotly.purge(h.heat2);
+  if (!id) {
+    const p = h.$("#heat-2-panel");
+    if (p) p.hidden = true;
+    return;
+  }
+  try {
+    const [other, otherRun] = await Promise.all([loadGrids(id), api(`/api/runs/${id}`)]);
+    h.store.set({ other, otherRun });
+    drawOther(h, true);
+  } catch (err) {
+    toast(`Run #${id}: ${errorMessage(err)}`, "error");
+  }
+}
+
 /** The heatmap section: reads and writes `grids`, `frame`, `playing`, `follow`, `other*` in the store. */
 export function mountHeatmap($, store) {
-  const body = $("#heat-body");
-  const runId = store.get("run").id;
-  let heatEl = null;
-  let heatEl2 = null;
-  const grid = () => {
-    const { grids, frame } = store.get();
-    return grids?.grids[frame];
+  const h = {
+    $,
+    store,
+    body: $("#heat-body"),
+    runId: store.get("run").id,
+    heat1: null,
+    heat2: null,
   };
-
-  function updateLabel() {
-    const { grids, frame } = store.get();
-    const lab = $("#ep-label");
-    if (lab)
-      lab.textContent = `episode ${grids.grids[frame].episode} · frame ${frame + 1}/${grids.grids.length}`;
-  }
-
-  function renderShell() {
-    const { grids: set, run } = store.get();
-    if (!set?.grids.length) {
-      body.innerHTML = noGridsHtml(run);
-      heatEl = heatEl2 = null;
-      return;
-    }
-    body.innerHTML = shellHtml(set, store.get()).text;
-    heatEl = $("#heat-1");
-    heatEl2 = $("#heat-2");
-    if (!set.grids.some((x) => x.obstacle))
-      for (const k of body.querySelectorAll(".obst-key")) k.hidden = true;
-    const g = grid();
-    Plotly.newPlot(heatEl, heatTraces(set, g), heatLayout(g, panelTitle(run, set)), {
-      ...PLOT_CONFIG,
-      responsive: true,
-    });
-    attachMarkers(heatEl, grid);
-    if (store.get("other")) drawOther(true);
-    $("#ep-slider").addEventListener("input", (e) => {
-      store.set({ follow: false });
-      stopPlay();
-      showFrame(Number(e.target.value));
-    });
-    $("#play-btn").addEventListener("click", () =>
-      store.get("playing") ? stopPlay() : startPlay(),
-    );
-    $("#play-speed").addEventListener("change", () => {
-      if (!store.get("playing")) return;
-      stopPlay();
-      startPlay();
-    });
-    updateLabel();
-  }
-
-  function drawOther(fresh) {
-    const panel = $("#heat-2-panel");
-    if (!panel) return;
-    const { other, otherId, otherRun, grids, frame } = store.get();
-    if (!other?.grids.length) {
-      panel.hidden = !otherId;
-      if (otherId && heatEl2) {
-        heatEl2.innerHTML =
-          html`<div class="empty-state compact"><h2>Run #${otherId} has no grids</h2>
-          <p>Pick a run with a Bayesian critic that has trained at least one episode.</p></div>`.text;
-      }
-      return;
-    }
-    panel.hidden = false;
-    const otherFrame = () => {
-      const st = store.get();
-      return st.other?.grids[frameAtEpisode(st.other, st.grids.grids[st.frame].episode)];
-    };
-    const g = other.grids[frameAtEpisode(other, grids.grids[frame].episode)];
-    if (fresh || !heatEl2.data) {
-      heatEl2.innerHTML = "";
-      Plotly.newPlot(
-        heatEl2,
-        heatTraces(other, g),
-        heatLayout(g, panelTitle(otherRun, other)),
-        PLOT_CONFIG,
-      );
-      attachMarkers(heatEl2, otherFrame);
-    } else {
-      restyleFrame(heatEl2, g);
-    }
-    heatEl2.dataset.episode = String(g.episode);
-  }
-
-  function showFrame(i) {
-    const set = store.get("grids");
-    if (!set || !heatEl) return;
-    const frame = Math.max(0, Math.min(set.grids.length - 1, i));
-    store.set({ frame });
-    restyleFrame(heatEl, set.grids[frame]);
-    heatEl.dataset.frame = String(frame);
-    if (store.get("other")) drawOther(false);
-    const sl = $("#ep-slider");
-    if (sl && Number(sl.value) !== frame) sl.value = String(frame);
-    updateLabel();
-  }
-
-  function setPlayButton(playing) {
-    const b = $("#play-btn");
-    if (!b) return;
-    b.textContent = playing ? "❚❚ Pause" : "▶ Play";
-    b.setAttribute("aria-label", playing ? "Pause" : "Play");
-  }
-  function startPlay() {
-    const set = store.get("grids");
-    if (!set) return;
-    if (store.get("frame") >= set.grids.length - 1) showFrame(0);
-    const ms = Number($("#play-speed")?.value) || 150;
-    setPlayButton(true);
-    const timer = setInterval(() => {
-      const { frame, grids } = store.get();
-      if (frame >= grids.grids.length - 1) stopPlay();
-      else showFrame(frame + 1);
-    }, ms);
-    store.set({ playing: timer });
-  }
-  function stopPlay() {
-    const timer = store.get("playing");
-    if (timer) clearInterval(timer);
-    store.set({ playing: null });
-    setPlayButton(false);
-  }
-
-  async function init() {
-    try {
-      const grids = await loadGrids(runId);
-      store.set({ grids, frame: grids.grids.length ? grids.grids.length - 1 : 0 });
-      renderShell();
-    } catch (err) {
-      body.innerHTML = errorBox(
-        errorMessage(err),
-        "The grids come from <code>GET /api/runs/{id}/grids?full=1</code>.",
-      );
-    }
-  }
-
-  async function refresh() {
-    const old = store.get("grids");
-    if (!old) return;
-    const had = old.grids.length;
-    const atEnd = store.get("frame") >= had - 1;
-    const { set, added } = await updateGrids(runId);
-    if (!added) return;
-    const rescaled = set.zmin !== old.zmin || set.zmax !== old.zmax;
-    store.set({ grids: set });
-    if (!had || !heatEl) {
-      store.set({ frame: set.grids.length - 1 });
-      renderShell();
-      return;
-    }
-    const sl = $("#ep-slider");
-    if (sl) sl.max = String(set.grids.length - 1);
-    if (rescaled) Plotly.restyle(heatEl, { zmin: [set.zmin], zmax: [set.zmax] }, [0]);
-    const { follow, playing } = store.get();
-    if (atEnd && follow && !playing) showFrame(set.grids.length - 1);
-    else updateLabel();
-  }
-
-  async function pickOther(id) {
-    store.set({ otherId: id, other: null, otherRun: null });
-    if (heatEl2 && plotlyReady()) Plotly.purge(heatEl2);
-    if (!id) {
-      const p = $("#heat-2-panel");
-      if (p) p.hidden = true;
-      return;
-    }
-    try {
-      const [other, otherRun] = await Promise.all([loadGrids(id), api(`/api/runs/${id}`)]);
-      store.set({ other, otherRun });
-      drawOther(true);
-    } catch (err) {
-      toast(`Run #${id}: ${errorMessage(err)}`, "error");
-    }
-  }
-
-  return { init, refresh, pickOther, stopPlay };
+  return {
+    init: () => init(h),
+    refresh: () => refresh(h),
+    pickOther: (id) => pickOther(h, id),
+    stopPlay: () => stopPlay(h),
+  };
 }

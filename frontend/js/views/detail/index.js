@@ -48,7 +48,12 @@ function shellHtml(runId, obstacle) {
       <div id="risk-body"></div>
     </section>
     <section aria-labelledby="h-config" style="margin-top:22px">
-      ${section("h-config", "Config", html`<span class="muted small">values that differ from the defaults are highlighted</span>`)}
+      ${section(
+        "h-config",
+        "Config",
+        html`<span class="muted small">values that differ from the defaults
+        are highlighted</span>`,
+      )}
       <div class="card card-pad"><div class="config-cols" id="d-config"></div></div>
     </section>`;
 }
@@ -60,7 +65,8 @@ function missingHtml(runId, err) {
     err.status === 404
       ? emptyState(
           `Run #${runId} does not exist`,
-          `<p>It may have been deleted. Go back to the <a href="#/runs">runs</a> or <a href="#/new">launch a new one</a>.</p>`,
+          html`<p>It may have been deleted. Go back to the <a href="#/runs">runs</a>
+            or <a href="#/new">launch a new one</a>.</p>`.text,
         )
       : errorBox(errorMessage(err), `<a href="#/runs">Back to the runs</a>`);
   return head.text + body;
@@ -68,17 +74,8 @@ function missingHtml(runId, err) {
 
 const emptyMetrics = () => ({ episodes: new Map(), evals: new Map(), nextSince: 0 });
 
-export async function mount(el, ctx) {
-  const runId = Number(ctx.params.id);
-  el.innerHTML = `<p class="loading">Loading run #${runId}…</p>`;
-  let run;
-  try {
-    run = await api(`/api/runs/${runId}`);
-  } catch (err) {
-    el.innerHTML = missingHtml(runId, err);
-    return () => {};
-  }
-  const store = createStore({
+function initialState(run) {
+  return {
     run,
     ...emptyMetrics(),
     grids: null, // GridSet of this run
@@ -91,54 +88,38 @@ export async function mount(el, ctx) {
     defaults: {},
     riskThreshold: 0,
     riskBlock: 0, // 0 = auto
-  });
-  const obstacle = OBSTACLE_TASKS.has(run.config?.task);
-  el.innerHTML = shellHtml(runId, obstacle).text;
-  const $ = (sel) => el.querySelector(sel);
-  let disposed = false;
-  const disposers = [];
-
-  store.subscribe("run", (st) => renderHeader($, st.run));
-  store.subscribe("defaults", (st) => renderConfig($("#d-config"), st));
-  getSchema()
-    .then((sch) => {
-      const defaults = {};
-      for (const [k, p] of Object.entries(sch.properties || {})) defaults[k] = p.default;
-      store.set({ defaults });
-    })
-    .catch(() => {});
-  mountActions($, store, { onRetried: () => store.set(emptyMetrics()) });
-  const heat = mountHeatmap($, store);
-  disposers.push(heat.stopPlay);
-  const risk = mountRisk($, store);
-  $("#other-run").addEventListener("change", (e) => heat.pickOther(Number(e.target.value) || null));
-
-  async function fetchMetrics() {
-    const { episodes, evals, nextSince } = store.get();
-    const data = await api(`/api/runs/${runId}/metrics`, { query: { since: nextSince } });
-    let added = 0;
-    let next = nextSince;
-    for (const r of data?.episodes || []) {
-      if (!episodes.has(r.episode)) added++;
-      episodes.set(r.episode, r);
-      next = Math.max(next, r.episode + 1);
-    }
-    for (const r of data?.evaluations || []) {
-      if (!evals.has(r.epoch)) added++;
-      evals.set(r.epoch, r);
-    }
-    store.set({ nextSince: next });
-    return added;
-  }
-  const drawMetrics = () => {
-    drawCurves($, store.get(), obstacle);
-    renderStats($("#d-stats"), store.get());
   };
+}
 
+/** Episodes and evaluations after the last one held (`metrics?since=`); how many are new. */
+async function fetchMetrics(store) {
+  const { run, episodes, evals, nextSince } = store.get();
+  const data = await api(`/api/runs/${run.id}/metrics`, { query: { since: nextSince } });
+  let added = 0;
+  let next = nextSince;
+  for (const r of data?.episodes || []) {
+    if (!episodes.has(r.episode)) added++;
+    episodes.set(r.episode, r);
+    next = Math.max(next, r.episode + 1);
+  }
+  for (const r of data?.evaluations || []) {
+    if (!evals.has(r.epoch)) added++;
+    evals.set(r.epoch, r);
+  }
+  store.set({ nextSince: next });
+  return added;
+}
+
+/**
+ * Keep the page live: SSE run events (header, refetch of metrics and grids), deletion
+ * elsewhere, and a poll while the run is active and SSE is down. Returns the disposers.
+ */
+function mountLive(v) {
+  const { $, store, runId, heat, risk } = v;
   let busy = false;
   let again = false;
   async function refresh() {
-    if (disposed) return;
+    if (v.disposed) return;
     if (busy) {
       again = true; // run once more when the current refresh ends
       return;
@@ -146,42 +127,36 @@ export async function mount(el, ctx) {
     busy = true;
     again = false;
     try {
-      const added = await fetchMetrics();
-      if (added) drawMetrics();
+      const added = await fetchMetrics(store);
+      if (added) v.drawMetrics();
       await heat.refresh();
       if (added) risk.draw();
     } catch (err) {
-      if (!disposed) $("#curves-note").textContent = `live update failed: ${errorMessage(err)}`;
+      if (!v.disposed) $("#curves-note").textContent = `live update failed: ${errorMessage(err)}`;
     } finally {
       busy = false;
-      if (again && !disposed) refreshSoon();
+      if (again && !v.disposed) refreshSoon();
     }
   }
   const refreshSoon = throttle(refresh, 1500);
-  disposers.push(refreshSoon.cancel);
-  disposers.push(
-    onRun((r) => {
-      if (r.id !== runId) return;
-      const prev = store.get("run");
-      store.set({ run: { ...prev, ...r } });
-      if (r.status === "queued" && prev.status !== "queued") {
-        // retried: rows after the checkpoint are rewritten, so start from scratch
-        store.set(emptyMetrics());
-        forgetGrids(runId);
-        heat.init();
-      }
-      const moved = r.episodes !== prev.episodes || r.env_steps !== prev.env_steps;
-      if (moved || r.status !== prev.status) refreshSoon();
-    }),
-  );
-  disposers.push(
-    onRunDeleted((id) => {
-      if (id !== runId) return;
-      store.set({ run: { ...store.get("run"), status: "deleted" } });
-      renderDeleted($);
-    }),
-  );
-  // fallback poll while the run is active and SSE is not connected
+  const offRun = onRun((r) => {
+    if (r.id !== runId) return;
+    const prev = store.get("run");
+    store.set({ run: { ...prev, ...r } });
+    if (r.status === "queued" && prev.status !== "queued") {
+      // retried: rows after the checkpoint are rewritten, so start from scratch
+      store.set(emptyMetrics());
+      forgetGrids(runId);
+      heat.init();
+    }
+    const moved = r.episodes !== prev.episodes || r.env_steps !== prev.env_steps;
+    if (moved || r.status !== prev.status) refreshSoon();
+  });
+  const offDeleted = onRunDeleted((id) => {
+    if (id !== runId) return;
+    store.set({ run: { ...store.get("run"), status: "deleted" } });
+    renderDeleted($);
+  });
   const poll = setInterval(async () => {
     const current = store.get("run");
     if (!isActive(current.status)) return;
@@ -196,19 +171,62 @@ export async function mount(el, ctx) {
     }
     refresh();
   }, 3000);
-  disposers.push(() => clearInterval(poll));
+  return [refreshSoon.cancel, offRun, offDeleted, () => clearInterval(poll)];
+}
+
+/** Header, config (defaults from the schema), heatmap, risk map: components on the store. */
+function mountParts(v) {
+  const { $, store } = v;
+  store.subscribe("run", (st) => renderHeader($, st.run));
+  store.subscribe("defaults", (st) => renderConfig($("#d-config"), st));
+  getSchema()
+    .then((sch) => {
+      const defaults = {};
+      for (const [k, p] of Object.entries(sch.properties || {})) defaults[k] = p.default;
+      store.set({ defaults });
+    })
+    .catch(() => {});
+  mountActions($, store, { onRetried: () => store.set(emptyMetrics()) });
+  v.heat = mountHeatmap($, store);
+  v.risk = mountRisk($, store);
+  $("#other-run").addEventListener("change", (e) =>
+    v.heat.pickOther(Number(e.target.value) || null),
+  );
+  v.drawMetrics = () => {
+    drawCurves($, store.get(), v.obstacle);
+    renderStats($("#d-stats"), store.get());
+  };
+}
+
+export async function mount(el, ctx) {
+  const runId = Number(ctx.params.id);
+  el.innerHTML = `<p class="loading">Loading run #${runId}…</p>`;
+  let run;
+  try {
+    run = await api(`/api/runs/${runId}`);
+  } catch (err) {
+    el.innerHTML = missingHtml(runId, err);
+    return () => {};
+  }
+  const store = createStore(initialState(run));
+  const obstacle = OBSTACLE_TASKS.has(run.config?.task);
+  el.innerHTML = shellHtml(runId, obstacle).text;
+  const $ = (sel) => el.querySelector(sel);
+  const v = { $, store, runId, obstacle, disposed: false };
+  mountParts(v);
+  const disposers = [v.heat.stopPlay, ...mountLive(v)];
 
   // first paint
   renderHeader($, run);
   renderConfig($("#d-config"), store.get());
   try {
-    await fetchMetrics();
+    await fetchMetrics(store);
   } catch (err) {
     $("#curves-empty").innerHTML = errorBox(errorMessage(err));
   }
-  drawMetrics();
-  await heat.init();
-  risk.draw();
+  v.drawMetrics();
+  await v.heat.init();
+  v.risk.draw();
   fillOtherPicker($("#other-run"), run);
   const onResize = () => {
     for (const d of el.querySelectorAll(".js-plotly-plot")) Plotly.Plots.resize(d);
@@ -217,7 +235,7 @@ export async function mount(el, ctx) {
   disposers.push(() => window.removeEventListener("resize", onResize));
 
   return () => {
-    disposed = true;
+    v.disposed = true;
     for (const d of disposers) {
       try {
         d();

@@ -6,7 +6,8 @@ function optionHtml(r) {
   const c = r.config || {};
   const rate =
     c.dropout !== undefined && String(c.critic).includes("dropout") ? ` p=${c.dropout}` : "";
-  return html`<option value="${r.id}">#${r.id} ${c.critic}${rate} · ${c.task} · seed ${c.seed} · ${r.status}</option>`;
+  return html`<option value="${r.id}">#${r.id} ${c.critic}${rate} · ${c.task} · seed ${c.seed}
+    · ${r.status}</option>`;
 }
 
 export async function fillOtherPicker(sel, run) {

@@ -53,7 +53,8 @@ function layoutHtml(g) {
     <div class="card card-pad">
       <h3>Table II as a map</h3>
       <div class="legend-quads" id="risk-legend"></div>
-      <p class="small muted" style="margin-top:10px">Uncertainty: σ of the latest grid (episode <span id="risk-ep"></span>)
+      <p class="small muted" style="margin-top:10px">Uncertainty: σ of the latest grid
+        (episode <span id="risk-ep"></span>)
         above / below its median. Risk: share of training episodes whose chosen goal fell in the cell and that
         touched the obstacle.</p>
       <label class="small">High risk when the collision rate is

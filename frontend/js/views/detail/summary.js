@@ -47,7 +47,8 @@ export function renderConfig(node, { run, defaults }) {
   const rows = Object.entries(run.config || {}).map(([k, v]) => {
     const d = defaults[k];
     const nondef = d !== undefined && JSON.stringify(d) !== JSON.stringify(v);
-    return html`<div class="cfg-row${nondef ? " nondefault" : ""}" title="${nondef ? `default ${JSON.stringify(d)}` : "default"}">
+    const title = nondef ? `default ${JSON.stringify(d)}` : "default";
+    return html`<div class="cfg-row${nondef ? " nondefault" : ""}" title="${title}">
       <span class="k">${k}</span><span class="v">${shown(v)}</span></div>`;
   });
   setHtml(node, rows);

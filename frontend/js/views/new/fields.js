@@ -170,7 +170,8 @@ function fieldHtml(name, prop) {
   const t = describeType(prop);
   const range = isNumber(t) ? rangeText(t.sub, t.kind) : "";
   return html`<div class="field" data-name="${name}">
-    <label id="l-${name}" for="f-${name}"><span class="fname">${name}</span><span class="changed" hidden>changed</span></label>
+    <label id="l-${name}" for="f-${name}"><span class="fname">${name}</span>
+      <span class="changed" hidden>changed</span></label>
     ${inputHtml(name, prop, t)}
     <div class="hint" id="h-${name}">${prop.description || ""} <span class="range">${range ? `${range} · ` : ""}default
       ${fmtDefault(prop.default)}</span> <span class="relevance"></span></div>

@@ -18,7 +18,8 @@ function presetsHtml() {
   return html`<div class="card card-pad presets-card"><div class="section-title"><h2>Presets</h2>
       <span class="muted small">fill the form; edit anything afterwards</span></div>
     <div class="presets">
-      <button type="button" class="btn btn-sm" data-preset="defaults" title="Every field back to its default">Defaults</button>
+      <button type="button" class="btn btn-sm" data-preset="defaults"
+        title="Every field back to its default">Defaults</button>
       ${Object.entries(PRESETS).map(
         ([k, p]) =>
           html`<button type="button" class="btn btn-sm" data-preset="${k}" title="${p.title}">${p.label}</button>`,
@@ -31,7 +32,8 @@ function sideHtml() {
     <div class="card card-pad">
       <div class="field"><label for="run-name">Name <span class="muted small">optional</span></label>
         <input id="run-name" name="__name" type="text" placeholder="auto: task/critic/p/seed"></div>
-      <div class="field" style="margin-top:10px"><label for="run-tags">Tags <span class="muted small">comma separated</span></label>
+      <div class="field" style="margin-top:10px">
+        <label for="run-tags">Tags <span class="muted small">comma separated</span></label>
         <input id="run-tags" name="__tags" type="text" placeholder="paper, fig4"></div>
     </div>
     <div class="card count-box sweep-only" hidden>
@@ -54,7 +56,8 @@ function sideHtml() {
 function pageHtml(props) {
   return html`<div class="page-head">
       <div><h1>New run / sweep</h1>
-        <p class="muted">Every field of <code>TrainConfig</code>, with its default. Values are validated by the API.</p></div>
+        <p class="muted">Every field of <code>TrainConfig</code>, with its default.
+          Values are validated by the API.</p></div>
       <div class="page-actions">
         <div class="mode-switch" role="group" aria-label="Mode">
           <button type="button" data-mode="single" aria-pressed="true">Single run</button>
@@ -84,6 +87,29 @@ function propsOf(schema) {
     if (props[k] && props[k].default === undefined) props[k].default = v;
   }
   return props;
+}
+
+/** "changed" marks, the changed-from-defaults list, and why a field does not apply. */
+function refreshFields(el, form, props) {
+  const current = {};
+  for (const name of Object.keys(props)) current[name] = getField(form, props, name);
+  const items = [];
+  for (const name of Object.keys(props)) {
+    const box = form.querySelector(`.field[data-name="${name}"]`);
+    if (!box) continue;
+    const v = current[name];
+    const changed =
+      !sameValue(v, props[name].default) && !(v === "" && props[name].default === null);
+    box.querySelector(".changed").hidden = !changed;
+    if (changed) items.push(html`<li><span>${name}</span><span>${fmtDefault(v)}</span></li>`);
+    const rel = RELEVANCE[name] ? RELEVANCE[name](current) : true;
+    box.classList.toggle("disabled", rel !== true);
+    box.querySelector(".relevance").textContent = rel === true ? "" : `(${rel})`;
+  }
+  setHtml(
+    el.querySelector("#changed-list"),
+    items.length ? items : html`<li class="muted">nothing — paper defaults</li>`,
+  );
 }
 
 export async function mount(el, ctx) {
@@ -120,25 +146,7 @@ export async function mount(el, ctx) {
   });
 
   function refresh() {
-    const current = {};
-    for (const name of Object.keys(props)) current[name] = getField(form, props, name);
-    const items = [];
-    for (const name of Object.keys(props)) {
-      const box = form.querySelector(`.field[data-name="${name}"]`);
-      if (!box) continue;
-      const v = current[name];
-      const changed =
-        !sameValue(v, props[name].default) && !(v === "" && props[name].default === null);
-      box.querySelector(".changed").hidden = !changed;
-      if (changed) items.push(html`<li><span>${name}</span><span>${fmtDefault(v)}</span></li>`);
-      const rel = RELEVANCE[name] ? RELEVANCE[name](current) : true;
-      box.classList.toggle("disabled", rel !== true);
-      box.querySelector(".relevance").textContent = rel === true ? "" : `(${rel})`;
-    }
-    setHtml(
-      el.querySelector("#changed-list"),
-      items.length ? items : html`<li class="muted">nothing — paper defaults</li>`,
-    );
+    refreshFields(el, form, props);
     if (sweeping()) preview.refresh();
   }
 

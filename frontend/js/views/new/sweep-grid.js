@@ -40,7 +40,8 @@ function dimHtml(d, values) {
           (v) =>
             html`<label><input type="checkbox" name="grid-${d.key}" value="${v}"> ${v}</label>`,
         )}</div>`
-      : html`<input id="g-${d.key}" type="text" name="grid-${d.key}" placeholder="${d.placeholder || ""}" autocomplete="off">`;
+      : html`<input id="g-${d.key}" type="text" name="grid-${d.key}" placeholder="${d.placeholder || ""}"
+          autocomplete="off">`;
   return html`<div class="field" data-grid="${d.key}">
     <label for="g-${d.key}"><span>${d.label} <span class="fname muted">${d.key}</span></span></label>${input}
     <div class="hint">${d.help || "Tick none to keep the base value."}</div>
