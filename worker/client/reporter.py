@@ -90,7 +90,7 @@ class HttpReporter:
 
     Construct it right after the claim; :meth:`start` launches the threads. The
     training thread only calls the :class:`worker.core.reporting.Reporter` methods;
-    the runner then calls :meth:`finish` (flush and post the final status),
+    the claim loop then calls :meth:`finish` (flush and post the final status),
     :meth:`flush` alone (shutdown: leave the run for requeue) or :meth:`abort`
     (lease lost: drop everything), and finally :meth:`close`.
     """
@@ -144,7 +144,7 @@ class HttpReporter:
 
         self.cancelled = False
         self.lost = False
-        self.stop_requested = False  # by a signal (runner) rather than the API
+        self.stop_requested = False  # by a signal (claim loop) rather than the API
         #: Training episodes the reporter had seen when it learnt about the
         #: cancellation or lost lease (training stops within one more episode).
         self.stop_ack_episodes: int | None = None
@@ -250,10 +250,10 @@ class HttpReporter:
 
     @property
     def stopping(self) -> bool:
-        """The same as :meth:`should_stop`, for the runner and tests."""
+        """The same as :meth:`should_stop`, for the claim loop and tests."""
         return self._stop.is_set()
 
-    # ------------------------------------------------------------------ runner API
+    # ------------------------------------------------------------------ claim loop API
 
     def request_stop(self) -> None:
         """Stop training at the next episode (SIGTERM/SIGINT); the run is left for requeue."""
@@ -417,7 +417,7 @@ class HttpReporter:
                     self._idle.notify_all()
 
     def _give_up(self, why: str) -> None:
-        """The API refuses our records for good: stop training; the runner posts ``failed``."""
+        """The API refuses our records for good: stop training; the claim loop posts ``failed``."""
         with self._idle:
             self.fatal = why
             self._queue.clear()

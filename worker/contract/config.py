@@ -71,7 +71,7 @@ class TrainConfig(BaseModel):
     input_dropout: bool = Field(
         False,
         description="Also drop the critic's inputs (normalised observation, goal, action). "
-        "Off by default: dropped goal coordinates slow learning (docs/benchmarks.md).",
+        "Off by default: dropped goal coordinates slow learning (docs/benchmarks_train.md).",
     )
     mc_samples: int = Field(
         10,

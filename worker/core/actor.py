@@ -7,8 +7,8 @@ units and a tanh output scaled by the maximum action (1.0 for the Fetch tasks).
 
 The actor loss of DDPG+HER is ``-E[Q(s, g, pi(s, g))] + action_l2 * E[(pi / max_action)^2]``:
 the L2 penalty is on the actor's output actions divided by ``max_action`` (the "pre-scaled"
-actions, i.e. the tanh output). :meth:`Actor.l2_penalty` computes that term from the actions
-that :meth:`Actor.forward` returns.
+actions, i.e. the tanh output); ``worker.core.ddpg``'s update adds it as ``mean(a^2)``, which
+is the same for the ``max_action`` of 1.0 that every task uses.
 """
 
 from __future__ import annotations
@@ -56,10 +56,6 @@ class Actor(nn.Module):
             h = lin(h).relu_()
         out = full_precision(F.linear, h, self.out.weight, self.out.bias)
         return self.max_action * torch.tanh(out)
-
-    def l2_penalty(self, actions: Tensor) -> Tensor:
-        """DDPG+HER's action penalty ``mean((actions / max_action)^2)`` (multiply by action_l2)."""
-        return (actions / self.max_action).square().mean()
 
 
 def make_actor(cfg: TrainConfig, obs_goal_dim: int, act_dim: int, max_action: float = 1.0) -> Actor:

@@ -5,42 +5,28 @@ evaluation environments, a snapshot of the policy and its own random
 generators. The learner never shares mutable state with it: each cycle the
 trainer hands it a copy of the policy's weights and gets back whole episodes.
 
-That makes two interchangeable drivers possible:
-
-- :class:`InlineCollector` runs the collector in the trainer's process
-  (``pipeline=False``): collect, then learn, one after the other.
-- :class:`ProcessCollector` runs it in a child process (``pipeline=True``), so
-  MuJoCo steps on one core while the learner's update burst runs on the other.
-  A process and not a thread: both sides are Python-heavy, and two threads
-  fighting over the GIL were measured slower than no overlap at all.
-
-Both give bit-identical results for the same seed because the collector only
-ever sees the weights it was handed and its own generators.
+That makes the two interchangeable drivers of ``worker.core.pipeline`` possible
+(in this process, or in a child process next to the learner); both give
+bit-identical results for the same seed because the collector only ever sees the
+weights it was handed and its own generators.
 
 Evaluation epochs are spread over the cycles that follow them. The epoch due after
 training episode k measures the policy that collected episode k (a snapshot of its
 actor and normalisers is kept), on the evaluation environment's own uniform goals, so
 its result is exactly what running all ``eval_episodes`` at once would give; only the
-record arrives a few cycles later. Running them at once made every ``eval_every``-th
+record arrives a few cycles later. Running them at once would make every ``eval_every``-th
 cycle's collection ``eval_episodes`` episodes longer than the learner's burst that it
-overlaps (measured: 20 waits of ~330 ms, 7 s of a 48 s ``reach``/``nn`` run); spread,
-each cycle carries ``eval_episodes * episodes_per_cycle / eval_every`` of them (2 by
-default). The last cycle of a run finishes every pending epoch, and a checkpoint
-carries the pending ones, so a resumed run reports them too. A stopped (cancelled) run
-leaves them pending in its last checkpoint: a retry reports them.
+overlaps, and the learner would wait; spread, each cycle carries
+``eval_episodes * episodes_per_cycle / eval_every`` of them (2 by default). The last
+cycle of a run finishes every pending epoch, and a checkpoint carries the pending ones,
+so a resumed run reports them too. A stopped (cancelled) run leaves them pending in its
+last checkpoint: a retry reports them.
 """
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import math
-import multiprocessing as mp
-import os
-import signal
-import traceback
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -51,7 +37,6 @@ from worker.core.ddpg import Dims, Policy
 from worker.core.envs import Task, make_task
 from worker.core.goal_selection import score_summary, select_goal
 from worker.core.grids import uncertainty_grid
-from worker.core.processes import collector_process
 from worker.core.replay import Episode
 from worker.core.reporting import Record
 
@@ -280,191 +265,3 @@ class Collector:
     def close(self) -> None:
         self.task.close()
         self.eval_task.close()
-
-
-class _Flag:
-    """A plain stop flag with the ``is_set`` interface of ``multiprocessing.Event``."""
-
-    def __init__(self) -> None:
-        self._set = False
-
-    def set(self) -> None:
-        self._set = True
-
-    def is_set(self) -> bool:
-        return self._set
-
-
-class InlineCollector:
-    """Runs the collector in this process (``pipeline=False``)."""
-
-    def __init__(self, cfg: TrainConfig) -> None:
-        self.collector = Collector(cfg)
-        self.stop = _Flag()
-        self._pending: Collected | None = None
-
-    def submit(self, policy: dict[str, Any], episodes: int, env_steps: int) -> None:
-        self.collector.load_policy(policy)
-        self._pending = self.collector.collect(episodes, env_steps, self.stop)
-
-    def result(self) -> Collected:
-        assert self._pending is not None, "result() without submit()"
-        got, self._pending = self._pending, None
-        return got
-
-    def state_dict(self) -> dict[str, Any]:
-        return self.collector.state_dict()
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.collector.load_state_dict(state)
-
-    def close(self) -> None:
-        self.collector.close()
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """Ask Linux to SIGKILL this process when its parent dies (a SIGKILLed worker)."""
-    with contextlib.suppress(OSError, AttributeError):
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent_pid:  # the parent died before prctl took effect
-        os._exit(1)
-
-
-def _serve(
-    cfg_json: dict[str, Any], conn: Connection, parent_end: Connection, stop: Any, parent_pid: int
-) -> None:
-    """The child process: answer requests until ``close`` or the parent goes away."""
-    # The fork copied the parent's end of the pipe; closing it here is what lets
-    # recv() see EOF once the parent is gone.
-    parent_end.close()
-    _die_with_parent(parent_pid)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    collector_process()
-    collector: Collector | None = None
-    try:
-        collector = Collector(TrainConfig(**cfg_json))
-        conn.send(("ok", None))
-        while True:
-            try:
-                op, arg = conn.recv()
-            except EOFError:  # the parent died
-                return
-            if op == "close":
-                return
-            if op == "collect":
-                policy, episodes, env_steps = arg
-                collector.load_policy(policy)
-                conn.send(("ok", collector.collect(episodes, env_steps, stop)))
-            elif op == "state":
-                conn.send(("ok", collector.state_dict()))
-            elif op == "load_state":
-                collector.load_state_dict(arg)
-                conn.send(("ok", None))
-    except Exception as exc:
-        with contextlib.suppress(BrokenPipeError, OSError):
-            summary = f"{type(exc).__name__}: {str(exc).strip()}"
-            conn.send(("error", (summary, traceback.format_exc())))
-    finally:
-        if collector is not None:
-            collector.close()
-
-
-class CollectorDied(RuntimeError):
-    """The collector process raised or exited."""
-
-
-class ProcessCollector:
-    """Runs the collector in a child process (``pipeline=True``).
-
-    The child is forked: it starts in milliseconds with the learning core
-    already imported, and unlike ``spawn``/``forkserver`` it never re-imports
-    the user's ``__main__`` (a script calling ``train()`` at top level would
-    otherwise start training again in the child). It runs only numpy, torch
-    and MuJoCo code, none of which needs a lock that the parent's other
-    threads (the worker runner's HTTP threads) could hold at fork time.
-    """
-
-    _context: Any = None
-
-    def __init__(self, cfg: TrainConfig) -> None:
-        ctx = self._get_context()
-        self.stop = ctx.Event()
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(
-            target=_serve,
-            args=(cfg.model_dump(mode="json"), child, self._conn, self.stop, os.getpid()),
-            name="ugarl-collector",
-            daemon=True,
-        )
-        self._proc.start()
-        child.close()
-        self._busy = False
-        self._starting = True  # the child's "environments built" answer is still to come
-
-    @classmethod
-    def _get_context(cls) -> Any:
-        if cls._context is None:
-            cls._context = mp.get_context("fork")
-        return cls._context
-
-    def _call_result(self) -> Any:
-        try:
-            status, payload = self._conn.recv()
-        except (EOFError, OSError) as exc:
-            raise CollectorDied(
-                f"the collector process exited (exit code {self._proc.exitcode})"
-            ) from exc
-        if status == "error":
-            summary, tb = payload
-            raise CollectorDied(f"{summary} (in the collector process)\n{tb}")
-        return payload
-
-    def _started(self) -> None:
-        """Wait, once, until the child has built its environments (or failed to).
-
-        Not in ``__init__``: the child builds them while the learner builds its own task and
-        networks, which in a fresh process includes torch's first optimizer (~1 s).
-        """
-        if self._starting:
-            self._starting = False
-            self._call_result()
-
-    def _call(self, op: str, arg: Any = None) -> Any:
-        self._started()
-        self._conn.send((op, arg))
-        return self._call_result()
-
-    def submit(self, policy: dict[str, Any], episodes: int, env_steps: int) -> None:
-        self._started()
-        self._conn.send(("collect", (policy, episodes, env_steps)))
-        self._busy = True
-
-    def result(self) -> Collected:
-        self._busy = False
-        return self._call_result()
-
-    def state_dict(self) -> dict[str, Any]:
-        return self._call("state")
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self._call("load_state", state)
-
-    def close(self) -> None:
-        try:
-            self._started()
-            if self._busy:
-                self.stop.set()
-                self._call_result()
-            self._conn.send(("close", None))
-        except (BrokenPipeError, OSError, CollectorDied):
-            pass
-        self._proc.join(timeout=10)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join()
-        self._conn.close()
-
-
-def make_collector(cfg: TrainConfig) -> InlineCollector | ProcessCollector:
-    return ProcessCollector(cfg) if cfg.pipeline else InlineCollector(cfg)

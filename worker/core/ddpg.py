@@ -133,8 +133,7 @@ class Policy:
         drew lucky masks, and a grid is a smooth map instead of per-cell noise.
         """
         x = self.inputs(np.broadcast_to(o, (len(goals), o.shape[-1])), goals)
-        with torch.inference_mode():
-            a = self.actor(x)
+        a = self.actor(x)
         return (
             self.critic.sigma(
                 torch.cat([x, a], -1), self.cfg.mc_samples, generator, shared_masks=True
@@ -200,10 +199,10 @@ class DDPG:
         average runs after it, new episodes arrive before it), so the targets of eq. 3 / 7
         for several updates are computed in one forward pass of up to ``TARGET_ROWS`` rows
         instead of one small pass per update: the same targets (to float rounding), with the
-        per-call overhead of a 256-row pass paid once per group (measured: the target pass
-        was 1.5 ms of an 8.3 ms bfloat16 nn update). The ensemble gets M independent batches
-        per update. Transitions are i.i.d. uniform draws from the buffer, so one draw of
-        ``k * M * B`` rows is distributed exactly like ``k * M`` draws of B.
+        per-call overhead of a 256-row pass paid once per group. The ensemble gets M
+        independent batches per update. Transitions are i.i.d. uniform draws from the
+        buffer, so one draw of ``k * M * B`` rows is distributed exactly like ``k * M``
+        draws of B.
         """
         p = self.policy
         n = self.cfg.ensemble_size if self.ensemble else 1
@@ -233,8 +232,7 @@ class DDPG:
         sampled target networks. Each row's target is an unbiased estimate of eq. 7 either
         way and the critic's loss gradient is linear in y, so its expectation is that of
         eq. 7 exactly; the rows of a batch share their target noise. Per-row masks would
-        draw ``B * units`` random masks per update for the same expectation: 1.3 ms of a
-        12.7 ms bfloat16 ``mc_dropout`` update (profiled).
+        draw ``B * units`` random masks per update for the same expectation.
         """
         with torch.no_grad():
             a2 = self.actor_targ(x2)
@@ -274,8 +272,7 @@ class DDPG:
         ``'mean'``: ``mc_samples`` sampled networks or all M members. A sampled dropout
         network theta ~ q(theta) is one set of masks per unit shared by the batch's rows
         (``shared_masks``, eqs. 5/6 as written): each row's Q has the same distribution as
-        with per-row masks, and the per-row random draws are skipped (measured -3.6% of a
-        bfloat16 ``mc_dropout`` update, paired in one process).
+        with per-row masks, and the per-row random draws are skipped.
         """
         if self.ensemble:
             if self.cfg.actor_q == "sample":

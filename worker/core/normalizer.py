@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import torch
 
 
 class Normalizer:
@@ -24,7 +23,6 @@ class Normalizer:
         self.count = 0
         self.mean = np.zeros(size, np.float32)
         self.std = np.ones(size, np.float32)
-        self._refresh_torch()
 
     def update(self, x: np.ndarray) -> None:
         x = np.asarray(x, np.float64).reshape(-1, self.size)
@@ -35,17 +33,9 @@ class Normalizer:
         var = np.maximum(self.eps**2, self.sumsq / self.count - np.square(mean))
         self.mean = mean.astype(np.float32)
         self.std = np.sqrt(var).astype(np.float32)
-        self._refresh_torch()
-
-    def _refresh_torch(self) -> None:
-        self._mean_t = torch.from_numpy(self.mean.copy())
-        self._std_t = torch.from_numpy(self.std.copy())
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return np.clip((x - self.mean) / self.std, -self.clip, self.clip).astype(np.float32)
-
-    def torch(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.clamp((x - self._mean_t) / self._std_t, -self.clip, self.clip)
 
     def state_dict(self) -> dict[str, Any]:
         return {"sum": self.sum.copy(), "sumsq": self.sumsq.copy(), "count": self.count}
@@ -59,4 +49,3 @@ class Normalizer:
         else:
             self.mean = np.zeros(self.size, np.float32)
             self.std = np.ones(self.size, np.float32)
-            self._refresh_torch()

@@ -2,11 +2,10 @@
 
 ``float32`` runs every operation in float32. ``bfloat16`` runs the
 hidden-to-hidden GEMMs of the update's forward passes (and so their backward) in bfloat16
-under ``torch.autocast``; on CPUs with AMX they are ~4.5x faster than float32 at 256x256x256
-(``bench/bench_critics.py``); ``auto`` (the default) picks bfloat16 on CPUs that multiply it
-natively and float32 elsewhere. Test success after 5,000 steps was 1.00 on 3 seeds x
-{reach, reach_2d} x {nn, mc_dropout} with either (docs/benchmarks_train.md). Everything that
-decides the result's precision stays float32:
+under ``torch.autocast``, several times faster than float32 on CPUs with AMX
+(``docs/benchmarks_critics.md``); ``auto`` (the default) picks bfloat16 on CPUs that multiply
+it natively and float32 elsewhere. Learning is the same with either
+(``docs/benchmarks_train.md``). Everything that decides the result's precision stays float32:
 
 - the parameters, their gradients and Adam's moments (autocast casts a copy per forward);
 - the first layer of every network (its 13-17 inputs make a GEMM with K < 32, which bfloat16
@@ -85,7 +84,7 @@ def flush_denormals() -> Iterator[None]:
     """Flush denormal floats to zero (FTZ/DAZ) on this thread for the learner's burst.
 
     Adam's second moments of tiny gradients decay into the denormal range, where every
-    operation takes a microcode assist: measured 0.2 ms -> 1.0 ms per fused Adam step.
+    operation takes a microcode assist (several times slower Adam steps).
     Values below 1.2e-38 carry no information for training. Only the learner's thread is
     switched, and only inside the burst, so MuJoCo and the rollouts keep IEEE semantics.
     """

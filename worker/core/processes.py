@@ -2,19 +2,14 @@
 
 A run is two single-threaded processes on two cores: the learner (torch, ``cfg.torch_threads``)
 and the collector (MuJoCo plus the policy's forward pass in numpy). numpy's OpenBLAS starts
-a worker thread per core by default and lets it spin for a while after every matrix product;
-the collector's per-step ``[1, 256] @ [256, 256]`` products then kept a second thread spinning
-on the learner's core. Measured by timing every update of a 4,000-step ``reach``/``nn`` run
-against the collector's busy intervals (the note on issue 3): updates that overlapped a
-collection took 12.5 ms against 9.0 ms for those that did not; with OpenBLAS limited to one
-thread, 10.9 ms against 10.4 ms. Neither process gains anything from BLAS threads: their
-products are one row (the collector) or elementwise numpy on replay batches (the learner).
+a worker thread per core by default and lets it spin after every matrix product, which
+slows the learner on the other core; neither process gains anything from BLAS threads
+(their products are one row, or elementwise numpy on replay batches), so both get one.
 
-Allocation: an update allocates dozens of fresh 128 KB-4 MB tensors (activations, casts,
-gradients, dropout masks). glibc serves those from fresh ``mmap`` pages and unmaps them on
-free, so each one page-faults again: ~230 minor faults per ``mc_dropout`` update.
-:func:`keep_freed_memory` has them served from the heap and reused: 1.6 faults per update,
-CPU time per update -8% (``mc_dropout``, bfloat16, 3 alternating process pairs).
+Allocation: an update allocates dozens of fresh 128 KB-4 MB tensors; glibc serves those
+from fresh ``mmap`` pages and unmaps them on free, so each one page-faults again.
+:func:`keep_freed_memory` has them served from the heap and reused. The measurements are in
+``docs/benchmarks_train.md`` (design measurements).
 """
 
 from __future__ import annotations

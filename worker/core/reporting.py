@@ -2,8 +2,8 @@
 
 ``worker.core.train.train`` calls a :class:`Reporter` after every training episode,
 evaluation epoch, uncertainty grid and checkpoint. The terminal CLI writes
-JSON lines into a run folder (:class:`RunFolderReporter`); the service's worker
-runner streams the same records to the API over HTTP. The records are plain
+JSON lines into a run folder (:class:`RunFolderReporter`); the HTTP client
+(``worker.client.reporter``) streams the same records to the API. The records are plain
 JSON-able dicts so both sides agree on one schema without sharing classes.
 
 The record schemas (keys every producer writes) are ``worker.contract.records``.

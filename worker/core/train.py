@@ -26,9 +26,10 @@ import torch
 
 from worker.contract.config import TrainConfig
 from worker.core.checkpoint import load_checkpoint, save_checkpoint
-from worker.core.collector import Collected, make_collector, task_dims
+from worker.core.collector import Collected, task_dims
 from worker.core.ddpg import DDPG
 from worker.core.envs import Task, make_task
+from worker.core.pipeline import make_collector
 from worker.core.precision import flush_denormals
 from worker.core.processes import keep_freed_memory, learner_threads
 from worker.core.replay import HERBuffer

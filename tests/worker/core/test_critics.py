@@ -11,8 +11,6 @@ import torch
 from torch import nn
 
 from worker.contract.config import TrainConfig
-from worker.core import critics as critics_mod
-from worker.core.actor import Actor, make_actor
 from worker.core.critics import (
     ConcreteDropoutCritic,
     EnsembleCritic,
@@ -21,6 +19,7 @@ from worker.core.critics import (
     make_critic,
     predictive,
 )
+from worker.core.critics import base as critics_base
 
 IN, H, L = 17, 32, 3
 
@@ -237,7 +236,7 @@ def test_shared_masks_are_per_row_masks_broadcast(
     per_row = c(x, s, generator=gen(9))
     assert not torch.equal(per_row[:, 5], per_row[:, 2])
     # Chunked inference keeps the same S networks across chunks.
-    monkeypatch.setattr(critics_mod, "MAX_ROWS", s * 3)
+    monkeypatch.setattr(critics_base, "MAX_ROWS", s * 3)
     _, var = c.mean_var(x, s, gen(1), shared_masks=True)
     assert var[5] == var[2] and (var > 0).all()
 
@@ -374,7 +373,7 @@ def test_mean_var_chunking_is_exact(monkeypatch: pytest.MonkeyPatch) -> None:
     ens = EnsembleCritic(IN, H, L, members=5)
     x = torch.randn(103, IN)
     full = ens.mean_var(x)
-    monkeypatch.setattr(critics_mod, "MAX_ROWS", 5 * 10)  # chunks of 10 rows
+    monkeypatch.setattr(critics_base, "MAX_ROWS", 5 * 10)  # chunks of 10 rows
     chunked = ens.mean_var(x)
     torch.testing.assert_close(full, chunked)
     c = MCDropoutCritic(IN, H, L, n_samples=10)
@@ -480,20 +479,3 @@ def test_make_critic(name: str, cls: type, s: int) -> None:
         # cfg.input_dropout is off by default: rates of the hidden layers' inputs only.
         assert c.dropout_rates() == pytest.approx([0.3] * 2, abs=1e-4)
         assert not c.input_dropout
-
-
-def test_actor() -> None:
-    cfg = TrainConfig(hidden=H, layers=L)
-    a = make_actor(cfg, 13, 4)
-    assert isinstance(a, Actor)
-    assert sum(isinstance(m, nn.Linear) for m in a.modules()) == L + 1
-    x = 100 * torch.randn(64, 13)
-    act = a(x)
-    assert act.shape == (64, 4) and act.abs().max() <= 1.0
-    assert torch.equal(a.l2_penalty(act), (act**2).mean())
-    half = Actor(13, 4, H, L, max_action=0.5)
-    out = half(x)
-    assert out.abs().max() <= 0.5
-    torch.testing.assert_close(half.l2_penalty(out), ((out / 0.5) ** 2).mean())
-    out.sum().backward()
-    assert all(p.grad is not None for p in half.parameters())

@@ -11,6 +11,7 @@ import torch
 
 from worker.contract.config import TrainConfig
 from worker.contract.grids import decode_grid_values
+from worker.contract.records import EPISODE_KEYS, EVALUATION_KEYS, GRID_KEYS
 from worker.core import collector
 from worker.core.checkpoint import load_checkpoint
 from worker.core.reporting import NullReporter, RunFolderReporter
@@ -66,6 +67,10 @@ def test_records_cover_every_episode_with_the_documented_fields(tmp_path: Path) 
     assert result.env_steps == 400 and result.episodes == 8
     assert [r["episode"] for r in rec.episodes] == list(range(8))
     assert [r["env_steps"] for r in rec.episodes] == [50 * (i + 1) for i in range(8)]
+    # Exactly the keys of the contract (worker.contract.records), no more, no fewer.
+    assert all(set(r) == set(EPISODE_KEYS) for r in rec.episodes), sorted(rec.episodes[0])
+    assert all(set(e) == set(EVALUATION_KEYS) for e in rec.evaluations), sorted(rec.evaluations[0])
+    assert all(set(g) == set(GRID_KEYS) for g in rec.grids), sorted(rec.grids[0])
     first, last = rec.episodes[0], rec.episodes[-1]
     assert first["critic_loss"] is None  # nothing learned before the first cycle
     for key in ("critic_loss", "actor_loss", "q_mean", "sigma_mean"):

@@ -252,7 +252,7 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
         """Bit-identical to ``MujocoFetchEnv.generate_mujoco_observations`` for Reach.
 
         The stock version resolves 30 joint names and builds a Jacobian per step
-        (~0.35 ms, a third of a step); here the addresses are precomputed.
+        (a large share of a step); here the addresses are precomputed.
         """
         m, d = self.model, self.data
         dt = self.n_substeps * m.opt.timestep

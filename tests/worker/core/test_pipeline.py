@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from worker.contract.config import TrainConfig
-from worker.core.collector import CollectorDied, InlineCollector, ProcessCollector
 from worker.core.ddpg import Policy
+from worker.core.pipeline import CollectorDied, InlineCollector, ProcessCollector
 
 ROOT = Path(__file__).resolve().parents[3]
 CFG = TrainConfig(task="reach_2d", critic="mc_dropout", hidden=32, layers=2, n_candidates=16,
@@ -57,7 +57,7 @@ def alive(pid: int) -> bool:
 
 def test_collector_dies_with_a_sigkilled_parent() -> None:
     script = (
-        "from worker.core.collector import ProcessCollector\n"
+        "from worker.core.pipeline import ProcessCollector\n"
         "from worker.contract.config import TrainConfig\n"
         "import time\n"
         "p = ProcessCollector(TrainConfig(task='reach_2d', hidden=32))\n"
