@@ -83,17 +83,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run_cli(args: argparse.Namespace) -> int:
     try:
         base = load_base(args.base)
-        _texts, grid = parse_grid(args.grid)
+        # Checked here for an early, offline error; the server parses the same text with the
+        # same parser (worker.contract.ranges), so what runs is what the server says.
+        texts, values = parse_grid(args.grid)
         count = 1
-        for values in grid.values():
-            count *= len(values)
-        for name, values in grid.items():
-            print(f"  {name}: {json.dumps(values)}", file=sys.stderr)
+        for vals in values.values():
+            count *= len(vals)
+        for name, vals in values.items():
+            print(f"  {name}: {json.dumps(vals)}", file=sys.stderr)
         with make_client(args.api, args.token) as client:
             if args.preview:
-                print(f"{preview(client, base, grid)} runs")
+                print(f"{preview(client, base, texts)} runs")
                 return 0
-            data = submit(client, base, grid, args.name, args.tag)
+            data = submit(client, base, texts, args.name, args.tag)
             sweep = data.get("sweep", {})
             runs = sweep_runs(data)
             ids = [r["id"] for r in runs]

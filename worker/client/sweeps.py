@@ -1,8 +1,9 @@
 """The sweep client: submit a grid of runs to the API, follow it, summarise it.
 
-Grid values are the text a user typed (``seed=0:3``, ``dropout=0.1,0.2``),
-parsed with the one parser of the contract (``worker.contract.ranges``), so a
-bad field or value fails here with the field's name before anything is queued.
+Grid values are the text a user typed (``seed=0:3``, ``dropout=0.1,0.2``). The
+server expands such text (``docs/api.md``); the client checks it first with the
+same parser (``worker.contract.ranges``), so a bad field or value fails here
+with the field's name before anything is queued.
 Combinations are validated by the API (e.g. ``ucb_rho`` with the ``nn``
 critic); its 422 detail is shown one problem per line.
 """
@@ -110,7 +111,7 @@ def format_api_error(resp: httpx.Response) -> str:
 def submit(
     client: httpx.Client,
     base: dict[str, Any],
-    grid: dict[str, list[Any]],
+    grid: dict[str, Any],
     name: str | None,
     tags: list[str],
 ) -> dict[str, Any]:
