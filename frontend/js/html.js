@@ -15,10 +15,18 @@ class Safe {
 /** Mark trusted markup (built by this code, never API data). */
 export const raw = (text) => new Safe(String(text ?? ""));
 
+const NEEDS_ESCAPE = /[&<>"']/;
+
 function part(v) {
+  if (typeof v === "number") return String(v);
+  if (typeof v === "string") return NEEDS_ESCAPE.test(v) ? esc(v) : v;
   if (v === null || v === undefined || v === false) return "";
   if (v instanceof Safe) return v.text;
-  if (Array.isArray(v)) return v.map(part).join("");
+  if (Array.isArray(v)) {
+    let out = "";
+    for (const x of v) out += part(x);
+    return out;
+  }
   return esc(v);
 }
 

@@ -37,6 +37,8 @@ export function replaceQuery(query) {
 
 async function route() {
   const token = ++navToken;
+  await loadContract(); // run statuses from the server, before a view reads them
+  if (token !== navToken) return;
   const { path, query } = parseHash();
   const match = ROUTES.map((r) => ({ r, m: r.re.exec(path) })).find((x) => x.m);
   const el = document.getElementById("view");
@@ -140,13 +142,12 @@ window.addEventListener("error", (e) => {
 });
 
 let started = false;
-async function init() {
+function init() {
   if (started) return;
   started = true;
   setupSettings();
   setupLiveStatus();
   startEvents();
-  await loadContract(); // run statuses from the server, before any view reads them
   window.addEventListener("hashchange", route);
   route();
 }
