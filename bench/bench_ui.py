@@ -26,6 +26,7 @@ import os
 import platform
 import random
 import socket
+import sqlite3
 import statistics
 import subprocess
 import sys
@@ -65,13 +66,16 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def server(tmp: Path):
+def server(tmp: Path, frontend: Path | None = None):
+    """`ugarl serve --workers 0` on ``tmp``'s database; ``frontend``: another UI folder to serve."""
     port = free_port()
     env = {
         **os.environ,
         "DATABASE_URL": f"sqlite:///{tmp / 'bench.db'}",
         "UGARL_DATA_DIR": str(tmp / "ckpt"),
     }
+    if frontend is not None:
+        env["UGARL_FRONTEND_DIR"] = str(frontend.resolve())
     ugarl = ROOT / ".venv" / "bin" / "ugarl"
     if ugarl.exists():
         cmd = [str(ugarl), "serve", "--port", str(port), "--workers", "0"]
@@ -86,7 +90,7 @@ def server(tmp: Path):
             "--port",
             str(port),
         ]
-    log = (tmp / "server.log").open("w")
+    log = (tmp / f"server-{port}.log").open("w")
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{port}"
     try:
@@ -97,7 +101,7 @@ def server(tmp: Path):
             except (urllib.error.URLError, ConnectionError):
                 if proc.poll() is not None:
                     raise RuntimeError(
-                        f"server exited: {(tmp / 'server.log').read_text()[-2000:]}"
+                        f"server exited: {(tmp / f'server-{port}.log').read_text()[-2000:]}"
                     ) from None
                 time.sleep(0.1)
         yield base
@@ -320,143 +324,235 @@ def api_time(base: str, path: str, n: int = 3) -> float:
     return statistics.median(times)
 
 
-def measure(base: str, ids: dict, repeats: int = 5) -> dict:
+RUNS_JS = """() => new Promise((resolve) => {
+    performance.clearResourceTimings();
+    const t0 = performance.now();
+    location.hash = '#/runs?limit=500&tag=bench-many';
+    const check = () => {
+      const n = document.querySelectorAll('.runs-table tbody tr').length;
+      if (n < 500) { requestAnimationFrame(check); return; }
+      const t1 = performance.now();
+      const req = performance.getEntriesByType('resource').filter((e) => e.name.includes('/api/runs?')).pop();
+      resolve([t1 - t0, req ? t1 - req.responseEnd : NaN]);
+    };
+    check();
+})"""
+
+# drawn = the view has put its trace count on the plot (it does so right after Plotly.react)
+COMPARE_JS = """(runs) => new Promise((resolve) => {
+    performance.clearResourceTimings();
+    const t0 = performance.now();
+    location.hash = '#/compare?runs=' + runs;
+    const check = () => {
+      const el = document.querySelector('#cmp-plot');
+      if (!el || !el.dataset.traces) { requestAnimationFrame(check); return; }
+      const req = performance.getEntriesByType('resource').filter((e) => e.name.includes('/api/compare?')).pop();
+      resolve([performance.now() - t0, req ? req.responseEnd - req.startTime : NaN]);
+    };
+    check();
+})"""
+
+# the page's own drawing: the same traces and layout through Plotly.react again (fresh copies)
+REDRAW_JS = """async () => {
+    const el = document.querySelector('#cmp-plot');
+    const data = JSON.parse(JSON.stringify(el.data));
+    const layout = JSON.parse(JSON.stringify(el.layout));
+    const t0 = performance.now();
+    await Plotly.react(el, data, layout);
+    return performance.now() - t0;
+}"""
+
+SLIDER_JS = """() => new Promise((resolve) => {
+    const sl = document.querySelector('#ep-slider');
+    const n = Math.min(100, Number(sl.max));
+    const times = [];
+    let i = 0;
+    const step = () => {
+      const t0 = performance.now();
+      sl.value = String(i);
+      sl.dispatchEvent(new Event('input', {bubbles: true}));
+      // the frame is painted at the next animation frame
+      requestAnimationFrame(() => { times.push(performance.now() - t0); i++; if (i < n) setTimeout(step, 0); else resolve(times); });
+    };
+    step();
+})"""
+
+
+def leave_view(page) -> None:
+    page.evaluate("location.hash = '#/new'")
+    page.wait_for_selector("#run-form")
+
+
+def measure_round(page, ids: dict, raw: dict) -> None:
+    """One repeat of every measurement on ``page`` (already on the server), appended to ``raw``."""
+    leave_view(page)
+    total, after_response = page.evaluate(RUNS_JS)
+    raw["runs_total"].append(total)
+    raw["runs_render"].append(after_response)
+    leave_view(page)
+    total, fetch_ms = page.evaluate(COMPARE_JS, ",".join(map(str, ids["compare"])))
+    raw["compare_total"].append(total)
+    raw["compare_fetch"].append(fetch_ms)
+    raw["compare_draw"].append(page.evaluate(REDRAW_JS))
+    raw["traces"] = int(page.get_attribute("#cmp-plot", "data-traces"))
+    page.evaluate(f"location.hash = '#/runs/{ids['detail'][0]}'")
+    page.wait_for_selector("#ep-slider")
+    raw["frames"] += page.evaluate(SLIDER_JS)
+
+
+def summarise(raw: dict, base: str, ids: dict) -> dict:
+    med = statistics.median
+    runs = ",".join(map(str, ids["compare"]))
+    frames = raw["frames"]
+    return {
+        "runs": {
+            "rows": 500,
+            "total_ms": med(raw["runs_total"]),
+            "render_ms": med(raw["runs_render"]),
+            "api_ms": api_time(base, "/api/runs?limit=500&tag=bench-many"),
+        },
+        "compare": {
+            "runs": len(ids["compare"]),
+            "points_per_run": 1000,
+            "traces": raw["traces"],
+            "total_ms": med(raw["compare_total"]),
+            "draw_ms": med(raw["compare_draw"]),
+            "fetch_ms": med(raw["compare_fetch"]),
+            "api_ms": api_time(base, f"/api/compare?runs={runs}&metric=test_success"),
+        },
+        "slider": {
+            "frames": len(frames),
+            "grid": "32x32",
+            "median_ms": med(frames),
+            "p95_ms": pct(frames, 0.95),
+            "max_ms": max(frames),
+        },
+    }
+
+
+def measure(bases: dict[str, str], ids: dict, repeats: int = 5) -> dict:
+    """Every measurement on each server in ``bases`` (label -> URL), alternating per repeat."""
     from playwright.sync_api import sync_playwright
 
     out: dict = {}
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport={"width": 1440, "height": 900})
-        errors: list[str] = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(base + "/#/new")
-        page.wait_for_selector("#run-form")
+        pages, raws, errors = {}, {}, []
+        for label, base in bases.items():
+            page = browser.new_page(viewport={"width": 1440, "height": 900})
+            page.on("pageerror", lambda e, label=label: errors.append(f"{label}: {e}"))
+            page.goto(base + "/#/new")
+            page.wait_for_selector("#run-form")
+            pages[label] = page
+            raws[label] = {k: [] for k in ("runs_total", "runs_render", "compare_total",
+                                           "compare_fetch", "compare_draw", "frames")}  # fmt: skip
+        for _ in range(repeats):
+            for label in bases:
+                measure_round(pages[label], ids, raws[label])
+        for label, base in bases.items():
+            out[label] = summarise(raws[label], base, ids)
         out["chromium"] = browser.version
-
-        # Runs: 500 rows
-        total, render = [], []
-        for _ in range(repeats):
-            page.evaluate("location.hash = '#/new'")
-            page.wait_for_selector("#run-form")
-            ms, after_response = page.evaluate("""() => new Promise((resolve) => {
-                performance.clearResourceTimings();
-                const t0 = performance.now();
-                location.hash = '#/runs?limit=500&tag=bench-many';
-                const check = () => {
-                  const n = document.querySelectorAll('.runs-table tbody tr').length;
-                  if (n < 500) { requestAnimationFrame(check); return; }
-                  const t1 = performance.now();
-                  const req = performance.getEntriesByType('resource').filter((e) => e.name.includes('/api/runs?')).pop();
-                  resolve([t1 - t0, req ? t1 - req.responseEnd : NaN]);
-                };
-                check();
-            })""")
-            total.append(ms)
-            render.append(after_response)
-        out["runs"] = {
-            "rows": 500,
-            "total_ms": statistics.median(total),
-            "render_ms": statistics.median(render),
-            "api_ms": api_time(base, "/api/runs?limit=500&tag=bench-many"),
-        }
-
-        # Compare: 20 runs x 1000 points
-        runs = ",".join(map(str, ids["compare"]))
-        total, draw, fetch = [], [], []
-        for _ in range(repeats):
-            page.evaluate("location.hash = '#/new'")
-            page.wait_for_selector("#run-form")
-            ms, fetch_ms = page.evaluate(
-                """(runs) => new Promise((resolve) => {
-                performance.clearResourceTimings();
-                const t0 = performance.now();
-                location.hash = '#/compare?runs=' + runs;
-                const check = () => {
-                  const el = document.querySelector('#cmp-plot');
-                  if (!el || !el.dataset.drawn) { requestAnimationFrame(check); return; }
-                  const req = performance.getEntriesByType('resource').filter((e) => e.name.includes('/api/compare?')).pop();
-                  resolve([performance.now() - t0, req ? req.responseEnd - req.startTime : NaN]);
-                };
-                check();
-            })""",
-                runs,
-            )
-            total.append(ms)
-            fetch.append(fetch_ms)
-            # the page's own drawing: the same traces and layout through Plotly.react again (fresh copies)
-            draw.append(
-                page.evaluate("""async () => {
-                const el = document.querySelector('#cmp-plot');
-                const data = JSON.parse(JSON.stringify(el.data));
-                const layout = JSON.parse(JSON.stringify(el.layout));
-                const t0 = performance.now();
-                await Plotly.react(el, data, layout);
-                return performance.now() - t0;
-            }""")
-            )
-        traces = int(page.get_attribute("#cmp-plot", "data-traces"))
-        out["compare"] = {
-            "runs": len(ids["compare"]),
-            "points_per_run": 1000,
-            "traces": traces,
-            "total_ms": statistics.median(total),
-            "draw_ms": statistics.median(draw),
-            "fetch_ms": statistics.median(fetch),
-            "api_ms": api_time(base, f"/api/compare?runs={runs}&metric=test_success"),
-        }
-
-        # Detail: slider frames
-        rid = ids["detail"][0]
-        page.evaluate(f"location.hash = '#/runs/{rid}'")
-        page.wait_for_selector("#ep-slider")
-        t0 = time.perf_counter()
-        frames = page.evaluate("""() => new Promise((resolve) => {
-            const sl = document.querySelector('#ep-slider');
-            const n = Math.min(100, Number(sl.max));
-            const times = [];
-            let i = 0;
-            const step = () => {
-              const t0 = performance.now();
-              sl.value = String(i);
-              sl.dispatchEvent(new Event('input', {bubbles: true}));
-              // the frame is painted at the next animation frame
-              requestAnimationFrame(() => { times.push(performance.now() - t0); i++; if (i < n) setTimeout(step, 0); else resolve(times); });
-            };
-            step();
-        })""")
-        out["slider"] = {
-            "frames": len(frames),
-            "grid": "32x32",
-            "median_ms": statistics.median(frames),
-            "p95_ms": pct(frames, 0.95),
-            "max_ms": max(frames),
-            "wall_s": time.perf_counter() - t0,
-        }
         out["page_errors"] = errors
         browser.close()
     return out
 
 
+ROWS = [
+    # (label, section, key, format, budget)
+    (
+        "Runs view, 500 runs: navigation → all rows in the DOM (fetch + render)",
+        "runs",
+        "total_ms",
+        ".0f",
+        "< 1000 ms",
+    ),
+    (
+        "Runs view, 500 runs: response received → all rows in the DOM (JSON + table build)",
+        "runs",
+        "render_ms",
+        ".1f",
+        "",
+    ),
+    (
+        "Runs view: `GET /api/runs?limit=500` alone (server, from Python)",
+        "runs",
+        "api_ms",
+        ".0f",
+        "",
+    ),
+    (
+        "Compare, 20 runs × 1000 evaluation points: navigation → curves drawn",
+        "compare",
+        "total_ms",
+        ".0f",
+        "< 1000 ms",
+    ),
+    (
+        "Compare: `Plotly.react` of the drawn traces and layout, re-run by the bench",
+        "compare",
+        "draw_ms",
+        ".0f",
+        "< 1000 ms",
+    ),
+    (
+        "Compare: `GET /api/compare` as seen by the page (Resource Timing)",
+        "compare",
+        "fetch_ms",
+        ".0f",
+        "",
+    ),
+    (
+        "Compare: `GET /api/compare` from Python (server: alignment + bootstrap CI)",
+        "compare",
+        "api_ms",
+        ".0f",
+        "",
+    ),
+    (
+        "Heatmap slider (32x32 grid, 100 frames): input → next animation frame, median",
+        "slider",
+        "median_ms",
+        ".1f",
+        "< 100 ms",
+    ),
+    ("Heatmap slider: p95", "slider", "p95_ms", ".1f", ""),
+    ("Heatmap slider: max", "slider", "max_ms", ".1f", ""),
+]
+
+
 def write_report(res: dict, path: Path) -> None:
-    r, c, s = res["runs"], res["compare"], res["slider"]
+    cur, old = res["current"], res.get("baseline")
+    head = "| what | this checkout | budget |\n| --- | --- | --- |"
+    if old:
+        head = (
+            "| what | this checkout | baseline | ratio | budget |\n| --- | --- | --- | --- | --- |"
+        )
+    lines = []
+    for label, sec, key, fmt, budget in ROWS:
+        v = cur[sec][key]
+        if old:
+            b = old[sec][key]
+            lines.append(f"| {label} | {v:{fmt}} ms | {b:{fmt}} ms | {v / b:.2f} | {budget} |")
+        else:
+            lines.append(f"| {label} | {v:{fmt}} ms | {budget} |")
+    baseline = (
+        f"Baseline: {res['baseline_label']}, served by a second server on a copy of the database;\n"
+        "each repeat measures both, alternating, so both see the same machine load.\n"
+        if old
+        else ""
+    )
+    table = "\n".join(lines)
     text = f"""# UI benchmarks
 
 Measured by `bench/bench_ui.py` in headless Chromium {res.get("chromium", "?")} (`--disable-gpu`, software
 rendering) against a real `ugarl serve --workers 0` with synthetic rows uploaded through the worker
 endpoints, on this machine ({os.cpu_count()} cores shared with other work, {platform.python_version()} Python).
 Times are taken from outside the views (the page's clock, Resource Timing entries of the API requests,
-a `Plotly.react` re-run by the bench); medians of {res.get("repeats", 5)} repeats unless noted.
-
-| what | measured | budget |
-| --- | --- | --- |
-| Runs view, {r["rows"]} runs: navigation → all rows in the DOM (fetch + render) | {r["total_ms"]:.0f} ms | < 1000 ms |
-| Runs view, {r["rows"]} runs: response received → all rows in the DOM (JSON + table build) | {r["render_ms"]:.1f} ms | |
-| Runs view: `GET /api/runs?limit=500` alone (server) | {r["api_ms"]:.0f} ms | |
-| Compare, {c["runs"]} runs × {c["points_per_run"]} evaluation points ({c["traces"]} traces: means, bands, seeds): navigation → curves drawn | {c["total_ms"]:.0f} ms | < 1000 ms |
-| Compare: `Plotly.react` of the drawn traces and layout, re-run by the bench (the UI's drawing) | {c["draw_ms"]:.0f} ms | < 1000 ms |
-| Compare: `GET /api/compare` as seen by the page / from Python (server: alignment + bootstrap CI) | {c["fetch_ms"]:.0f} / {c["api_ms"]:.0f} ms | |
-| Heatmap slider ({s["grid"]} grid, {s["frames"]} frames): input → next animation frame, median | {s["median_ms"]:.1f} ms | < 100 ms |
-| Heatmap slider: p95 / max | {s["p95_ms"]:.1f} / {s["max_ms"]:.1f} ms | |
+a `Plotly.react` re-run by the bench); medians of {res.get("repeats", 5)} repeats unless noted
+({cur["compare"]["traces"]} compare traces: means, bands, seeds).
+{baseline}
+{head}
+{table}
 
 Page errors during the run: {len(res.get("page_errors", []))}. Load average when measured: {res.get("load", "?")}.
 
@@ -464,7 +560,8 @@ The navigation figures include the API's time; on this shared 2-core machine the
 (20 runs x 1000 points, bootstrap CI with 1000 resamples) dominates the compare view, while the
 page's own work (`Plotly.react` of all traces) stays well under the budget.
 
-Generated on {time.strftime("%Y-%m-%d %H:%M")}; rerun with `.venv/bin/python bench/bench_ui.py`.
+Generated on {time.strftime("%Y-%m-%d %H:%M")}; rerun with `.venv/bin/python bench/bench_ui.py`
+(`--baseline-frontend DIR` adds a column for another UI folder, e.g. an older checkout's `frontend/`).
 """
     path.write_text(text, encoding="utf-8")
 
@@ -477,8 +574,19 @@ def main() -> None:
     ap.add_argument("--seed-only", action="store_true", help="upload the data set and stop")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks_ui.md")
+    ap.add_argument(
+        "--baseline-frontend",
+        type=Path,
+        help="also measure this UI folder (served from a copy of the database), side by side",
+    )
+    ap.add_argument(
+        "--baseline-label", help="how the report names the baseline (default: its folder)"
+    )
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory(prefix="ugarl-bench-ui-") as tmp:
+    with (
+        tempfile.TemporaryDirectory(prefix="ugarl-bench-ui-") as tmp,
+        contextlib.ExitStack() as stack,
+    ):
         ctx = contextlib.nullcontext(args.url) if args.url else server(Path(tmp))
         with ctx as base:
             t0 = time.perf_counter()
@@ -489,7 +597,23 @@ def main() -> None:
             )
             if args.seed_only:
                 return
-            res = measure(base, ids, args.repeats)
+            bases = {"current": base}
+            if args.baseline_frontend:
+                if args.url:
+                    ap.error("--baseline-frontend needs the bench's own server (no --url)")
+                # one server per database (the service locks it): the baseline reads a copy
+                copy = Path(tmp) / "baseline"
+                copy.mkdir()
+                with (
+                    sqlite3.connect(Path(tmp) / "bench.db") as src,
+                    sqlite3.connect(copy / "bench.db") as dst,
+                ):
+                    src.backup(dst)
+                bases["baseline"] = stack.enter_context(server(copy, args.baseline_frontend))
+            res = measure(bases, ids, args.repeats)
+            res["baseline_label"] = (
+                args.baseline_label or f"the UI folder `{args.baseline_frontend}`"
+            )
             res["repeats"] = args.repeats
             res["load"] = " / ".join(f"{x:.1f}" for x in os.getloadavg())
             print(json.dumps(res, indent=2))

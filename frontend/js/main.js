@@ -109,11 +109,11 @@ function setupSettings() {
     if (dlg.showModal) dlg.showModal();
     else dlg.setAttribute("open", "");
   });
-  dlg.addEventListener("close", () => {
-    if (dlg.returnValue === "save") {
-      setToken(input.value.trim());
-      btn.classList.toggle("has-token", !!getToken());
-    }
+  // saved on submit (synchronous with the click), not on "close", which the dialog fires later
+  dlg.querySelector("form").addEventListener("submit", (e) => {
+    if (e.submitter?.value !== "save") return;
+    setToken(input.value.trim());
+    btn.classList.toggle("has-token", !!getToken());
   });
   btn.classList.toggle("has-token", !!getToken());
 }
