@@ -681,3 +681,30 @@ def test_sweep_form_range_is_the_servers_parse_like_cli_and_api(page, server) ->
     assert seeds_and_names(by_form["runs"]) == expected
     assert seeds_and_names(by_cli["runs"]) == expected
     assert by_form["sweep"]["grid"]["seed"] == by_cli["grid"]["seed"] == [0, 1, 2]
+
+
+def test_api_values_are_shown_as_text_never_as_markup(page, server) -> None:
+    """Names, tags and sweep names are user input: every view shows them escaped."""
+    evil = '<img src=x onerror="window.__xss = 1">'
+    cfg = {**TINY, "steps": 50}
+    with server.client() as api:
+        sweep = api.post(
+            "/sweeps",
+            json={"base": cfg, "grid": {"seed": "0:1"}, "name": f"sw {evil}", "tags": [evil]},
+        ).json()
+        sid = sweep["sweep"]["id"]
+        rid = sweep["runs"][0]["id"]
+        api.post(f"/sweeps/{sid}/cancel")
+        api.post("/runs", json={"config": cfg, "name": f"run {evil}", "tags": ["ui-xss"]})
+    checks = [
+        (f"/#/runs?sweep={sid}", "#sweep-banner h2"),
+        ("/#/runs?tag=ui-xss", ".runs-table tbody tr"),
+        (f"/#/runs/{rid}", "#d-meta .tag"),
+        (f"/#/compare?sweep={sid}", "h1"),
+    ]
+    for url, selector in checks:
+        page.goto(url)
+        page.wait_for_selector(selector)
+        assert evil in page.inner_text("#main"), url
+        assert page.locator("#main img").count() == 0, url
+    assert page.evaluate("window.__xss") is None
