@@ -1,0 +1,294 @@
+"""The typed model of a study file (``studies/<name>.toml``).
+
+A study lists figures (and tables); each figure names the sweeps that produce it (base
+config + grid, as ``POST /api/sweeps`` takes them), the budget they run with, the metric it
+draws, what it draws (lines, panels, heatmap rows) and the claims it tests. A claim names a
+statistic over seeds, which runs it compares, and its decision rule, written before any
+number is in. :func:`load_study` also checks that every line, row and claim picks exactly
+one config of its figure, so an ambiguous or empty selection fails at load time.
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from worker.config import TASKS, TrainConfig
+
+STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
+
+#: A selection of runs by config values, e.g. ``{critic = "mc_dropout", dropout = 0.2}``.
+Filter = dict[str, Any]
+
+Statistic = Literal[
+    "auc",
+    "auc_first_quarter",
+    "steps_to_threshold",
+    "final",
+    "chosen_goal_percentile",
+    "obstacle_sigma_ratio",
+    "wall_time",
+]
+#: Statistics read from a run's uncertainty grids rather than its evaluation curve.
+GRID_STATISTICS = frozenset({"chosen_goal_percentile", "obstacle_sigma_ratio"})
+CurveMetric = Literal["test_success", "safe_success"]
+
+
+class StudyError(ValueError):
+    """A study file that does not describe a runnable study; the message names the place."""
+
+
+def _check_fields(keys: Any, where: str) -> None:
+    for key in keys:
+        if key == "seed":
+            raise ValueError(f"{where}: 'seed' comes from the study's seeds, not from a config")
+        if key not in TrainConfig.model_fields:
+            raise ValueError(f"{where}: '{key}' is not a TrainConfig field")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Sweep(_Strict):
+    """A base config times a grid over config fields (the body of ``POST /api/sweeps``)."""
+
+    base: dict[str, Any] = Field(default_factory=dict)
+    grid: dict[str, list[Any]] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _fields(self) -> Sweep:
+        _check_fields(self.base, "base")
+        _check_fields(self.grid, "grid")
+        for key, values in self.grid.items():
+            if not values:
+                raise ValueError(f"grid.{key}: empty list")
+        return self
+
+    def configs(self) -> list[dict[str, Any]]:
+        """Every combination as a raw config (base updated with one grid point)."""
+        keys = list(self.grid)
+        return [
+            {**self.base, **dict(zip(keys, combo, strict=True))}
+            for combo in itertools.product(*(self.grid[k] for k in keys))
+        ]
+
+
+class Panel(_Strict):
+    """One panel of a multi-task figure: its task, budget and (optional) smoothing."""
+
+    task: str
+    steps: int = Field(gt=0)
+    smooth: int | None = Field(None, ge=0, description="Episodes of the moving average.")
+
+    @field_validator("task")
+    @classmethod
+    def _task(cls, v: str) -> str:
+        if v not in TASKS:
+            raise ValueError(f"unknown task '{v}'; one of {', '.join(TASKS)}")
+        return v
+
+
+class Claim(_Strict):
+    """A sentence of the paper, the statistic that tests it, and the rule that decides it.
+
+    With ``baseline``: the statistic of ``select`` minus (``ratio``: divided by) that of
+    each baseline, a 95% bootstrap CI over seeds per pair. Without: the mean over seeds of
+    ``select``'s statistic against ``against``. ``expect = "above"``: holds when every
+    pair's CI lies above ``against``; contradicted when one lies below ``contradict_below``
+    (default ``against``). ``expect = "not_above"``: holds when the CI's upper end lies below
+    ``against + margin`` (an advantage larger than the margin is excluded), contradicted when
+    the CI lies above ``against``. Anything else is inconclusive.
+    """
+
+    id: str = Field(pattern=r"^[a-z0-9][a-z0-9_.-]*$")
+    text: str
+    statistic: Statistic
+    select: list[Filter] = Field(min_length=1)
+    baseline: list[Filter] = Field(default_factory=list)
+    metric: CurveMetric | None = None
+    against: float | None = None
+    contradict_below: float | None = None
+    ratio: bool = False
+    expect: Literal["above", "not_above"] = "above"
+    margin: float = Field(0.0, ge=0)
+    threshold: float = Field(0.9, gt=0, le=1, description="Success of steps_to_threshold.")
+    episodes: list[int] = Field(default_factory=list)
+    rule: str = Field(min_length=10)
+
+    @field_validator("baseline", mode="before")
+    @classmethod
+    def _one_or_many(cls, v: Any) -> Any:
+        return [v] if isinstance(v, dict) else v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Claim:
+        for f in [*self.select, *self.baseline]:
+            _check_fields(f, f"claim {self.id}")
+        if self.statistic in GRID_STATISTICS and not self.episodes:
+            raise ValueError(f"claim {self.id}: {self.statistic} needs 'episodes'")
+        if not self.baseline and self.against is None:
+            raise ValueError(f"claim {self.id}: give a baseline or a value 'against'")
+        if len(self.select) > 1 and self.baseline:
+            raise ValueError(f"claim {self.id}: one 'select' when comparing with a baseline")
+        if self.expect == "not_above" and not self.baseline:
+            raise ValueError(f"claim {self.id}: 'not_above' compares with a baseline")
+        return self
+
+    @property
+    def reference(self) -> float:
+        """The value the interval is compared with (0 for a difference, 1 for a ratio)."""
+        if self.against is not None:
+            return self.against
+        return 1.0 if self.ratio else 0.0
+
+    @property
+    def lower_reference(self) -> float:
+        return self.reference if self.contradict_below is None else self.contradict_below
+
+
+FigureKind = Literal["heatmaps", "curves", "panels", "table"]
+
+
+class Figure(_Strict):
+    """A figure or table of the paper (or a control beyond it)."""
+
+    id: str = Field(pattern=r"^[a-z0-9][a-z0-9_.-]*$")
+    title: str
+    kind: FigureKind
+    task: str | None = None
+    steps: int | None = Field(None, gt=0)
+    metric: Literal["test_success", "safe_success", "sigma"] | None = None
+    smooth: int = Field(0, ge=0, description="Episodes of the trailing moving average.")
+    episodes: list[int] = Field(default_factory=list)
+    rows: list[Filter] = Field(default_factory=list)
+    lines: list[Filter] = Field(default_factory=list)
+    panels: list[Panel] = Field(default_factory=list)
+    sweeps: list[Sweep] = Field(default_factory=list)
+    claims: list[Claim] = Field(default_factory=list)
+    source: Literal["bench"] | None = None
+    paper: dict[str, float] = Field(
+        default_factory=dict, description="The paper's numbers for a table (critic -> value)."
+    )
+    paper_note: str | None = None
+
+    @model_validator(mode="after")
+    def _kind(self) -> Figure:
+        need: dict[str, tuple[str, ...]] = {
+            "heatmaps": ("task", "steps", "episodes", "rows", "sweeps"),
+            "curves": ("task", "steps", "metric", "lines", "sweeps"),
+            "panels": ("metric", "lines", "panels", "sweeps"),
+            "table": ("source",),
+        }
+        for name in need[self.kind]:
+            if getattr(self, name) in (None, []):
+                raise ValueError(f"figure {self.id}: a '{self.kind}' figure needs '{name}'")
+        if self.task is not None and self.task not in TASKS:
+            raise ValueError(f"figure {self.id}: unknown task '{self.task}'")
+        for f in [*self.rows, *self.lines]:
+            _check_fields(f, f"figure {self.id}")
+        return self
+
+    def budgets(self) -> list[tuple[str, int, int]]:
+        """(task, steps, smoothing) of each panel; one entry for single-task figures."""
+        if self.kind == "panels":
+            return [
+                (p.task, p.steps, self.smooth if p.smooth is None else p.smooth)
+                for p in self.panels
+            ]
+        if self.task is None or self.steps is None:
+            return []
+        return [(self.task, self.steps, self.smooth)]
+
+
+class Cost(_Strict):
+    """A measured run that prices runs which have not finished yet (CPU-hours of the rest)."""
+
+    task: str
+    critic: str
+    steps: int = Field(gt=0)
+    seconds: float = Field(gt=0, description="Wall time of that run.")
+    cores: int = Field(ge=1, description="Cores the run kept busy.")
+    critic_factor: dict[str, float] = Field(
+        default_factory=dict, description="Wall time of a critic relative to ``critic``."
+    )
+
+    def seconds_of(self, cfg: dict[str, Any]) -> float:
+        """Wall seconds of one run of ``cfg``, by steps and critic (1x for unknown critics)."""
+        factor = self.critic_factor.get(cfg["critic"], 1.0) / self.critic_factor.get(
+            self.critic, 1.0
+        )
+        return self.seconds * cfg["steps"] / self.steps * factor
+
+
+class Study(_Strict):
+    name: str = Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")
+    title: str
+    seeds: list[int] = Field(min_length=1)
+    cost: Cost | None = None
+    figures: list[Figure] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _unique(self) -> Study:
+        for what, ids in (
+            ("figure", [f.id for f in self.figures]),
+            ("claim", [c.id for f in self.figures for c in f.claims]),
+        ):
+            dup = {i for i in ids if ids.count(i) > 1}
+            if dup:
+                raise ValueError(f"duplicate {what} id(s): {', '.join(sorted(dup))}")
+        if len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+            raise ValueError("seeds: distinct non-negative integers")
+        return self
+
+    def figure(self, figure_id: str) -> Figure:
+        for f in self.figures:
+            if f.id == figure_id:
+                return f
+        raise StudyError(f"study {self.name} has no figure '{figure_id}'")
+
+    def claims(self) -> list[tuple[Figure, Claim]]:
+        return [(f, c) for f in self.figures for c in f.claims]
+
+
+def parse_study(data: dict[str, Any], where: str = "study") -> Study:
+    """Validate a parsed study document, then check every selection against its configs."""
+    from worker.study.select import check_selections  # select imports this module
+
+    try:
+        study = Study.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors(include_url=False):
+            loc = ".".join(str(p) for p in err["loc"])
+            lines.append(f"{where}: {loc}: {err['msg']}" if loc else f"{where}: {err['msg']}")
+        raise StudyError("\n".join(lines)) from None
+    check_selections(study)
+    return study
+
+
+def study_path(name_or_path: str | Path, directory: Path = STUDIES_DIR) -> Path:
+    """A study's file: a path as given, or ``<directory>/<name>.toml`` for a bare name."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.parent != Path("."):
+        return p
+    return directory / f"{name_or_path}.toml"
+
+
+def load_study(name_or_path: str | Path, directory: Path = STUDIES_DIR) -> Study:
+    path = study_path(name_or_path, directory)
+    if not path.is_file():
+        raise StudyError(f"no study file {path}")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{path}: {exc}") from None
+    return parse_study(data, str(path))
+
+
+def list_studies(directory: Path = STUDIES_DIR) -> list[Path]:
+    return sorted(directory.glob("*.toml")) if directory.is_dir() else []

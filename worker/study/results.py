@@ -1,0 +1,425 @@
+"""A study's results from its stored runs: progress, figure series, heatmaps, claims, Table I.
+
+:func:`compute` returns one JSON-able dict; the report (``worker.study.report``) writes it as
+Markdown, PNGs and CSVs, and ``GET /api/studies/{name}`` returns it to the Studies page, so
+both show the same numbers. Statistics use finished (succeeded) runs only; the curves also
+draw runs still training, point by point over the seeds that have reached that point.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Iterable, Mapping
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+
+from worker.study import stats
+from worker.study.model import GRID_STATISTICS, Claim, Figure, Filter, Study
+from worker.study.select import (
+    StoredRuns,
+    claim_task,
+    config_key,
+    figure_configs,
+    group_runs,
+    resolve,
+    study_tag,
+    wanted,
+)
+from worker.study.source import Record, Source
+
+#: Resamples of the per-point bands of the curves (the claims use stats.RESAMPLES).
+BAND_RESAMPLES = 2000
+
+_NAMES = {"nn": "NN", "mc_dropout": "MC Dropout", "ensemble": "Deep Ensemble"}
+
+
+def label(flt: Filter) -> str:
+    """A line's legend: 'MC Dropout p=0.2 ρ=1', 'argmax', 'NN' ..."""
+    parts = []
+    for k, v in flt.items():
+        if k == "task":
+            continue
+        if k == "critic":
+            parts.append(_NAMES.get(v, v))
+        elif k == "dropout":
+            parts.append(f"p={v:g}")
+        elif k == "ucb_rho":
+            parts.append(f"ρ={v:g}")
+        elif k == "goal_selection":
+            parts.append(str(v))
+        else:
+            parts.append(f"{k}={v}")
+    return " ".join(parts) or "all"
+
+
+def _seconds(run: Mapping[str, Any]) -> float | None:
+    a, b = run.get("started_at"), run.get("finished_at")
+    if not a or not b:
+        return None
+    return (datetime.fromisoformat(b) - datetime.fromisoformat(a)).total_seconds()
+
+
+class _Runs:
+    """Stored runs plus cached per-run reads and statistics."""
+
+    def __init__(self, study: Study, source: Source, seeds: list[int]) -> None:
+        self.study, self.source, self.seeds = study, source, seeds
+        self.stored: StoredRuns = group_runs(study, source.runs(study_tag(study)))
+        self._evals: dict[int, list[Record]] = {}
+        self._grids: dict[tuple[int, int], Record | None] = {}
+        self._grid_eps: dict[int, list[int]] = {}
+
+    def of(self, cfg: Mapping[str, Any]) -> dict[int, dict[str, Any]]:
+        return self.stored.runs(cfg, self.seeds)
+
+    def evaluations(self, run: Mapping[str, Any]) -> list[Record]:
+        rid = run["id"]
+        if rid not in self._evals:
+            self._evals[rid] = self.source.evaluations(rid)
+        return self._evals[rid]
+
+    def grid(self, run: Mapping[str, Any], episode: int) -> Record | None:
+        """The grid at ``episode``; negative counts from the run's last grid."""
+        rid = run["id"]
+        if episode < 0:
+            if rid not in self._grid_eps:
+                self._grid_eps[rid] = self.source.grid_episodes(rid)
+            eps = self._grid_eps[rid]
+            if len(eps) < -episode:
+                return None
+            episode = eps[episode]
+        if (rid, episode) not in self._grids:
+            self._grids[(rid, episode)] = self.source.grid(rid, episode)
+        return self._grids[(rid, episode)]
+
+    def statistic(self, run: Mapping[str, Any], claim: Claim, metric: str | None) -> float | None:
+        """The claim's per-run statistic; None unless the run finished (succeeded)."""
+        if run["status"] != "succeeded":
+            return None
+        name = claim.statistic
+        if name == "wall_time":
+            return self.source.wall_time(run["id"])
+        if name in GRID_STATISTICS:
+            fn = (
+                stats.chosen_goal_percentile
+                if name == "chosen_goal_percentile"
+                else stats.obstacle_sigma_ratio
+            )
+            vals = []
+            for ep in claim.episodes:
+                g = self.grid(run, ep)
+                v = None if g is None else fn(g)
+                if v is not None:
+                    vals.append(v)
+            return float(np.mean(vals)) if vals else None
+        x, y = stats.curve(self.evaluations(run), metric or "test_success")
+        budget = float(run["config"]["steps"])
+        if name == "auc":
+            return stats.auc(x, y)
+        if name == "auc_first_quarter":
+            return stats.auc(x, y, budget / 4)
+        if name == "steps_to_threshold":
+            return stats.steps_to_threshold(x, y, claim.threshold, budget) if len(x) else None
+        if name == "final":
+            return stats.final(x, y, budget)
+        raise ValueError(f"unknown statistic {name}")
+
+
+# --------------------------------------------------------------------------- progress
+
+
+def _eta(
+    remaining: list[dict[str, Any]], finished: list[dict[str, Any]], running: int
+) -> float | None:
+    """Seconds until the submitted runs are done: median duration per (task, critic) and step,
+    over the runs that finished, divided among the runs training side by side."""
+    per_step: dict[tuple[str, str], list[float]] = {}
+    everything: list[float] = []
+    for run in finished:
+        sec = _seconds(run)
+        if sec is None or run["status"] != "succeeded":
+            continue
+        rate = sec / max(1, run["config"]["steps"])
+        per_step.setdefault((run["config"]["task"], run["config"]["critic"]), []).append(rate)
+        everything.append(rate)
+    if not remaining:
+        return 0.0
+    if not everything:
+        return None
+    total = 0.0
+    for run in remaining:
+        cfg = run["config"]
+        rates = per_step.get((cfg["task"], cfg["critic"])) or everything
+        left = max(0, cfg["steps"] - (run.get("env_steps") or 0))
+        total += statistics.median(rates) * left
+    return total / max(1, running)
+
+
+def progress(study: Study, runs: _Runs, only: Iterable[str] | None = None) -> dict[str, Any]:
+    """Runs done / total per figure and overall, what is missing, and an ETA."""
+    wants = wanted(study, only, runs.seeds)
+    counts = {"succeeded": 0, "running": 0, "queued": 0, "failed": 0, "cancelled": 0}
+    missing: list[dict[str, Any]] = []
+    submitted: list[dict[str, Any]] = []
+    finished: list[dict[str, Any]] = []
+    for w in wants.values():
+        have = runs.of(w.config)
+        for seed in w.seeds:
+            run = have.get(seed)
+            if run is None:
+                missing.append({**w.config, "seed": seed})
+                continue
+            counts[run["status"]] = counts.get(run["status"], 0) + 1
+            (submitted if run["status"] in ("queued", "running") else finished).append(run)
+    total = len(wants) * len(runs.seeds)
+    figures = {}
+    for fig in study.figures:
+        if only and fig.id not in only:
+            continue
+        cfgs = figure_configs(fig)
+        done = sum(
+            1 for c in cfgs for r in runs.of(c).values() if r["status"] == "succeeded"
+        )
+        figures[fig.id] = {"done": done, "total": len(cfgs) * len(runs.seeds)}
+    cost = study.cost
+    missing_seconds = sum(cost.seconds_of(c) for c in missing) if cost else None
+    return {
+        "total": total,
+        "done": counts["succeeded"],
+        "counts": counts,
+        "missing": len(missing),
+        "missing_cpu_hours": None
+        if cost is None or missing_seconds is None
+        else missing_seconds * cost.cores / 3600,
+        "missing_wall_hours": None if missing_seconds is None else missing_seconds / 3600,
+        "eta_seconds": _eta(submitted, finished, counts["running"]),
+        "figures": figures,
+    }
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _window(smooth: int, cfg: Mapping[str, Any]) -> int:
+    """A moving average over ``smooth`` training episodes, in evaluation epochs."""
+    return max(1, round(smooth / cfg["eval_every"])) if smooth else 1
+
+
+def _line(
+    runs: _Runs, fig: Figure, flt: Filter, task: str, smooth: int
+) -> dict[str, Any]:
+    cfg = resolve(fig, flt, task)
+    metric = fig.metric or "test_success"
+    have = runs.of(cfg)
+    by_x: dict[float, list[float]] = {}
+    seeds_used = []
+    for seed, run in sorted(have.items()):
+        if run["status"] not in ("succeeded", "running"):
+            continue
+        x, y = stats.curve(runs.evaluations(run), metric)
+        if not len(x):
+            continue
+        seeds_used.append(seed)
+        for xi, yi in zip(x, stats.moving_average(y, _window(smooth, cfg)), strict=True):
+            by_x.setdefault(float(xi), []).append(float(yi))
+    xs = sorted(by_x)
+    bands = [stats.mean_ci(by_x[x], resamples=BAND_RESAMPLES) for x in xs]
+    return {
+        "label": label(flt),
+        "filter": flt,
+        "config_key": config_key(cfg),
+        "seeds": seeds_used,
+        "finished": sum(1 for r in have.values() if r["status"] == "succeeded"),
+        "x": xs,
+        "mean": [b.estimate for b in bands],
+        "low": [b.low for b in bands],
+        "high": [b.high for b in bands],
+        "n": [b.n[0] for b in bands],
+    }
+
+
+def _heatmap_row(runs: _Runs, fig: Figure, flt: Filter) -> dict[str, Any]:
+    cfg = resolve(fig, flt, fig.task)
+    have = runs.of(cfg)
+    # The paper shows one seed: the lowest finished one (else the lowest that trains).
+    order = sorted(have.items(), key=lambda kv: (kv[1]["status"] != "succeeded", kv[0]))
+    row: dict[str, Any] = {"label": label(flt), "filter": flt, "seed": None, "run_id": None}
+    cells = []
+    for seed, run in order:
+        if run["status"] not in ("succeeded", "running"):
+            continue
+        row["seed"], row["run_id"] = seed, run["id"]
+        for ep in fig.episodes:
+            g = runs.grid(run, ep)
+            if g is None:
+                cells.append({"episode": ep, "grid": None})
+                continue
+            values = np.asarray(g["values"], dtype=np.float64)
+            cells.append(
+                {
+                    "episode": ep,
+                    "grid_episode": g["episode"],
+                    "shape": list(values.shape),
+                    "extent": g["extent"],
+                    "values": [[_round(v) for v in r] for r in values.tolist()],
+                    "goal": g.get("goal"),
+                    "initial_pos": g.get("initial_pos"),
+                    "obstacle": g.get("obstacle"),
+                    "goal_percentile": stats.chosen_goal_percentile(g),
+                }
+            )
+        break
+    row["cells"] = cells
+    return row
+
+
+def _round(v: float) -> float | None:
+    return None if not math.isfinite(v) else float(f"{v:.5g}")
+
+
+def _table(runs: _Runs, fig: Figure) -> dict[str, Any]:
+    """Table I: median training time per critic over the finished seeds, ratio to the first."""
+    rows = []
+    base = None
+    for flt in fig.lines:
+        cfg = resolve(fig, flt, fig.task)
+        secs = [
+            runs.source.wall_time(r["id"])
+            for r in runs.of(cfg).values()
+            if r["status"] == "succeeded"
+        ]
+        secs = [s for s in secs if s is not None]
+        med = statistics.median(secs) if secs else None
+        if base is None:
+            base = med
+        paper = fig.paper.get(cfg["critic"])
+        paper_base = fig.paper.get(fig.lines[0].get("critic", ""))
+        rows.append(
+            {
+                "label": label(flt),
+                "critic": cfg["critic"],
+                "seconds": secs,
+                "median_seconds": med,
+                "ratio": None if med is None or not base else med / base,
+                "paper_minutes": paper,
+                "paper_ratio": None if paper is None or not paper_base else paper / paper_base,
+            }
+        )
+    return {"rows": rows, "paper_note": fig.paper_note}
+
+
+def figure_result(runs: _Runs, fig: Figure) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "id": fig.id,
+        "title": fig.title,
+        "kind": fig.kind,
+        "metric": fig.metric,
+        "budgets": [{"task": t, "steps": s} for t, s, _ in fig.budgets()],
+    }
+    cfgs = figure_configs(fig)
+    used = [r for c in cfgs for r in runs.of(c).values() if r["status"] == "succeeded"]
+    out["runs_finished"] = len(used)
+    out["runs_total"] = len(cfgs) * len(runs.seeds)
+    out["seeds_finished"] = sorted({int(r["config"]["seed"]) for r in used})
+    if fig.kind in ("curves", "panels"):
+        out["panels"] = [
+            {
+                "task": task,
+                "steps": steps,
+                "smooth": smooth,
+                "lines": [_line(runs, fig, flt, task, smooth) for flt in fig.lines],
+            }
+            for task, steps, smooth in fig.budgets()
+        ]
+    elif fig.kind == "heatmaps":
+        out["episodes"] = fig.episodes
+        out["rows"] = [_heatmap_row(runs, fig, flt) for flt in fig.rows]
+    elif fig.kind == "table":
+        out["table"] = _table(runs, fig)
+    out["claims"] = [c.id for c in fig.claims]
+    return out
+
+
+# --------------------------------------------------------------------------- claims
+
+
+def claim_result(runs: _Runs, fig: Figure, claim: Claim) -> dict[str, Any]:
+    metric = claim.metric or (fig.metric if fig.metric != "sigma" else None)
+    task = claim_task(fig)
+
+    def values(flt: Filter) -> tuple[dict[str, Any], dict[int, float]]:
+        cfg = resolve(fig, flt, task)
+        vals = {}
+        for seed, run in sorted(runs.of(cfg).items()):
+            v = runs.statistic(run, claim, metric)
+            if v is not None and math.isfinite(v):
+                vals[seed] = v
+        return cfg, vals
+
+    pairs = []
+    for sel in claim.select:
+        scfg, svals = values(sel)
+        targets = claim.baseline or [None]
+        for base in targets:
+            if base is None:
+                iv = stats.mean_ci(list(svals.values()))
+                bvals: dict[int, float] = {}
+            else:
+                _, bvals = values(base)
+                iv = stats.compare_ci(list(svals.values()), list(bvals.values()), claim.ratio)
+            verdict = stats.pair_verdict(
+                iv, claim.expect, claim.reference, claim.lower_reference, claim.margin
+            )
+            pairs.append(
+                {
+                    "select": label(sel),
+                    "baseline": None if base is None else label(base),
+                    "steps": scfg["steps"],
+                    "task": scfg["task"],
+                    "values": {str(k): v for k, v in svals.items()},
+                    "baseline_values": {str(k): v for k, v in bvals.items()},
+                    **iv.as_dict(),
+                    "verdict": verdict,
+                }
+            )
+    verdict = stats.combine([p["verdict"] for p in pairs])
+    if any(p["low"] is None for p in pairs):
+        reason = "fewer than 2 finished seeds in a group"
+    else:
+        reason = None
+    return {
+        "id": claim.id,
+        "figure": fig.id,
+        "text": claim.text,
+        "statistic": claim.statistic,
+        "metric": metric,
+        "ratio": claim.ratio,
+        "reference": claim.reference,
+        "rule": claim.rule,
+        "pairs": pairs,
+        "verdict": verdict,
+        "reason": reason,
+    }
+
+
+def compute(
+    study: Study,
+    source: Source,
+    seeds: Iterable[int] | None = None,
+    only: Iterable[str] | None = None,
+) -> dict[str, Any]:
+    """Everything the report and the Studies page show, from the runs ``source`` holds."""
+    only_set = set(only) if only else None
+    runs = _Runs(study, source, list(study.seeds if seeds is None else seeds))
+    figs = [f for f in study.figures if only_set is None or f.id in only_set]
+    return {
+        "name": study.name,
+        "title": study.title,
+        "seeds": runs.seeds,
+        "progress": progress(study, runs, only_set),
+        "figures": [figure_result(runs, f) for f in figs],
+        "claims": [claim_result(runs, f, c) for f in figs for c in f.claims],
+    }

@@ -1,0 +1,224 @@
+"""Which configs a study wants, which stored runs belong to which figure line, what is missing.
+
+Runs are identified by the study's tag (``study:<name>``) and config equality: a stored run's
+config and a wanted config are both normalised through ``TrainConfig`` (defaults filled in,
+fields this version does not know dropped, the seed set aside), so a run queued by any client
+with the same config and seed counts as present and is never submitted twice.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from pydantic import ValidationError
+
+from worker.config import TrainConfig
+from worker.study.model import Figure, Filter, Study, StudyError
+
+#: Preference when several stored runs share a config and seed (a retry, a duplicate).
+_STATUS_RANK = {"succeeded": 0, "running": 1, "queued": 2, "failed": 3, "cancelled": 4}
+
+
+def study_tag(study: Study) -> str:
+    return f"study:{study.name}"
+
+
+def normalize(raw: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The full config without its seed, or None when this version cannot read it."""
+    known = {k: v for k, v in raw.items() if k in TrainConfig.model_fields}
+    try:
+        cfg = TrainConfig.model_validate(known).model_dump(mode="json")
+    except ValidationError:
+        return None
+    cfg.pop("seed")
+    return cfg
+
+
+def config_key(cfg: Mapping[str, Any]) -> str:
+    return json.dumps(cfg, sort_keys=True)
+
+
+def matches(cfg: Mapping[str, Any], flt: Filter) -> bool:
+    return all(_same(cfg.get(k), v) for k, v in flt.items())
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+def figure_configs(fig: Figure) -> list[dict[str, Any]]:
+    """The figure's distinct normalised configs, in sweep order."""
+    out: dict[str, dict[str, Any]] = {}
+    for i, sweep in enumerate(fig.sweeps):
+        for raw in sweep.configs():
+            try:
+                known = TrainConfig.model_validate(raw).model_dump(mode="json")
+            except ValidationError as exc:
+                err = exc.errors(include_url=False)[0]
+                loc = ".".join(str(p) for p in err["loc"])
+                raise StudyError(
+                    f"figure {fig.id}: sweeps[{i}] makes an invalid config {raw}: "
+                    f"{loc}: {err['msg']}"
+                ) from None
+            known.pop("seed")
+            out.setdefault(config_key(known), known)
+    return list(out.values())
+
+
+def resolve(fig: Figure, flt: Filter, task: str | None = None) -> dict[str, Any]:
+    """The one config of ``fig`` (on ``task``, when given) that ``flt`` selects."""
+    found = [
+        c for c in figure_configs(fig) if (task is None or c["task"] == task) and matches(c, flt)
+    ]
+    where = f"figure {fig.id}" + (f" ({task})" if task else "")
+    if not found:
+        raise StudyError(f"{where}: {flt} selects none of the figure's configs")
+    if len(found) > 1:
+        differ = sorted(k for k in found[0] if any(c[k] != found[0][k] for c in found))
+        raise StudyError(
+            f"{where}: {flt} selects {len(found)} configs (they differ in {', '.join(differ)})"
+        )
+    return found[0]
+
+
+def claim_task(fig: Figure) -> str | None:
+    """The task a claim's filter is read on when it does not name one (single-task figures)."""
+    return fig.task if fig.kind in ("curves", "heatmaps") else None
+
+
+def check_selections(study: Study) -> None:
+    """Every budget, line, row and claim of the study resolves to exactly one config."""
+    for fig in study.figures:
+        budgets = {task: steps for task, steps, _ in fig.budgets()}
+        for cfg in figure_configs(fig):
+            if cfg["task"] not in budgets:
+                raise StudyError(f"figure {fig.id}: a sweep makes a {cfg['task']} run; no panel")
+            if cfg["steps"] != budgets[cfg["task"]]:
+                raise StudyError(
+                    f"figure {fig.id}: a {cfg['task']} sweep runs {cfg['steps']} steps, "
+                    f"the figure's budget is {budgets[cfg['task']]}"
+                )
+        for task, _, _ in fig.budgets():
+            for flt in fig.rows or fig.lines:
+                resolve(fig, flt, task)
+        for claim in fig.claims:
+            for flt in [*claim.select, *claim.baseline]:
+                resolve(fig, flt, claim_task(fig))
+
+
+@dataclass
+class Wanted:
+    """A config the study wants, the figures using it and the seeds it wants it with."""
+
+    config: dict[str, Any]
+    figures: list[str]
+    seeds: list[int]
+
+
+def wanted(
+    study: Study, only: Iterable[str] | None = None, seeds: Iterable[int] | None = None
+) -> dict[str, Wanted]:
+    """Distinct configs of the (selected) figures, each with every figure that draws it."""
+    chosen = set(only) if only else None
+    if chosen:
+        unknown = chosen - {f.id for f in study.figures}
+        if unknown:
+            raise StudyError(f"--only: no figure {', '.join(sorted(unknown))} in {study.name}")
+    seed_list = list(study.seeds if seeds is None else seeds)
+    out: dict[str, Wanted] = {}
+    for fig in study.figures:
+        for cfg in figure_configs(fig):
+            key = config_key(cfg)
+            if chosen is None or fig.id in chosen:
+                out.setdefault(key, Wanted(cfg, [], seed_list))
+    for fig in study.figures:  # tag a config with every figure that draws it
+        for cfg in figure_configs(fig):
+            w = out.get(config_key(cfg))
+            if w is not None and fig.id not in w.figures:
+                w.figures.append(fig.id)
+    return out
+
+
+@dataclass
+class StoredRuns:
+    """The study's stored runs, by config key and seed (the preferred run per seed)."""
+
+    by_config: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
+
+    def runs(self, cfg: Mapping[str, Any], seeds: Iterable[int]) -> dict[int, dict[str, Any]]:
+        got = self.by_config.get(config_key(cfg), {})
+        return {s: got[s] for s in seeds if s in got}
+
+
+def group_runs(study: Study, runs: Iterable[Mapping[str, Any]]) -> StoredRuns:
+    """Group run records (``GET /api/runs`` items) of the study by normalised config and seed."""
+    tag = study_tag(study)
+    out = StoredRuns()
+    for run in runs:
+        if tag not in (run.get("tags") or []):
+            continue
+        cfg = normalize(run["config"])
+        if cfg is None:
+            continue
+        seed = int(run["config"].get("seed", 0))
+        slot = out.by_config.setdefault(config_key(cfg), {})
+        old = slot.get(seed)
+        if old is None or _better(run, old):
+            slot[seed] = dict(run)
+    return out
+
+
+def _better(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    ra, rb = _STATUS_RANK.get(a["status"], 9), _STATUS_RANK.get(b["status"], 9)
+    return ra < rb or (ra == rb and a["id"] > b["id"])
+
+
+@dataclass
+class Submission:
+    """One ``POST /api/runs`` body: a config, the seeds it lacks, the study's tags."""
+
+    config: dict[str, Any]
+    seeds: list[int]
+    tags: list[str]
+
+    def body(self) -> dict[str, Any]:
+        return {"config": self.config, "seeds": self.seeds, "tags": self.tags}
+
+
+def plan(
+    study: Study,
+    stored: StoredRuns,
+    only: Iterable[str] | None = None,
+    seeds: Iterable[int] | None = None,
+) -> list[Submission]:
+    """What to submit so that every wanted config has a run for every wanted seed."""
+    out = []
+    for w in wanted(study, only, seeds).values():
+        have = stored.runs(w.config, w.seeds)
+        missing = [s for s in w.seeds if s not in have]
+        if missing:
+            tags = [study_tag(study), *(f"figure:{f}" for f in w.figures)]
+            out.append(Submission(w.config, missing, tags))
+    return out
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0:5`` (stop excluded), ``0:10:2`` or ``0,1,4``."""
+    try:
+        if ":" in text:
+            parts = [int(p) for p in text.split(":")]
+            if len(parts) not in (2, 3):
+                raise ValueError
+            seeds = list(range(*parts))
+        else:
+            seeds = [int(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise StudyError(f"--seeds: '{text}' is not start:stop[:step] or a list a,b,c") from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise StudyError(f"--seeds: '{text}' gives no distinct non-negative seeds")
+    return seeds
