@@ -62,7 +62,7 @@ def _seconds(run: Mapping[str, Any]) -> float | None:
     return (datetime.fromisoformat(b) - datetime.fromisoformat(a)).total_seconds()
 
 
-class _Runs:
+class StudyRuns:
     """Stored runs plus cached per-run reads and statistics."""
 
     def __init__(self, study: Study, source: Source, seeds: list[int]) -> None:
@@ -158,7 +158,7 @@ def _eta(
     return total / max(1, running)
 
 
-def progress(study: Study, runs: _Runs, only: Iterable[str] | None = None) -> dict[str, Any]:
+def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -> dict[str, Any]:
     """Runs done / total per figure and overall, what is missing, and an ETA."""
     wants = wanted(study, only, runs.seeds)
     counts = {"succeeded": 0, "running": 0, "queued": 0, "failed": 0, "cancelled": 0}
@@ -180,12 +180,22 @@ def progress(study: Study, runs: _Runs, only: Iterable[str] | None = None) -> di
         if only and fig.id not in only:
             continue
         cfgs = figure_configs(fig)
-        done = sum(
-            1 for c in cfgs for r in runs.of(c).values() if r["status"] == "succeeded"
-        )
+        done = sum(1 for c in cfgs for r in runs.of(c).values() if r["status"] == "succeeded")
         figures[fig.id] = {"done": done, "total": len(cfgs) * len(runs.seeds)}
     cost = study.cost
     missing_seconds = sum(cost.seconds_of(c) for c in missing) if cost else None
+    by_task: dict[str, dict[str, Any]] = {}
+    for c in missing:
+        t = by_task.setdefault(
+            c["task"],
+            {"runs": 0, "steps": c["steps"], "wall_hours": 0.0, "cpu_hours": 0.0, "critics": {}},
+        )
+        t["runs"] += 1
+        t["critics"][c["critic"]] = t["critics"].get(c["critic"], 0) + 1
+        if cost is not None:
+            sec = cost.seconds_of(c)
+            t["wall_hours"] += sec / 3600
+            t["cpu_hours"] += sec * cost.cores / 3600
     return {
         "total": total,
         "done": counts["succeeded"],
@@ -195,6 +205,7 @@ def progress(study: Study, runs: _Runs, only: Iterable[str] | None = None) -> di
         if cost is None or missing_seconds is None
         else missing_seconds * cost.cores / 3600,
         "missing_wall_hours": None if missing_seconds is None else missing_seconds / 3600,
+        "missing_by_task": by_task,
         "eta_seconds": _eta(submitted, finished, counts["running"]),
         "figures": figures,
     }
@@ -208,9 +219,7 @@ def _window(smooth: int, cfg: Mapping[str, Any]) -> int:
     return max(1, round(smooth / cfg["eval_every"])) if smooth else 1
 
 
-def _line(
-    runs: _Runs, fig: Figure, flt: Filter, task: str, smooth: int
-) -> dict[str, Any]:
+def _line(runs: StudyRuns, fig: Figure, flt: Filter, task: str, smooth: int) -> dict[str, Any]:
     cfg = resolve(fig, flt, task)
     metric = fig.metric or "test_success"
     have = runs.of(cfg)
@@ -233,6 +242,7 @@ def _line(
         "config_key": config_key(cfg),
         "seeds": seeds_used,
         "finished": sum(1 for r in have.values() if r["status"] == "succeeded"),
+        "submitted": len(have),
         "x": xs,
         "mean": [b.estimate for b in bands],
         "low": [b.low for b in bands],
@@ -241,7 +251,7 @@ def _line(
     }
 
 
-def _heatmap_row(runs: _Runs, fig: Figure, flt: Filter) -> dict[str, Any]:
+def _heatmap_row(runs: StudyRuns, fig: Figure, flt: Filter) -> dict[str, Any]:
     cfg = resolve(fig, flt, fig.task)
     have = runs.of(cfg)
     # The paper shows one seed: the lowest finished one (else the lowest that trains).
@@ -280,7 +290,7 @@ def _round(v: float) -> float | None:
     return None if not math.isfinite(v) else float(f"{v:.5g}")
 
 
-def _table(runs: _Runs, fig: Figure) -> dict[str, Any]:
+def _table(runs: StudyRuns, fig: Figure) -> dict[str, Any]:
     """Table I: median training time per critic over the finished seeds, ratio to the first."""
     rows = []
     base = None
@@ -311,7 +321,7 @@ def _table(runs: _Runs, fig: Figure) -> dict[str, Any]:
     return {"rows": rows, "paper_note": fig.paper_note}
 
 
-def figure_result(runs: _Runs, fig: Figure) -> dict[str, Any]:
+def figure_result(runs: StudyRuns, fig: Figure) -> dict[str, Any]:
     out: dict[str, Any] = {
         "id": fig.id,
         "title": fig.title,
@@ -346,8 +356,9 @@ def figure_result(runs: _Runs, fig: Figure) -> dict[str, Any]:
 # --------------------------------------------------------------------------- claims
 
 
-def claim_result(runs: _Runs, fig: Figure, claim: Claim) -> dict[str, Any]:
-    metric = claim.metric or (fig.metric if fig.metric != "sigma" else None)
+def claim_result(runs: StudyRuns, fig: Figure, claim: Claim) -> dict[str, Any]:
+    curve_stat = claim.statistic not in GRID_STATISTICS and claim.statistic != "wall_time"
+    metric = (claim.metric or fig.metric or "test_success") if curve_stat else None
     task = claim_task(fig)
 
     def values(flt: Filter) -> tuple[dict[str, Any], dict[int, float]]:
@@ -413,7 +424,7 @@ def compute(
 ) -> dict[str, Any]:
     """Everything the report and the Studies page show, from the runs ``source`` holds."""
     only_set = set(only) if only else None
-    runs = _Runs(study, source, list(study.seeds if seeds is None else seeds))
+    runs = StudyRuns(study, source, list(study.seeds if seeds is None else seeds))
     figs = [f for f in study.figures if only_set is None or f.id in only_set]
     return {
         "name": study.name,

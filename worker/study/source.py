@@ -9,6 +9,10 @@ the public endpoints; the service implements the same protocol on its own databa
 from __future__ import annotations
 
 import base64
+import csv
+import json
+import math
+from pathlib import Path
 from typing import Any, Protocol
 
 import httpx
@@ -81,3 +85,196 @@ class ApiSource:
         rec = r.json()
         rec["values"] = decode_values(rec.pop("values_b64"), rec["shape"])
         return rec
+
+
+# --------------------------------------------------------------------------- CSV snapshots
+
+RUN_COLUMNS = (
+    "id",
+    "status",
+    "name",
+    "tags",
+    "config",
+    "started_at",
+    "finished_at",
+    "env_steps",
+    "total_steps",
+    "wall_time",
+)
+EVAL_COLUMNS = (
+    "run_id",
+    "epoch",
+    "episode",
+    "env_steps",
+    "test_success",
+    "safe_success",
+    "test_return",
+)
+GRID_COLUMNS = (
+    "run_id",
+    "episode",
+    "shape",
+    "extent",
+    "height",
+    "initial_pos",
+    "goal",
+    "obstacle",
+    "values",
+)
+
+
+class RecordingSource:
+    """Passes reads through to ``inner`` and keeps what was read, to save it as CSV."""
+
+    def __init__(self, inner: Source) -> None:
+        self.inner = inner
+        self.run_records: list[Record] = []
+        self.evals: dict[int, list[Record]] = {}
+        self.walls: dict[int, float | None] = {}
+        self.grid_lists: dict[int, list[int]] = {}
+        self.grids: dict[tuple[int, int], Record | None] = {}
+
+    def runs(self, tag: str) -> list[Record]:
+        self.run_records = self.inner.runs(tag)
+        return self.run_records
+
+    def evaluations(self, run_id: int) -> list[Record]:
+        if run_id not in self.evals:
+            self.evals[run_id] = self.inner.evaluations(run_id)
+        return self.evals[run_id]
+
+    def wall_time(self, run_id: int) -> float | None:
+        if run_id not in self.walls:
+            self.walls[run_id] = self.inner.wall_time(run_id)
+        return self.walls[run_id]
+
+    def grid_episodes(self, run_id: int) -> list[int]:
+        if run_id not in self.grid_lists:
+            self.grid_lists[run_id] = self.inner.grid_episodes(run_id)
+        return self.grid_lists[run_id]
+
+    def grid(self, run_id: int, episode: int) -> Record | None:
+        if (run_id, episode) not in self.grids:
+            self.grids[(run_id, episode)] = self.inner.grid(run_id, episode)
+        return self.grids[(run_id, episode)]
+
+    def save(self, folder: Path) -> list[Path]:
+        """``runs.csv``, ``evaluations.csv`` and ``grids.csv``: every number the report read.
+
+        Every run's evaluations and training time are saved (not only those read), so the
+        snapshot holds every stored curve of the study.
+        """
+        folder.mkdir(parents=True, exist_ok=True)
+        for run in self.run_records:
+            if run["status"] == "succeeded" or run["status"] == "running":
+                self.evaluations(run["id"])
+                self.wall_time(run["id"])
+        paths = [folder / "runs.csv", folder / "evaluations.csv", folder / "grids.csv"]
+        with paths[0].open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(RUN_COLUMNS)
+            for r in sorted(self.run_records, key=lambda r: r["id"]):
+                row = {**r, "wall_time": self.walls.get(r["id"])}
+                w.writerow(_cell(row.get(k)) for k in RUN_COLUMNS)
+        with paths[1].open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(EVAL_COLUMNS)
+            for rid in sorted(self.evals):
+                for e in self.evals[rid]:
+                    w.writerow(_cell({**e, "run_id": rid}.get(k)) for k in EVAL_COLUMNS)
+        with paths[2].open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(GRID_COLUMNS)
+            for (rid, _), g in sorted(self.grids.items()):
+                if g is None:
+                    continue
+                # 9 significant digits round-trip float32 exactly.
+                values = np.asarray(g["values"], dtype=np.float32)
+                text = (
+                    "["
+                    + ",".join(
+                        "[" + ",".join(f"{v:.9g}" if math.isfinite(v) else "NaN" for v in r) + "]"
+                        for r in values.tolist()
+                    )
+                    + "]"
+                )
+                row = {**g, "run_id": rid}
+                w.writerow([*(_cell(row.get(k)) for k in GRID_COLUMNS[:-1]), text])
+        listing = folder / "grid_lists.csv"
+        with listing.open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(("run_id", "episodes"))
+            for rid, eps in sorted(self.grid_lists.items()):
+                w.writerow((rid, json.dumps(eps)))
+        return [*paths, listing]
+
+
+def _cell(v: Any) -> Any:
+    if v is None:
+        return ""
+    return json.dumps(v) if isinstance(v, list | dict) else v
+
+
+def _num(v: str) -> float | None:
+    return None if v == "" else float(v)
+
+
+class CsvSource:
+    """A :class:`RecordingSource` snapshot read back: the report rebuilt without the API."""
+
+    def __init__(self, folder: Path) -> None:
+        def rows(name: str) -> list[dict[str, str]]:
+            with (folder / name).open(newline="", encoding="utf-8") as f:
+                return list(csv.DictReader(f))
+
+        self._runs = []
+        self._walls: dict[int, float | None] = {}
+        for r in rows("runs.csv"):
+            rid = int(r["id"])
+            self._walls[rid] = _num(r["wall_time"])
+            self._runs.append(
+                {
+                    "id": rid,
+                    "status": r["status"],
+                    "name": r["name"],
+                    "tags": json.loads(r["tags"] or "[]"),
+                    "config": json.loads(r["config"]),
+                    "started_at": r["started_at"] or None,
+                    "finished_at": r["finished_at"] or None,
+                    "env_steps": int(float(r["env_steps"] or 0)),
+                    "total_steps": int(float(r["total_steps"] or 0)),
+                }
+            )
+        self._evals: dict[int, list[Record]] = {}
+        for e in rows("evaluations.csv"):
+            rec = {
+                "epoch": int(e["epoch"]),
+                "episode": int(e["episode"]),
+                "env_steps": int(e["env_steps"]),
+                "test_success": _num(e["test_success"]),
+                "safe_success": _num(e["safe_success"]),
+                "test_return": _num(e["test_return"]),
+            }
+            self._evals.setdefault(int(e["run_id"]), []).append(rec)
+        self._grids: dict[tuple[int, int], Record] = {}
+        for g in rows("grids.csv"):
+            rec = {k: json.loads(g[k]) if g[k] else None for k in GRID_COLUMNS[2:]}
+            rec["episode"] = int(g["episode"])
+            rec["values"] = np.asarray(rec["values"], dtype=np.float64)
+            self._grids[(int(g["run_id"]), rec["episode"])] = rec
+        self._lists = {int(r["run_id"]): json.loads(r["episodes"]) for r in rows("grid_lists.csv")}
+
+    def runs(self, tag: str) -> list[Record]:
+        return [r for r in self._runs if tag in r["tags"]]
+
+    def evaluations(self, run_id: int) -> list[Record]:
+        return self._evals.get(run_id, [])
+
+    def wall_time(self, run_id: int) -> float | None:
+        return self._walls.get(run_id)
+
+    def grid_episodes(self, run_id: int) -> list[int]:
+        return self._lists.get(run_id, [])
+
+    def grid(self, run_id: int, episode: int) -> Record | None:
+        return self._grids.get((run_id, episode))

@@ -1,0 +1,168 @@
+"""``ugarl study``: run a paper's study through the API, follow it, and write its report.
+
+    ugarl study run paper --api http://127.0.0.1:8000 [--only fig3b,fig5b] [--seeds 0:5]
+    ugarl study status paper --api URL
+    ugarl study report paper --api URL --out docs/reproduction/
+
+``run`` submits, per distinct config of the selected figures, the seeds that have no run yet
+(``POST /api/runs`` with the tags ``study:<name>`` and ``figure:<id>``); a second ``run``
+submits nothing. ``status`` prints runs done / total per figure and an ETA. ``report`` reads
+the finished runs and writes ``report.md``, PNG figures and the curves as CSV.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from worker.study.model import Study, StudyError, load_study
+from worker.study.select import group_runs, parse_seeds, plan, study_tag
+from worker.study.source import ApiSource, CsvSource, RecordingSource
+from worker.sweep_cli import _client, format_api_error
+
+DESCRIPTION = "Run a study (studies/<name>.toml) through the API, follow it, write its report."
+
+
+def _only(text: str | None) -> list[str] | None:
+    return [s.strip() for s in text.split(",") if s.strip()] if text else None
+
+
+def _fmt_duration(seconds: float | None) -> str:
+    if seconds is None:
+        return "unknown (no run finished yet)"
+    m, s = divmod(round(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
+
+
+def submit_missing(
+    client: httpx.Client, study: Study, only: list[str] | None, seeds: list[int] | None
+) -> list[dict[str, Any]]:
+    """Submit what the study lacks; returns the created run records."""
+    stored = group_runs(study, ApiSource(client).runs(study_tag(study)))
+    created = []
+    for sub in plan(study, stored, only, seeds):
+        resp = client.post("/runs", json=sub.body())
+        if resp.status_code == 401:
+            raise StudyError("the API needs a token: pass --token or set UGARL_TOKEN")
+        if resp.status_code >= 400:
+            raise StudyError(
+                f"the API refused {sub.config['task']}/{sub.config['critic']} "
+                f"({resp.status_code}):\n{format_api_error(resp)}"
+            )
+        created.extend(resp.json()["runs"])
+    return created
+
+
+def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int:
+    only, seeds = _only(args.only), parse_seeds(args.seeds) if args.seeds else None
+    created = submit_missing(client, study, only, seeds)
+    if not created:
+        print(f"study {study.name}: every run is already there; nothing submitted")
+    for run in created:
+        print(f"queued #{run['id']} {run['name']}")
+    print(f"{len(created)} run(s) submitted")
+    return 0
+
+
+def cmd_status(args: argparse.Namespace, study: Study, client: httpx.Client) -> int:
+    from worker.study.results import StudyRuns, progress
+
+    only, seeds = _only(args.only), parse_seeds(args.seeds) if args.seeds else None
+    runs = StudyRuns(study, ApiSource(client), list(study.seeds if seeds is None else seeds))
+    p = progress(study, runs, set(only) if only else None)
+    c = p["counts"]
+    print(
+        f"study {study.name}: {p['done']}/{p['total']} runs done "
+        f"({c['running']} running, {c['queued']} queued, {c['failed']} failed, "
+        f"{c['cancelled']} cancelled, {p['missing']} not submitted)"
+    )
+    for fig, f in p["figures"].items():
+        print(f"  {fig:<28} {f['done']:>4}/{f['total']}")
+    print(f"ETA of the submitted runs: {_fmt_duration(p['eta_seconds'])}")
+    if p["missing"] and p["missing_cpu_hours"] is not None:
+        print(
+            f"not submitted: {p['missing']} runs, about {p['missing_cpu_hours']:.1f} CPU-hours "
+            f"({p['missing_wall_hours']:.1f} h on a machine like the study's cost reference)"
+        )
+    return 0
+
+
+def cmd_report(args: argparse.Namespace, study: Study, client: httpx.Client) -> int:
+    from worker.study.report import write_report
+    from worker.study.results import compute
+
+    seeds = parse_seeds(args.seeds) if args.seeds else None
+    if args.from_data:
+        source: Any = CsvSource(Path(args.from_data))
+        api = None
+    else:
+        source = RecordingSource(ApiSource(client))
+        api = args.api
+    result = compute(study, source, seeds, _only(args.only))
+    out = write_report(
+        study,
+        result,
+        Path(args.out),
+        api=api,
+        recorded=source if isinstance(source, RecordingSource) else None,
+    )
+    verdicts = ", ".join(f"{c['id']}: {c['verdict']}" for c in result["claims"])
+    print(f"wrote {out}\n{verdicts}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "status": cmd_status, "report": cmd_report}
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``ugarl study`` on an ``argparse`` subparsers object."""
+    p = subparsers.add_parser(
+        "study", help="run a paper's study, follow it, report it", description=DESCRIPTION
+    )
+    p.add_argument("action", choices=sorted(COMMANDS), help="what to do")
+    p.add_argument("study", help="a study name (studies/<name>.toml) or a .toml path")
+    p.add_argument(
+        "--api",
+        default=os.environ.get("UGARL_API", "http://127.0.0.1:8000"),
+        help="API root (env UGARL_API)",
+    )
+    p.add_argument(
+        "--token", default=os.environ.get("UGARL_TOKEN"), help="bearer token (env UGARL_TOKEN)"
+    )
+    p.add_argument("--only", default=None, help="comma-separated figure ids (default: all)")
+    p.add_argument("--seeds", default=None, help="start:stop (stop excluded) or a,b,c")
+    p.add_argument("--out", default="docs/reproduction", help="report folder (report)")
+    p.add_argument(
+        "--from",
+        dest="from_data",
+        default=None,
+        metavar="DIR",
+        help="report: rebuild from a report's data/ folder instead of the API",
+    )
+    p.set_defaults(func=run_cli)
+    return p
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    try:
+        study = load_study(args.study)
+        with _client(args.api, args.token) as client:
+            return COMMANDS[args.action](args, study, client)
+    except StudyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except httpx.TransportError as exc:
+        print(f"error: cannot reach the API at {args.api}: {exc}", file=sys.stderr)
+        return 2
+    except httpx.HTTPStatusError as exc:
+        print(
+            f"error: the API answered {exc.response.status_code} for {exc.request.url}",
+            file=sys.stderr,
+        )
+        return 2
