@@ -29,6 +29,7 @@ ENV_VARS: dict[str, str] = {
     "workers": "UGARL_WORKERS",
     "data_dir": "UGARL_DATA_DIR",
     "frontend_dir": "UGARL_FRONTEND_DIR",
+    "studies_dir": "UGARL_STUDIES_DIR",
     "lease_seconds": "UGARL_LEASE_SECONDS",
     "lease_check_seconds": "UGARL_LEASE_CHECK_SECONDS",
     "max_attempts": "UGARL_MAX_ATTEMPTS",
@@ -64,6 +65,7 @@ class Settings(BaseModel):
         REPO_ROOT / "runs" / "checkpoints", description="Folder for uploaded checkpoints."
     )
     frontend_dir: Path = Field(REPO_ROOT / "frontend", description="Static UI folder.")
+    studies_dir: Path = Field(REPO_ROOT / "studies", description="Study files (*.toml).")
     lease_seconds: float = Field(
         60.0, gt=0, le=86_400, description="A claimed run's lease; heartbeats extend it."
     )

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from backend.api.routes import compare, events, runs, schema, sweeps, worker
+from backend.api.routes import compare, events, runs, schema, studies, sweeps, worker
 
 api_router = APIRouter()
 api_router.include_router(schema.router)
 api_router.include_router(runs.router)
 api_router.include_router(sweeps.router)
+api_router.include_router(studies.router)
 api_router.include_router(compare.router)
 api_router.include_router(events.router)
 api_router.include_router(worker.router)

@@ -235,7 +235,7 @@ def _line(runs: StudyRuns, fig: Figure, flt: Filter, task: str, smooth: int) -> 
         for xi, yi in zip(x, stats.moving_average(y, _window(smooth, cfg)), strict=True):
             by_x.setdefault(float(xi), []).append(float(yi))
     xs = sorted(by_x)
-    bands = [stats.mean_ci(by_x[x], resamples=BAND_RESAMPLES) for x in xs]
+    bands = stats.mean_cis([by_x[x] for x in xs], resamples=BAND_RESAMPLES)
     return {
         "label": label(flt),
         "filter": flt,

@@ -178,6 +178,37 @@ def mean_ci(values: Sequence[float], seed: int = 0, resamples: int = RESAMPLES) 
     return Interval(float(a.mean()), float(ci.low), float(ci.high), (len(a),))
 
 
+def mean_cis(
+    columns: Sequence[Sequence[float]], seed: int = 0, resamples: int = RESAMPLES
+) -> list[Interval]:
+    """:func:`mean_ci` of many columns (the points of a curve), one bootstrap per column size."""
+    out: list[Interval | None] = [None] * len(columns)
+    by_n: dict[int, list[int]] = {}
+    for i, col in enumerate(columns):
+        by_n.setdefault(len(col), []).append(i)
+    for n, idx in by_n.items():
+        if n < 2:
+            for i in idx:
+                out[i] = mean_ci(columns[i], seed, resamples)
+            continue
+        arr = np.asarray([columns[i] for i in idx], dtype=np.float64)
+        res = sps.bootstrap(
+            (arr,),
+            _mean,
+            confidence_level=CONFIDENCE,
+            n_resamples=resamples,
+            method="percentile",
+            axis=-1,
+            rng=np.random.default_rng(seed),
+        )
+        lows, highs = np.atleast_1d(res.confidence_interval.low), np.atleast_1d(
+            res.confidence_interval.high
+        )
+        for k, i in enumerate(idx):
+            out[i] = Interval(float(arr[k].mean()), float(lows[k]), float(highs[k]), (n,))
+    return [iv for iv in out if iv is not None]
+
+
 def compare_ci(
     a_values: Sequence[float], b_values: Sequence[float], ratio: bool = False, seed: int = 0
 ) -> Interval:
