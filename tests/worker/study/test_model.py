@@ -1,0 +1,102 @@
+"""The study files validate, and a broken one is refused with the place named."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from worker.study.model import STUDIES_DIR, StudyError, load_study, parse_study
+from worker.study.select import (
+    group_runs,
+    normalize,
+    parse_seeds,
+    plan,
+    resolve,
+    wanted,
+)
+
+LONG = {"push", "slide", "pick_and_place"}
+
+
+def test_paper_study_validates_and_dedupes_its_configs() -> None:
+    study = load_study("paper")
+    w = wanted(study)
+    # 22 Reach-family configs (what the study server runs) + 3 x 7 long-task configs.
+    assert len(w) == 43
+    assert sum(1 for x in w.values() if x.config["task"] not in LONG) == 22
+    # Fig. 3b's MC Dropout line is the argmax line of the goal-selection ablation: one config.
+    fig3b, abl = study.figure("fig3b"), study.figure("ablation-goal-selection")
+    mc = resolve(fig3b, {"critic": "mc_dropout"}, "reach_2d")
+    assert resolve(abl, {"goal_selection": "argmax"}, "reach_2d") == mc
+    assert set(w[next(k for k in w if w[k].config == mc)].figures) >= {"fig3a", "fig3b"}
+
+
+@pytest.mark.parametrize("path", sorted(STUDIES_DIR.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_study_file_validates(path: Path) -> None:
+    load_study(path)
+
+
+def _paper() -> dict:
+    return tomllib.loads((STUDIES_DIR / "paper.toml").read_text())
+
+
+def test_unknown_field_is_named() -> None:
+    data = _paper()
+    data["figures"][1]["lines"][0] = {"critc": "nn"}
+    with pytest.raises(StudyError, match="'critc' is not a TrainConfig field"):
+        parse_study(data)
+
+
+def test_ambiguous_line_is_refused() -> None:
+    data = _paper()
+    fig5a = next(f for f in data["figures"] if f["id"] == "fig5a")
+    fig5a["sweeps"].append(
+        {
+            "base": {"task": "reach_obstacle_2d", "steps": 10000, "critic": "mc_dropout"},
+            "grid": {"dropout": [0.2], "ucb_rho": [3.0]},
+        }
+    )
+    fig5a["rows"][0] = {"critic": "mc_dropout", "dropout": 0.2}
+    with pytest.raises(StudyError, match=r"selects 2 configs \(they differ in ucb_rho\)"):
+        parse_study(data)
+
+
+def test_budget_mismatch_is_refused() -> None:
+    data = _paper()
+    data["figures"][1]["sweeps"][0]["base"]["steps"] = 5000
+    with pytest.raises(StudyError, match="runs 5000 steps, the figure's budget is 10000"):
+        parse_study(data)
+
+
+def test_invalid_combination_names_the_field() -> None:
+    data = _paper()
+    data["figures"][1]["sweeps"][0]["base"]["ucb_rho"] = 1.0  # nn has no eq. 11
+    with pytest.raises(StudyError, match="ucb_rho"):
+        parse_study(data)
+
+
+def test_plan_skips_stored_seeds_and_tags_every_figure() -> None:
+    study = load_study("paper")
+    mc = resolve(study.figure("fig3b"), {"critic": "mc_dropout"}, "reach_2d")
+    # A run stored by an older client: a field this version does not know, defaults omitted.
+    stored_cfg = {"task": "reach_2d", "critic": "mc_dropout", "steps": 10000, "seed": 3,
+                  "retired_field": 1}
+    runs = [{"id": 7, "status": "succeeded", "tags": ["study:paper"], "config": stored_cfg},
+            {"id": 8, "status": "queued", "tags": ["other"], "config": {**stored_cfg, "seed": 4}}]
+    assert normalize(stored_cfg) == mc
+    subs = plan(study, group_runs(study, runs), only=["fig3b"])
+    by_critic = {s.config["critic"]: s for s in subs}
+    assert by_critic["mc_dropout"].seeds == [0, 1, 2, 4]  # seed 4's run is not the study's
+    assert "figure:ablation-goal-selection" in by_critic["mc_dropout"].tags
+    assert by_critic["mc_dropout"].tags[0] == "study:paper"
+    assert len(subs) == 3
+
+
+def test_seed_ranges() -> None:
+    assert parse_seeds("0:5") == [0, 1, 2, 3, 4]
+    assert parse_seeds("0:10:4") == [0, 4, 8]
+    assert parse_seeds("2,7") == [2, 7]
+    with pytest.raises(StudyError, match="--seeds"):
+        parse_seeds("a:b")
