@@ -7,6 +7,7 @@ import * as compareView from "./views/compare/index.js";
 import * as detailView from "./views/detail/index.js";
 import * as newView from "./views/new/index.js";
 import * as runsView from "./views/runs/index.js";
+import * as studiesView from "./views/studies/index.js";
 
 const ROUTES = [
   { re: /^\/?$/, redirect: "#/runs" },
@@ -14,6 +15,8 @@ const ROUTES = [
   { re: /^\/runs\/(\d+)\/?$/, view: detailView, nav: "runs", title: "Run", keys: ["id"] },
   { re: /^\/new\/?$/, view: newView, nav: "new", title: "New run / sweep" },
   { re: /^\/compare\/?$/, view: compareView, nav: "compare", title: "Compare" },
+  { re: /^\/studies\/?$/, view: studiesView, nav: "studies", title: "Studies" },
+  { re: /^\/studies\/([a-z0-9][a-z0-9_-]*)\/?$/, view: studiesView, nav: "studies", title: "Study", keys: ["name"] },
 ];
 
 let current = null; // { unmount }

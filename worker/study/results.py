@@ -52,7 +52,7 @@ def label(flt: Filter) -> str:
             parts.append(str(v))
         else:
             parts.append(f"{k}={v}")
-    return " ".join(parts) or "all"
+    return " ".join(parts) or str(flt.get("task", "all"))
 
 
 def _seconds(run: Mapping[str, Any]) -> float | None:
@@ -120,7 +120,8 @@ class StudyRuns:
         if name == "auc":
             return stats.auc(x, y)
         if name == "auc_first_quarter":
-            return stats.auc(x, y, budget / 4)
+            # At least the first evaluation, for budgets whose quarter ends before it.
+            return stats.auc(x, y, max(budget / 4, x[0])) if len(x) else None
         if name == "steps_to_threshold":
             return stats.steps_to_threshold(x, y, claim.threshold, budget) if len(x) else None
         if name == "final":

@@ -260,7 +260,7 @@ class CsvSource:
         for g in rows("grids.csv"):
             rec = {k: json.loads(g[k]) if g[k] else None for k in GRID_COLUMNS[2:]}
             rec["episode"] = int(g["episode"])
-            rec["values"] = np.asarray(rec["values"], dtype=np.float64)
+            rec["values"] = np.asarray(rec["values"], dtype=np.float32).astype(np.float64)
             self._grids[(int(g["run_id"]), rec["episode"])] = rec
         self._lists = {int(r["run_id"]): json.loads(r["episodes"]) for r in rows("grid_lists.csv")}
 

@@ -5,7 +5,8 @@ Per-run statistics (seeds are the unit of replication, as in Agarwal et al. 2021
 - ``auc``: area under the evaluation curve (test or safe success against env steps,
   trapezoidal) divided by the steps it spans: the mean success over the budget, in [0, 1].
 - ``auc_first_quarter``: the same over the evaluations within the first quarter of the budget
-  (how fast a critic learns early; the paper's "faster in the early phase").
+  (how fast a critic learns early; the paper's "faster in the early phase"); at least the
+  first evaluation.
 - ``steps_to_threshold``: env steps of the first evaluation at or above the threshold; runs
   that never reach it count as the budget (censored, so the mean is a lower bound).
 - ``final``: mean success of the evaluations in the last 10% of the budget.
@@ -201,8 +202,9 @@ def mean_cis(
             axis=-1,
             rng=np.random.default_rng(seed),
         )
-        lows, highs = np.atleast_1d(res.confidence_interval.low), np.atleast_1d(
-            res.confidence_interval.high
+        lows, highs = (
+            np.atleast_1d(res.confidence_interval.low),
+            np.atleast_1d(res.confidence_interval.high),
         )
         for k, i in enumerate(idx):
             out[i] = Interval(float(arr[k].mean()), float(lows[k]), float(highs[k]), (n,))

@@ -81,10 +81,17 @@ def test_plan_skips_stored_seeds_and_tags_every_figure() -> None:
     study = load_study("paper")
     mc = resolve(study.figure("fig3b"), {"critic": "mc_dropout"}, "reach_2d")
     # A run stored by an older client: a field this version does not know, defaults omitted.
-    stored_cfg = {"task": "reach_2d", "critic": "mc_dropout", "steps": 10000, "seed": 3,
-                  "retired_field": 1}
-    runs = [{"id": 7, "status": "succeeded", "tags": ["study:paper"], "config": stored_cfg},
-            {"id": 8, "status": "queued", "tags": ["other"], "config": {**stored_cfg, "seed": 4}}]
+    stored_cfg = {
+        "task": "reach_2d",
+        "critic": "mc_dropout",
+        "steps": 10000,
+        "seed": 3,
+        "retired_field": 1,
+    }
+    runs = [
+        {"id": 7, "status": "succeeded", "tags": ["study:paper"], "config": stored_cfg},
+        {"id": 8, "status": "queued", "tags": ["other"], "config": {**stored_cfg, "seed": 4}},
+    ]
     assert normalize(stored_cfg) == mc
     subs = plan(study, group_runs(study, runs), only=["fig3b"])
     by_critic = {s.config["critic"]: s for s in subs}
