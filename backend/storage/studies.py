@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from backend.db import raw_rows
 from backend.models import Grid, Run
-from backend.schemas import run_out
+from backend.schemas.runs import run_out
 
 Record = dict[str, Any]
 

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.server import LiveServer, ugarl_command
 from worker.study.model import load_study
 
-from .conftest import Server, _ugarl, screenshot
+from .conftest import screenshot
 
 pytestmark = pytest.mark.browser
 
@@ -26,18 +27,18 @@ VERDICTS = {"holds", "contradicted", "inconclusive"}
 
 def ugarl(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [*_ugarl(), *args], capture_output=True, text=True, timeout=120, check=False
+        [*ugarl_command(), *args], capture_output=True, text=True, timeout=120, check=False
     )
 
 
 @pytest.fixture(scope="module")
-def smoke(server: Server) -> dict[str, str]:
+def smoke(server: LiveServer) -> dict[str, str]:
     """The smoke study submitted twice and trained to the end."""
     first = ugarl("study", "run", "smoke", "--api", server.url)
     assert first.returncode == 0, first.stderr
     second = ugarl("study", "run", "smoke", "--api", server.url)
     assert second.returncode == 0, second.stderr
-    with server.api() as api:
+    with server.client() as api:
         deadline = time.monotonic() + 150
         while True:
             runs = api.get("/runs", params={"tag": "study:smoke", "limit": 100}).json()["runs"]
@@ -47,15 +48,15 @@ def smoke(server: Server) -> dict[str, str]:
             bad = [r for r in runs if r["status"] in ("failed", "cancelled")]
             assert not bad, bad[0].get("error")
             if time.monotonic() > deadline:
-                pytest.fail(f"smoke study not done: {statuses}\n{server.log_text()}")
+                pytest.fail(f"smoke study not done: {statuses}\n{server.log()}")
             time.sleep(0.5)
     return {"first": first.stdout, "second": second.stdout}
 
 
-def test_study_run_twice_submits_once(server: Server, smoke: dict[str, str]) -> None:
+def test_study_run_twice_submits_once(server: LiveServer, smoke: dict[str, str]) -> None:
     assert "8 run(s) submitted" in smoke["first"]
     assert "0 run(s) submitted" in smoke["second"]
-    with server.api() as api:
+    with server.client() as api:
         runs = api.get("/runs", params={"tag": "study:smoke", "limit": 100}).json()["runs"]
         assert len(runs) == 8
         keys = {
@@ -83,7 +84,7 @@ def test_study_run_twice_submits_once(server: Server, smoke: dict[str, str]) -> 
 
 
 def test_report_writes_every_figure_and_a_verdict_per_claim(
-    server: Server, smoke: dict[str, str], tmp_path: Path
+    server: LiveServer, smoke: dict[str, str], tmp_path: Path
 ) -> None:
     out = tmp_path / "report"
     res = ugarl("study", "report", "smoke", "--api", server.url, "--out", str(out))
@@ -111,7 +112,7 @@ def test_report_writes_every_figure_and_a_verdict_per_claim(
     assert (again / "claims.csv").read_text() == (out / "claims.csv").read_text()
     assert (again / "curves.csv").read_text() == (out / "curves.csv").read_text()
     # The service computes the same claims from its database.
-    with server.api() as api:
+    with server.client() as api:
         body = api.get("/studies/smoke").json()
     for c in body["claims"]:
         rows = [r for r in claims if r["claim"] == c["id"]]
@@ -121,8 +122,8 @@ def test_report_writes_every_figure_and_a_verdict_per_claim(
             assert float(r["ci_low"]) == pytest.approx(p["low"])
 
 
-def test_studies_page_draws_the_finished_study(page, server: Server, smoke) -> None:
-    with server.api() as api:
+def test_studies_page_draws_the_finished_study(page, server: LiveServer, smoke) -> None:
+    with server.client() as api:
         body = api.get("/studies/smoke").json()
     page.goto("/#/studies")
     page.click('[data-study="smoke"]')

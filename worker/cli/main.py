@@ -1,4 +1,4 @@
-"""The ``ugarl`` console entry point: ``train``, ``worker``, ``sweep``, ``bench``, ``serve``.
+"""The ``ugarl`` entry point: ``train``, ``worker``, ``sweep``, ``bench``, ``serve``, ``study``.
 
 Each command lives in its own module of ``worker.cli`` and registers itself with
 ``add_parser(subparsers)`` (setting ``func``). The modules import only the
@@ -12,9 +12,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from worker.cli import bench, serve, sweep, train, worker
+from worker.cli import bench, serve, study, sweep, train, worker
 
-COMMANDS = (train, worker, sweep, bench, serve)
+COMMANDS = (train, worker, sweep, bench, serve, study)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,10 +20,11 @@ from typing import Any
 
 import httpx
 
+from worker.client.http import make_client
+from worker.client.studies import ApiSource, submit_missing
 from worker.study.model import Study, StudyError, load_study
-from worker.study.select import group_runs, parse_seeds, plan, study_tag
-from worker.study.source import ApiSource, CsvSource, RecordingSource
-from worker.sweep_cli import _client, format_api_error
+from worker.study.select import parse_seeds
+from worker.study.source import CsvSource, RecordingSource
 
 DESCRIPTION = "Run a study (studies/<name>.toml) through the API, follow it, write its report."
 
@@ -38,25 +39,6 @@ def _fmt_duration(seconds: float | None) -> str:
     m, s = divmod(round(seconds), 60)
     h, m = divmod(m, 60)
     return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
-
-
-def submit_missing(
-    client: httpx.Client, study: Study, only: list[str] | None, seeds: list[int] | None
-) -> list[dict[str, Any]]:
-    """Submit what the study lacks; returns the created run records."""
-    stored = group_runs(study, ApiSource(client).runs(study_tag(study)))
-    created = []
-    for sub in plan(study, stored, only, seeds):
-        resp = client.post("/runs", json=sub.body())
-        if resp.status_code == 401:
-            raise StudyError("the API needs a token: pass --token or set UGARL_TOKEN")
-        if resp.status_code >= 400:
-            raise StudyError(
-                f"the API refused {sub.config['task']}/{sub.config['critic']} "
-                f"({resp.status_code}):\n{format_api_error(resp)}"
-            )
-        created.extend(resp.json()["runs"])
-    return created
 
 
 def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int:
@@ -152,7 +134,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run_cli(args: argparse.Namespace) -> int:
     try:
         study = load_study(args.study)
-        with _client(args.api, args.token) as client:
+        with make_client(args.api, args.token) as client:
             return COMMANDS[args.action](args, study, client)
     except StudyError as exc:
         print(f"error: {exc}", file=sys.stderr)

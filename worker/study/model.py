@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from worker.config import TASKS, TrainConfig
+from worker.contract.config import TASKS, TrainConfig
 
 STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
 

@@ -15,7 +15,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from worker.config import TrainConfig
+from worker.contract.config import TrainConfig
+from worker.contract.ranges import RangeError, parse_values
 from worker.study.model import Figure, Filter, Study, StudyError
 
 #: Preference when several stored runs share a config and seed (a retry, a duplicate).
@@ -208,17 +209,11 @@ def plan(
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``0:5`` (stop excluded), ``0:10:2`` or ``0,1,4``."""
+    """``0:5`` (stop excluded), ``0:10:2`` or ``0,1,4``: the contract's range syntax."""
     try:
-        if ":" in text:
-            parts = [int(p) for p in text.split(":")]
-            if len(parts) not in (2, 3):
-                raise ValueError
-            seeds = list(range(*parts))
-        else:
-            seeds = [int(p) for p in text.split(",") if p.strip()]
-    except ValueError:
-        raise StudyError(f"--seeds: '{text}' is not start:stop[:step] or a list a,b,c") from None
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise StudyError(f"--seeds: '{text}' gives no distinct non-negative seeds")
+        seeds = parse_values("seed", text)
+    except RangeError as exc:
+        raise StudyError(f"--seeds: {exc.message}") from None
+    if len(set(seeds)) != len(seeds):
+        raise StudyError(f"--seeds: '{text}' repeats a seed")
     return seeds

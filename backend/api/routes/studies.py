@@ -12,12 +12,14 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
 
-from backend import crud
 from backend.api.deps import CodeVersionDep, ReadSessionDep, SessionDep, SettingsDep
 from backend.errors import Invalid, NotFound
-from backend.schemas import run_out
+from backend.schemas.runs import RunsOut, run_out
+from backend.schemas.studies import StudyDetail, StudyList
+from backend.storage import runs as run_store
 from backend.storage.studies import DbSource
-from backend.validation import run_name, validate_config
+from backend.validation import validate_config
+from worker.contract.naming import run_name
 from worker.study.model import Study, StudyError, list_studies, load_study
 from worker.study.results import StudyRuns, compute, progress
 from worker.study.select import group_runs, parse_seeds, plan, study_tag
@@ -50,7 +52,7 @@ def _only(text: str | None) -> list[str] | None:
     return [s for s in (text or "").split(",") if s] or None
 
 
-@router.get("/studies")
+@router.get("/studies", response_model=StudyList)
 def list_all(session: ReadSessionDep, settings: SettingsDep) -> dict[str, Any]:
     """Every study file with its progress (runs done / total)."""
     out = []
@@ -76,7 +78,7 @@ def list_all(session: ReadSessionDep, settings: SettingsDep) -> dict[str, Any]:
     return {"studies": out}
 
 
-@router.get("/studies/{name}")
+@router.get("/studies/{name}", response_model=StudyDetail)
 def get_study(
     name: str,
     session: ReadSessionDep,
@@ -92,7 +94,7 @@ def get_study(
         raise Invalid.at(["query", "only"], str(exc)) from None
 
 
-@router.post("/studies/{name}/launch", status_code=201)
+@router.post("/studies/{name}/launch", status_code=201, response_model=RunsOut)
 def launch(
     name: str,
     session: SessionDep,
@@ -114,5 +116,5 @@ def launch(
         for seed in sub.seeds:
             cfg = validate_config({**sub.config, "seed": seed})
             items.append((cfg, run_name(cfg)))
-        created += crud.create_runs(session, items, sub.tags, code_version)
+        created += run_store.create_runs(session, items, sub.tags, code_version)
     return {"runs": [run_out(r) for r in created]}
