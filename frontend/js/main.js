@@ -16,7 +16,13 @@ const ROUTES = [
   { re: /^\/new\/?$/, view: newView, nav: "new", title: "New run / sweep" },
   { re: /^\/compare\/?$/, view: compareView, nav: "compare", title: "Compare" },
   { re: /^\/studies\/?$/, view: studiesView, nav: "studies", title: "Studies" },
-  { re: /^\/studies\/([a-z0-9][a-z0-9_-]*)\/?$/, view: studiesView, nav: "studies", title: "Study", keys: ["name"] },
+  {
+    re: /^\/studies\/([a-z0-9][a-z0-9_-]*)\/?$/,
+    view: studiesView,
+    nav: "studies",
+    title: "Study",
+    keys: ["name"],
+  },
 ];
 
 let current = null; // { unmount }

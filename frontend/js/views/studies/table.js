@@ -1,11 +1,19 @@
 // Table I: median training time per critic over the study's finished runs, next to the paper.
-import { esc } from "../../util.js";
+import { html, when } from "../../html.js";
 
-const fmt = (v, d = 3) => (v === null || v === undefined ? "–" : Number(v).toPrecision(d));
+const fmt = (v) => (v === null || v === undefined ? "–" : Number(v).toPrecision(3));
+const times = (v) => (v === null ? "–" : `${fmt(v)}x`);
 
-export function renderTable(el, fig) {
+function rowHtml(r) {
+  return html`<tr data-critic="${r.critic}"><td>${r.label}</td><td>${r.seconds.length}</td>
+    <td class="num">${fmt(r.median_seconds)}</td><td class="num">${times(r.ratio)}</td>
+    <td class="num">${fmt(r.paper_minutes)}</td><td class="num">${times(r.paper_ratio)}</td></tr>`;
+}
+
+export function tableHtml(fig) {
   const t = fig.table;
-  el.innerHTML = `<table class="table study-table"><thead><tr><th>critic</th><th>seeds</th><th>median wall time (s)</th><th>ratio to first</th><th>paper (min)</th><th>paper ratio</th></tr></thead><tbody>
-    ${t.rows.map((r) => `<tr data-critic="${esc(r.critic)}"><td>${esc(r.label)}</td><td>${r.seconds.length}</td><td class="num">${fmt(r.median_seconds)}</td><td class="num">${r.ratio === null ? "–" : `${fmt(r.ratio)}x`}</td><td class="num">${fmt(r.paper_minutes)}</td><td class="num">${r.paper_ratio === null ? "–" : `${fmt(r.paper_ratio)}x`}</td></tr>`).join("")}
-    </tbody></table>${t.paper_note ? `<p class="muted">${esc(t.paper_note)}</p>` : ""}`;
+  return html`<table class="table study-table"><thead><tr><th>critic</th><th>seeds</th>
+      <th>median wall time (s)</th><th>ratio to first</th><th>paper (min)</th><th>paper ratio</th>
+    </tr></thead><tbody>${t.rows.map(rowHtml)}</tbody></table>
+    ${when(t.paper_note, () => html`<p class="muted">${t.paper_note}</p>`)}`;
 }
