@@ -175,6 +175,7 @@ class Figure(_Strict):
         default_factory=dict, description="The paper's numbers for a table (critic -> value)."
     )
     paper_note: str | None = None
+    note: str | None = Field(None, description="What the report says about this figure's runs.")
 
     @model_validator(mode="after")
     def _kind(self) -> Figure:

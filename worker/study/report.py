@@ -407,26 +407,81 @@ def _claims_md(result: dict[str, Any], figure_id: str) -> list[str]:
     return lines
 
 
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+#: Rows of the critic benchmark (first table: one torch thread, wall clock) quoted in Table I.
+BENCH_ROWS = (
+    "| Training step, B=256 (1 pass",
+    "| Whole DDPG update (target",
+    "| Candidate scoring",
+)
+
+
+def _doc_section(path: Path, heading: str | None, starts: tuple[str, ...] = ()) -> list[str]:
+    """The first Markdown table after ``heading`` (rows starting with ``starts``) and the
+    document's ``Command:`` line; [] when the document is missing or has no such table."""
+    if not path.is_file():
+        return []
+    text = path.read_text(encoding="utf-8").splitlines()
+    command = next((ln[len("Command:") :].strip() for ln in text if ln.startswith("Command:")), "")
+    start = next(
+        (i for i, ln in enumerate(text) if heading is None or ln.startswith(heading)), None
+    )
+    if start is None:
+        return []
+    table: list[str] = []
+    for ln in text[start:]:
+        if ln.startswith("|"):
+            table.append(ln)
+        elif table:
+            break
+    if starts:
+        table = table[:2] + [ln for ln in table[2:] if ln.startswith(starts)]
+    if len(table) < 3:
+        return []
+    return [f"From `{path.relative_to(DOCS.parent)}` (command {command}):", "", *table, ""]
+
+
+def bench_md() -> list[str]:
+    """Table I's measurements from ``ugarl bench`` (docs/benchmarks_*.md), quoted as written."""
+    lines = _doc_section(DOCS / "benchmarks_train.md", "### Whole-run wall time")
+    lines += _doc_section(
+        DOCS / "benchmarks_critics.md", "## torch.set_num_threads(1): wall", BENCH_ROWS
+    )
+    if not lines:
+        return ["(docs/benchmarks_train.md and docs/benchmarks_critics.md hold no tables here.)"]
+    return lines
+
+
 def _table_md(fig: dict[str, Any]) -> list[str]:
     t = fig["table"]
     lines = [
+        "Measured by the study's own runs (median over the finished seeds, on the shared "
+        "machine: other work ran beside them, so these times are upper bounds):",
+        "",
         "| critic | seeds | median wall time (s) | ratio to NN | paper (min) | paper ratio |",
         "| --- | ---: | ---: | ---: | ---: | ---: |",
     ]
+
+    def times(v: float | None) -> str:
+        return "–" if v is None else f"{v:.2f}x"
+
     for r in t["rows"]:
-        paper = _fmt(r["paper_minutes"], 3)
+        paper, ratio = _fmt(r["paper_minutes"], 3), times(r["paper_ratio"])
         if r["critic"] == "ensemble" and r["paper_minutes"] is not None:
-            paper = "> " + paper
-            ratio = "> " + _fmt(r["paper_ratio"], 3)
-        else:
-            ratio = _fmt(r["paper_ratio"], 3)
+            paper, ratio = "> " + paper, "> " + ratio  # the paper gives a lower bound
         lines.append(
             f"| {r['label']} | {len(r['seconds'])} | {_fmt(r['median_seconds'], 3)} "
-            f"| {_fmt(r['ratio'], 3)}x | {paper} | {ratio}x |"
+            f"| {times(r['ratio'])} | {paper} | {ratio} |"
         )
     if t.get("paper_note"):
         lines += ["", f"({t['paper_note']})"]
-    return lines
+    lines += [
+        "",
+        "The benchmarks of `ugarl bench` on a quiet machine, next to the paper's ratios "
+        "(NN 1x, MC Dropout ~1.3x, Deep Ensemble > 5x):",
+        "",
+    ]
+    return lines + bench_md()
 
 
 def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
@@ -543,6 +598,8 @@ def markdown(study: Study, result: dict[str, Any], api: str | None, extra: str =
                     f"chosen goal's σ percentile in its grid: {', '.join(pct) or '–'}."
                 )
         lines.append("")
+        if fig.get("note"):
+            lines += [fig["note"].strip(), ""]
         if fig.get("png"):
             lines += [f"![{fig['id']}]({fig['png']})", ""]
         if fig["kind"] == "table":

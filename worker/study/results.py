@@ -329,6 +329,7 @@ def figure_result(runs: StudyRuns, fig: Figure) -> dict[str, Any]:
         "kind": fig.kind,
         "metric": fig.metric,
         "budgets": [{"task": t, "steps": s} for t, s, _ in fig.budgets()],
+        "note": fig.note,
     }
     cfgs = figure_configs(fig)
     used = [r for c in cfgs for r in runs.of(c).values() if r["status"] == "succeeded"]
