@@ -3,6 +3,8 @@
 - ``worker.contract``: the wire contract, torch-free; imports no other ugarl layer.
 - ``worker.core``: the learning core; never the HTTP client, the CLI or the service.
 - ``worker.client``: the contract and the core, never the CLI or the service.
+- ``worker.study``: the study model, statistics and report; torch-free, imports the contract
+  only (the client reads a study over HTTP, the service from its database).
 - ``worker.cli``: anything, but ``backend`` only inside a function (``ugarl serve``).
 """
 
@@ -19,6 +21,7 @@ FORBIDDEN = {
     "contract": ("worker.core", "worker.client", "worker.cli", "backend", "torch"),
     "core": ("worker.client", "worker.cli", "backend"),
     "client": ("worker.cli", "backend"),
+    "study": ("worker.core", "worker.client", "worker.cli", "backend", "torch", "httpx"),
 }
 
 

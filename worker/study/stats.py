@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from scipy import stats as sps
 
 Verdict = Literal["holds", "contradicted", "inconclusive"]
 
@@ -156,6 +155,13 @@ class Interval:
         return {"estimate": self.estimate, "low": self.low, "high": self.high, "n": list(self.n)}
 
 
+def _scipy_stats() -> Any:
+    """scipy.stats, imported on first use (1 s: the service starts without it)."""
+    from scipy import stats
+
+    return stats
+
+
 def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.mean(x, axis=axis)
 
@@ -167,7 +173,7 @@ def mean_ci(values: Sequence[float], seed: int = 0, resamples: int = RESAMPLES) 
         return Interval(None, None, None, (0,))
     if len(a) < 2:
         return Interval(float(a.mean()), None, None, (1,))
-    res = sps.bootstrap(
+    res = _scipy_stats().bootstrap(
         (a,),
         _mean,
         confidence_level=CONFIDENCE,
@@ -193,7 +199,7 @@ def mean_cis(
                 out[i] = mean_ci(columns[i], seed, resamples)
             continue
         arr = np.asarray([columns[i] for i in idx], dtype=np.float64)
-        res = sps.bootstrap(
+        res = _scipy_stats().bootstrap(
             (arr,),
             _mean,
             confidence_level=CONFIDENCE,
@@ -228,7 +234,7 @@ def compare_ci(
     est = float(stat(a, b))
     if min(n) < 2:
         return Interval(est, None, None, n)
-    res = sps.bootstrap(
+    res = _scipy_stats().bootstrap(
         (a, b),
         stat,
         confidence_level=CONFIDENCE,
