@@ -21,7 +21,7 @@ from typing import Any
 import httpx
 
 from worker.client.http import make_client
-from worker.client.studies import ApiSource, submit_missing
+from worker.client.studies import ApiSource, missing, submit_missing
 from worker.study.model import Study, StudyError, load_study
 from worker.study.select import parse_seeds
 from worker.study.source import CsvSource, RecordingSource
@@ -43,6 +43,16 @@ def _fmt_duration(seconds: float | None) -> str:
 
 def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int:
     only, seeds = _only(args.only), parse_seeds(args.seeds) if args.seeds else None
+    if args.dry_run:
+        subs = missing(client, study, only, seeds)
+        for sub in subs:
+            c = sub.config
+            p = f" p={c['dropout']}" if c["critic"] in ("mc_dropout", "concrete_dropout") else ""
+            print(
+                f"would queue {c['task']}/{c['critic']}{p} ({c['steps']} steps), seeds {sub.seeds}"
+            )
+        print(f"{sum(len(s.seeds) for s in subs)} run(s) would be submitted (dry run)")
+        return 0
     created = submit_missing(client, study, only, seeds)
     if not created:
         print(f"study {study.name}: every run is already there; nothing submitted")
@@ -119,6 +129,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--only", default=None, help="comma-separated figure ids (default: all)")
     p.add_argument("--seeds", default=None, help="start:stop (stop excluded) or a,b,c")
+    p.add_argument(
+        "--dry-run", action="store_true", help="run: print what would be submitted, submit nothing"
+    )
     p.add_argument("--out", default="docs/reproduction", help="report folder (report)")
     p.add_argument(
         "--from",
