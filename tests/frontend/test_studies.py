@@ -149,3 +149,22 @@ def test_studies_page_draws_the_finished_study(page, server: LiveServer, smoke) 
     screenshot(page, "studies")
     page.click("#study-launch")
     page.wait_for_selector("text=Every run of the study is already there")
+
+
+def test_launch_queues_only_the_missing_seeds(server: LiveServer, smoke) -> None:
+    """Widening the seeds queues exactly the new (config, seed) pairs, each once."""
+    with server.client() as api:
+        first = api.post("/studies/smoke/launch", params={"seeds": "0:3"})
+        assert first.status_code == 201, first.text
+        runs = first.json()["runs"]
+        try:
+            assert sorted(r["config"]["seed"] for r in runs) == [2, 2, 2, 2]
+            assert all("study:smoke" in r["tags"] for r in runs)
+            again = api.post("/studies/smoke/launch", params={"seeds": "0:3"})
+            assert again.json()["runs"] == []
+            bad = api.post("/studies/smoke/launch", params={"seeds": "a:b"})
+            assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["query", "seeds"]
+            assert api.get("/studies/nope").status_code == 404
+        finally:
+            for r in runs:
+                api.post(f"/runs/{r['id']}/cancel")

@@ -213,7 +213,7 @@ def parse_seeds(text: str) -> list[int]:
     try:
         seeds = parse_values("seed", text)
     except RangeError as exc:
-        raise StudyError(f"--seeds: {exc.message}") from None
+        raise StudyError(f"seeds: {exc.message}") from None
     if len(set(seeds)) != len(seeds):
-        raise StudyError(f"--seeds: '{text}' repeats a seed")
+        raise StudyError(f"seeds: {text!r} repeats a seed")
     return seeds

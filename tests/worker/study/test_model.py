@@ -105,5 +105,5 @@ def test_seed_ranges() -> None:
     assert parse_seeds("0:5") == [0, 1, 2, 3, 4]
     assert parse_seeds("0:10:4") == [0, 4, 8]
     assert parse_seeds("2,7") == [2, 7]
-    with pytest.raises(StudyError, match="--seeds"):
+    with pytest.raises(StudyError, match="seeds: invalid range"):
         parse_seeds("a:b")
