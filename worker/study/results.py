@@ -372,6 +372,9 @@ def claim_result(runs: StudyRuns, fig: Figure, claim: Claim) -> dict[str, Any]:
                 vals[seed] = v
         return cfg, vals
 
+    unsubmitted = any(
+        not runs.of(resolve(fig, flt, task)) for flt in [*claim.select, *claim.baseline]
+    )
     pairs = []
     for sel in claim.select:
         scfg, svals = values(sel)
@@ -399,10 +402,13 @@ def claim_result(runs: StudyRuns, fig: Figure, claim: Claim) -> dict[str, Any]:
                 }
             )
     verdict = stats.combine([p["verdict"] for p in pairs])
+    reason = None
     if any(p["low"] is None for p in pairs):
-        reason = "fewer than 2 finished seeds in a group"
-    else:
-        reason = None
+        reason = (
+            "not run here: a compared setting has no runs"
+            if unsubmitted
+            else "fewer than 2 finished seeds in a group so far"
+        )
     return {
         "id": claim.id,
         "figure": fig.id,
