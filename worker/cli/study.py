@@ -23,7 +23,7 @@ import httpx
 from worker.client.http import make_client
 from worker.client.studies import ApiSource, missing, submit_missing
 from worker.study.model import Study, StudyError, load_study
-from worker.study.select import parse_seeds
+from worker.study.select import parse_seeds, wanted
 from worker.study.source import CsvSource, RecordingSource
 
 DESCRIPTION = "Run a study (studies/<name>.toml) through the API, follow it, write its report."
@@ -147,6 +147,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run_cli(args: argparse.Namespace) -> int:
     try:
         study = load_study(args.study)
+        # Bad --only / --seeds are refused before any request.
+        wanted(study, _only(args.only), parse_seeds(args.seeds) if args.seeds else None)
         with make_client(args.api, args.token) as client:
             return COMMANDS[args.action](args, study, client)
     except StudyError as exc:

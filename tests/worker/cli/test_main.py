@@ -15,7 +15,7 @@ def test_every_command_is_registered(capsys: pytest.CaptureFixture[str]) -> None
         main(["--help"])
     assert done.value.code == 0
     out = capsys.readouterr().out
-    for command in ("train", "worker", "sweep", "bench", "serve"):
+    for command in ("train", "worker", "sweep", "bench", "serve", "study"):
         assert command in out
 
 

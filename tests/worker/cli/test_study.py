@@ -1,0 +1,20 @@
+"""``ugarl study`` parses its arguments and refuses bad input before touching the API."""
+
+from __future__ import annotations
+
+import pytest
+
+from worker.cli.main import main
+
+
+def test_unknown_study_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["study", "status", "no-such-study", "--api", "http://127.0.0.1:9"]) == 2
+    assert "no study file" in capsys.readouterr().err
+
+
+def test_bad_seeds_and_figures_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    # Nothing listens on port 9: the errors must come before any request.
+    assert main(["study", "run", "smoke", "--api", "http://127.0.0.1:9", "--seeds", "x"]) == 2
+    assert "seeds:" in capsys.readouterr().err
+    assert main(["study", "run", "smoke", "--api", "http://127.0.0.1:9", "--only", "fig9"]) == 2
+    assert "no figure fig9 in smoke" in capsys.readouterr().err
