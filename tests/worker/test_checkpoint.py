@@ -1,0 +1,155 @@
+"""Checkpoints: a safe format (tensors and plain data only) and exact resumes after any stop."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+
+from worker.checkpoint import CheckpointRefused, load_checkpoint, save_checkpoint
+from worker.config import TrainConfig
+from worker.reporting import NullReporter
+from worker.train import train
+
+SMALL = {
+    "task": "reach_2d",
+    "hidden": 64,
+    "layers": 2,
+    "batch_size": 64,
+    "n_candidates": 64,
+    "grid_size": 8,
+    "eval_every": 2,
+    "eval_episodes": 2,
+    "updates_per_cycle": 10,
+    "steps": 400,
+}
+
+
+class Payload:
+    """A pickle that writes ``marker`` when unpickled (what an attacker would upload)."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (os.system, (f"touch {self.marker}",))
+
+
+def _plain(value: Any) -> bool:
+    """Only tensors and plain containers of plain values: what weights_only accepts."""
+    if isinstance(value, torch.Tensor) or value is None:
+        return True
+    if type(value) in (bool, int, float, str):
+        return True
+    if type(value) in (dict,) or type(value).__name__ == "OrderedDict":
+        return all(type(k) in (str, int) and _plain(v) for k, v in value.items())
+    if type(value) in (list, tuple):
+        return all(_plain(v) for v in value)
+    return False
+
+
+@pytest.mark.parametrize("critic", ["mc_dropout", "ensemble", "concrete_dropout"])
+def test_every_part_of_a_checkpoint_is_tensors_or_plain_data(tmp_path: Path, critic: str) -> None:
+    cfg = TrainConfig(critic=critic, checkpoint_every=2, **{**SMALL, "steps": 200})
+    train(cfg, tmp_path, NullReporter())
+    state = torch.load(tmp_path / "checkpoint.pt", map_location="cpu", weights_only=True)
+    assert _plain(state)
+    for part in ("agent", "buffer", "collector", "episodes", "env_steps", "epoch"):
+        assert part in state
+    assert state["buffer"]["obs"].shape[0] == 4  # replay contents, as a tensor
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["episodes"] == 4
+
+
+def test_a_pickle_payload_is_refused_and_never_runs(tmp_path: Path) -> None:
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "evil.pt"
+    torch.save({"agent": Payload(marker)}, evil)  # a zip checkpoint with a pickled object
+    raw = tmp_path / "raw.pkl"
+    raw.write_bytes(pickle.dumps(Payload(marker)))  # a bare pickle
+    for path in (evil, raw):
+        with pytest.raises(CheckpointRefused, match="refused"):
+            load_checkpoint(path)
+    cfg = TrainConfig(critic="nn", **{**SMALL, "steps": 100})
+    with pytest.raises(CheckpointRefused, match=f"checkpoint {evil} refused"):
+        train(cfg, tmp_path / "run", NullReporter(), resume=evil)
+    assert not marker.exists()
+
+
+def test_a_truncated_or_foreign_file_is_refused_with_a_clear_error(tmp_path: Path) -> None:
+    cfg = TrainConfig(critic="nn", **{**SMALL, "steps": 100})
+    train(cfg, tmp_path, NullReporter())
+    good = (tmp_path / "checkpoint.pt").read_bytes()
+    torn = tmp_path / "torn.pt"
+    torn.write_bytes(good[: len(good) // 2])
+    with pytest.raises(CheckpointRefused, match="unreadable"):
+        load_checkpoint(torn)
+    foreign = tmp_path / "foreign.pt"
+    save_checkpoint({"weights": torch.zeros(3)}, foreign)  # safe, but not a ugarl checkpoint
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(CheckpointRefused, match="not a ugarl checkpoint"):
+        load_checkpoint(foreign)
+
+
+class StopAt(NullReporter):
+    """Records everything; ``should_stop`` turns true at its ``stop_call``-th call (a SIGTERM
+    arriving at an arbitrary point of a cycle: during the update burst or a collection)."""
+
+    def __init__(self, stop_call: int | None = None, keep: Path | None = None) -> None:
+        self.rows: list[tuple[str, Any]] = []
+        self.calls = 0
+        self.stop_call = stop_call
+        self.keep = keep
+        self.checkpoints: list[int] = []
+
+    def episode(self, row: dict[str, Any]) -> None:
+        self.rows.append(("episode", {k: v for k, v in row.items() if k != "wall_time"}))
+
+    def evaluation(self, row: dict[str, Any]) -> None:
+        self.rows.append(("evaluation", row))
+
+    def grid(self, grid: dict[str, Any]) -> None:
+        self.rows.append(("grid", grid))
+
+    def checkpoint(self, path: Path, episode: int) -> None:
+        self.checkpoints.append(episode)
+        if self.keep is not None:
+            shutil.copy(path, self.keep)
+
+    def should_stop(self) -> bool:
+        self.calls += 1
+        return self.stop_call is not None and self.calls >= self.stop_call
+
+
+def _episode_rows(rows: list[tuple[str, Any]], start: int) -> list[Any]:
+    return [r for kind, r in rows if kind == "episode" and r["episode"] >= start]
+
+
+@pytest.mark.parametrize(
+    ("pipeline", "stop_call"), [(True, 9), (True, 30), (False, 17), (False, 44)]
+)
+def test_a_graceful_stop_resumes_exactly_like_an_uninterrupted_run(
+    tmp_path: Path, pipeline: bool, stop_call: int
+) -> None:
+    cfg = TrainConfig(
+        critic="mc_dropout", checkpoint_every=50, pipeline=pipeline, **{**SMALL, "steps": 700}
+    )
+    full = StopAt()
+    train(cfg, tmp_path / "full", full)
+    stopped = StopAt(stop_call, keep=tmp_path / "stop.pt")
+    result = train(cfg, tmp_path / "stopped", stopped)
+    assert result.stopped and 0 < result.episodes < 14
+    e = stopped.checkpoints[-1]
+    assert e == result.episodes and e % cfg.episodes_per_cycle == 0  # a cycle boundary
+    resumed = StopAt()
+    train(cfg, tmp_path / "resumed", resumed, resume=tmp_path / "stop.pt")
+    assert _episode_rows(resumed.rows, e) == _episode_rows(full.rows, e)
+    evals = [r for kind, r in full.rows if kind == "evaluation"]
+    got = [r for kind, r in stopped.rows + resumed.rows if kind == "evaluation"]
+    assert {r["epoch"]: r for r in got} == {r["epoch"]: r for r in evals}
+    grids = [r["values_b64"] for kind, r in full.rows if kind == "grid" and r["episode"] >= e]
+    assert [r["values_b64"] for kind, r in resumed.rows if kind == "grid"] == grids
