@@ -133,9 +133,13 @@ def run_train(args: argparse.Namespace) -> int:
         if not args.resume.exists():
             print(f"--resume: no checkpoint at {args.resume}", file=sys.stderr)
             return 2
-        from worker.core.checkpoint import load_checkpoint
+        from worker.core.checkpoint import CheckpointRefused, load_checkpoint
 
-        state = load_checkpoint(args.resume)
+        try:
+            state = load_checkpoint(args.resume)
+        except CheckpointRefused as err:
+            print(f"--resume: {err}", file=sys.stderr)
+            return 2
         resume_episode, resume_epoch = int(state["episodes"]), int(state["epoch"])
         done_steps = int(state["env_steps"])
     folder = RunFolderReporter(out, resume_episode=resume_episode, resume_epoch=resume_epoch)

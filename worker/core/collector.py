@@ -120,8 +120,10 @@ class Collector:
         """Up to ``episodes_per_cycle`` training episodes, then this cycle's share of the
         pending evaluation episodes (all of them once the step budget is spent).
 
-        ``stop`` (an object with ``is_set()``) is checked before every episode,
-        so cancellation takes effect within one episode.
+        ``stop`` (an object with ``is_set()``) is checked before every episode, so
+        closing a busy collector (the trainer failed) waits for one episode at most. A
+        cancelled or signalled run does not set it: the trainer stops at the next cycle
+        boundary (``worker.train.Trainer.run``), where a checkpoint resumes exactly.
         """
         cfg = self.cfg
         out = Collected()

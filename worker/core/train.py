@@ -104,8 +104,6 @@ class Trainer:
         with flush_denormals():
             for batch in self.agent.batches(self.buffer, self.cfg.updates_per_cycle):
                 losses.append(self.agent.update(batch))
-                if self.reporter.should_stop():  # reaches the collector before its next episode
-                    self.collector.stop.set()
             self.agent.update_targets()
         metrics: dict[str, float | None] = {
             k: float(np.mean([m[k] for m in losses])) for k in losses[0]
@@ -183,7 +181,10 @@ class Trainer:
 
         A checkpoint is taken right after a cycle's episodes are stored, so a
         resumed run continues with that cycle's update burst, exactly as the
-        uninterrupted run would have.
+        uninterrupted run would have. A stop (cancellation, SIGTERM) is only acted on
+        at that point too: the cycle in flight and the burst before it complete, the
+        checkpoint is taken there, so a stopped and resumed run equals an
+        uninterrupted one. A stop costs at most one cycle's collection and burst.
         """
         cfg = self.cfg
         stopped = False
@@ -196,7 +197,7 @@ class Trainer:
         while True:
             if got is not None:
                 self.absorb(got)
-                stopped = got.stopped
+                stopped = got.stopped or self.reporter.should_stop()
                 done = stopped or self.env_steps >= cfg.steps
                 if self.episodes >= next_ckpt or done:
                     self.checkpoint()
@@ -213,8 +214,6 @@ class Trainer:
         return self._result(stopped)
 
     def _submit(self) -> None:
-        if self.reporter.should_stop():
-            self.collector.stop.set()
         self.collector.submit(self.agent.policy.export_state(), self.episodes, self.env_steps)
 
     def _collect(self) -> Collected:

@@ -11,10 +11,10 @@ from typing import Any
 import pytest
 import torch
 
-from worker.checkpoint import CheckpointRefused, load_checkpoint, save_checkpoint
-from worker.config import TrainConfig
-from worker.reporting import NullReporter
-from worker.train import train
+from worker.core.checkpoint import CheckpointRefused, load_checkpoint
+from worker.contract.config import TrainConfig
+from worker.core.reporting import NullReporter
+from worker.core.train import train
 
 SMALL = {
     "task": "reach_2d",
@@ -57,12 +57,14 @@ def _plain(value: Any) -> bool:
 def test_every_part_of_a_checkpoint_is_tensors_or_plain_data(tmp_path: Path, critic: str) -> None:
     cfg = TrainConfig(critic=critic, checkpoint_every=2, **{**SMALL, "steps": 200})
     train(cfg, tmp_path, NullReporter())
-    state = torch.load(tmp_path / "checkpoint.pt", map_location="cpu", weights_only=True)
-    assert _plain(state)
+    raw = torch.load(tmp_path / "checkpoint.pt", map_location="cpu", weights_only=True)
+    assert _plain(raw)
+    state = load_checkpoint(tmp_path / "checkpoint.pt")
     for part in ("agent", "buffer", "collector", "episodes", "env_steps", "epoch"):
         assert part in state
-    assert state["buffer"]["obs"].shape[0] == 4  # replay contents, as a tensor
-    assert load_checkpoint(tmp_path / "checkpoint.pt")["episodes"] == 4
+    assert state["episodes"] == 4
+    assert state["buffer"]["obs"].shape[0] == 4  # replay contents
+    assert len(state["collector"]["pending_evaluations"]) == 0
 
 
 def test_a_pickle_payload_is_refused_and_never_runs(tmp_path: Path) -> None:
@@ -70,7 +72,7 @@ def test_a_pickle_payload_is_refused_and_never_runs(tmp_path: Path) -> None:
     evil = tmp_path / "evil.pt"
     torch.save({"agent": Payload(marker)}, evil)  # a zip checkpoint with a pickled object
     raw = tmp_path / "raw.pkl"
-    raw.write_bytes(pickle.dumps(Payload(marker)))  # a bare pickle
+    raw.write_bytes(pickle.dumps(Payload(marker), protocol=2))  # a bare pickle
     for path in (evil, raw):
         with pytest.raises(CheckpointRefused, match="refused"):
             load_checkpoint(path)
@@ -89,20 +91,19 @@ def test_a_truncated_or_foreign_file_is_refused_with_a_clear_error(tmp_path: Pat
     with pytest.raises(CheckpointRefused, match="unreadable"):
         load_checkpoint(torn)
     foreign = tmp_path / "foreign.pt"
-    save_checkpoint({"weights": torch.zeros(3)}, foreign)  # safe, but not a ugarl checkpoint
-    torch.save({"weights": torch.zeros(3)}, foreign)
+    torch.save({"weights": torch.zeros(3)}, foreign)  # safe, but not a ugarl checkpoint
     with pytest.raises(CheckpointRefused, match="not a ugarl checkpoint"):
         load_checkpoint(foreign)
 
 
 class StopAt(NullReporter):
-    """Records everything; ``should_stop`` turns true at its ``stop_call``-th call (a SIGTERM
-    arriving at an arbitrary point of a cycle: during the update burst or a collection)."""
+    """Records everything; ``should_stop`` turns true once ``stop_after`` records were
+    reported (a SIGTERM arriving while a cycle's records are handed over, i.e. while the
+    collector already rolls out the next cycle and the learner is about to update)."""
 
-    def __init__(self, stop_call: int | None = None, keep: Path | None = None) -> None:
+    def __init__(self, stop_after: int | None = None, keep: Path | None = None) -> None:
         self.rows: list[tuple[str, Any]] = []
-        self.calls = 0
-        self.stop_call = stop_call
+        self.stop_after = stop_after
         self.keep = keep
         self.checkpoints: list[int] = []
 
@@ -121,26 +122,23 @@ class StopAt(NullReporter):
             shutil.copy(path, self.keep)
 
     def should_stop(self) -> bool:
-        self.calls += 1
-        return self.stop_call is not None and self.calls >= self.stop_call
+        return self.stop_after is not None and len(self.rows) >= self.stop_after
 
 
 def _episode_rows(rows: list[tuple[str, Any]], start: int) -> list[Any]:
     return [r for kind, r in rows if kind == "episode" and r["episode"] >= start]
 
 
-@pytest.mark.parametrize(
-    ("pipeline", "stop_call"), [(True, 9), (True, 30), (False, 17), (False, 44)]
-)
+@pytest.mark.parametrize(("pipeline", "stop_after"), [(True, 3), (True, 13), (False, 5)])
 def test_a_graceful_stop_resumes_exactly_like_an_uninterrupted_run(
-    tmp_path: Path, pipeline: bool, stop_call: int
+    tmp_path: Path, pipeline: bool, stop_after: int
 ) -> None:
     cfg = TrainConfig(
         critic="mc_dropout", checkpoint_every=50, pipeline=pipeline, **{**SMALL, "steps": 700}
     )
     full = StopAt()
     train(cfg, tmp_path / "full", full)
-    stopped = StopAt(stop_call, keep=tmp_path / "stop.pt")
+    stopped = StopAt(stop_after, keep=tmp_path / "stop.pt")
     result = train(cfg, tmp_path / "stopped", stopped)
     assert result.stopped and 0 < result.episodes < 14
     e = stopped.checkpoints[-1]
