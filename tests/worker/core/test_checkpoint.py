@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 import torch
 
-from worker.core.checkpoint import CheckpointRefused, load_checkpoint
 from worker.contract.config import TrainConfig
+from worker.core.checkpoint import CheckpointRefused, load_checkpoint
 from worker.core.reporting import NullReporter
 from worker.core.train import train
 
