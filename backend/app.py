@@ -14,6 +14,7 @@ import hmac
 import logging
 import os
 import re
+import secrets
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -45,34 +46,54 @@ LARGE_BODY = re.compile(r"^/api/worker/runs/\d+/checkpoint$")
 
 
 class TokenAuthMiddleware:
-    """With a token: mutating ``/api`` calls and all ``/api/worker`` calls need the bearer."""
+    """Bearer tokens: the user token on mutating ``/api`` calls, the worker credential on
+    every ``/api/worker`` call (``Settings.worker_credential``).
 
-    def __init__(self, app: ASGIApp, token: str | None) -> None:
+    A valid token of the other kind gets 403: a user token holder cannot act as a worker
+    (claim a run, upload its checkpoint), nor a worker token holder as a user.
+    """
+
+    def __init__(self, app: ASGIApp, token: str | None, worker_token: str | None = None) -> None:
         self.app = app
-        self.expected = None if token is None else token.encode()
+        self.user = None if token is None else token.encode()
+        worker = worker_token or token
+        self.worker = None if worker is None else worker.encode()
 
-    def _needs_token(self, scope: Scope) -> bool:
+    def _expected(self, scope: Scope) -> tuple[bytes | None, bytes | None]:
+        """(the token this request needs, the other kind's token) or (None, None): open."""
         path: str = scope.get("path", "")
         if not path.startswith("/api/"):
-            return False
-        return scope.get("method", "GET") not in SAFE_METHODS or path.startswith("/api/worker/")
+            return None, None
+        if path.startswith("/api/worker/"):
+            return self.worker, self.user
+        if scope.get("method", "GET") not in SAFE_METHODS:
+            return self.user, self.worker
+        return None, None
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if self.expected is None or scope["type"] != "http" or not self._needs_token(scope):
+        expected, other = (None, None) if scope["type"] != "http" else self._expected(scope)
+        if expected is None:
             await self.app(scope, receive, send)
             return
         given = dict(scope.get("headers") or ()).get(b"authorization", b"")
         scheme, _, credentials = given.partition(b" ")
-        # Constant-time comparison: response time does not reveal a prefix match.
+        # Constant-time comparisons: response time does not reveal a prefix match.
         # (The scheme is case-insensitive, RFC 9110 11.1.)
-        ok = hmac.compare_digest(credentials, self.expected)
-        if scheme.lower() == b"bearer" and ok:
+        bearer = scheme.lower() == b"bearer"
+        if bearer and hmac.compare_digest(credentials, expected):
             await self.app(scope, receive, send)
             return
-        detail = "missing bearer token" if not given else "invalid bearer token"
-        response = JSONResponse(
-            {"detail": detail}, status_code=401, headers={"WWW-Authenticate": "Bearer"}
-        )
+        if bearer and other is not None and hmac.compare_digest(credentials, other):
+            kind = "worker" if expected is self.worker else "user"
+            response = JSONResponse(
+                {"detail": f"this token may not make this call: it needs the {kind} token"},
+                status_code=403,
+            )
+        else:
+            detail = "missing bearer token" if not given else "invalid bearer token"
+            response = JSONResponse(
+                {"detail": detail}, status_code=401, headers={"WWW-Authenticate": "Bearer"}
+            )
         await response(scope, receive, send)
 
 
@@ -191,6 +212,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.db = db
     app.state.broadcaster = broadcaster
     app.state.code_version = version
+    # Names this server process; its local workers send it with their claims.
+    app.state.instance = secrets.token_hex(16)
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
@@ -217,5 +240,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         json_bytes=settings.max_json_bytes,
         checkpoint_bytes=settings.max_checkpoint_bytes,
     )
-    app.add_middleware(TokenAuthMiddleware, token=settings.token)
+    app.add_middleware(
+        TokenAuthMiddleware, token=settings.token, worker_token=settings.worker_token
+    )
     return app

@@ -20,10 +20,22 @@ class NotFound(ServiceError):
     status = 404
 
 
+class Forbidden(ServiceError):
+    """The caller lacks the credential this call needs (e.g. the run's lease)."""
+
+    status = 403
+
+
 class Conflict(ServiceError):
     """The request is valid but the run's state does not allow it."""
 
     status = 409
+
+
+class Gone(ServiceError):
+    """The resource existed but cannot be served any more (e.g. a lost checkpoint file)."""
+
+    status = 410
 
 
 class Invalid(ServiceError):

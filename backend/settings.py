@@ -24,6 +24,7 @@ MiB = 1024 * 1024
 ENV_VARS: dict[str, str] = {
     "database_url": "DATABASE_URL",
     "token": "UGARL_TOKEN",
+    "worker_token": "UGARL_WORKER_TOKEN",
     "host": "UGARL_HOST",
     "port": "UGARL_PORT",
     "workers": "UGARL_WORKERS",
@@ -55,6 +56,11 @@ class Settings(BaseModel):
     )
     token: str | None = Field(
         None, description="Bearer token required by mutating and worker calls; None = open."
+    )
+    worker_token: str | None = Field(
+        None,
+        description="Bearer token of the /api/worker calls: the user token is then refused "
+        "there, and this one on every other route; None = the user token serves both.",
     )
     host: str = Field("127.0.0.1", description="Address to bind.")
     port: int = Field(8000, ge=0, le=65535, description="Port to bind (0 = any free port).")
@@ -122,6 +128,11 @@ class Settings(BaseModel):
                 "address could start, cancel and delete runs. Set UGARL_TOKEN or pass --token, "
                 "or bind 127.0.0.1."
             )
+
+    @property
+    def worker_credential(self) -> str | None:
+        """The bearer the ``/api/worker`` calls need (None: open)."""
+        return self.worker_token or self.token
 
     @property
     def worker_count(self) -> int:

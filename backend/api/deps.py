@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Header, Request
 from sqlalchemy.orm import Session
 
 from backend.db import Database
@@ -27,6 +27,11 @@ def get_broadcaster(request: Request) -> Broadcaster:
 
 def get_code_version(request: Request) -> str:
     return request.app.state.code_version
+
+
+def get_instance(request: Request) -> str:
+    """This server process's random id (its local workers' claims name it)."""
+    return request.app.state.instance
 
 
 def get_write_session(request: Request) -> Iterator[Session]:
@@ -51,3 +56,13 @@ BroadcasterDep = Annotated[Broadcaster, Depends(get_broadcaster)]
 CodeVersionDep = Annotated[str, Depends(get_code_version)]
 SessionDep = Annotated[Session, Depends(get_write_session)]
 ReadSessionDep = Annotated[Session, Depends(get_read_session)]
+InstanceDep = Annotated[str, Depends(get_instance)]
+#: The lease token a claim gave out; every later call on that run must carry it.
+LeaseDep = Annotated[
+    str | None,
+    Header(
+        alias="X-Ugarl-Lease",
+        max_length=200,
+        description="The lease token of the claim (the claim response's lease).",
+    ),
+]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -27,6 +27,19 @@ class RunCreate(BaseModel):
     seeds: list[Seed] | None = Field(None, min_length=1)
     tags: list[Tag] = Field(default_factory=list, max_length=32)
     name: str | None = Field(None, min_length=1, max_length=200)
+
+
+class RetryIn(BaseModel):
+    """``POST /api/runs/{id}/retry``: resume from the stored checkpoint or start over."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    start: Literal["checkpoint", "scratch"] = Field(
+        "checkpoint",
+        alias="from",
+        description="'checkpoint': keep the rows it covers and resume from it (409 if its "
+        "file is missing or altered); 'scratch': delete the run's rows and checkpoint first.",
+    )
 
 
 class RunOut(BaseModel):

@@ -20,6 +20,11 @@ class ClaimIn(BaseModel):
     code_version: str | None = Field(
         None, max_length=100, description="The worker's git sha or package version."
     )
+    pool: str | None = Field(
+        None,
+        max_length=64,
+        description="Set by the server's own local workers (UGARL_LOCAL_POOL): its instance id.",
+    )
 
 
 class ClaimedCheckpoint(BaseModel):
@@ -29,6 +34,9 @@ class ClaimedCheckpoint(BaseModel):
 class ClaimOut(BaseModel):
     run: RunOut
     checkpoint: ClaimedCheckpoint | None = Field(description="Resume from it (null: start fresh).")
+    lease: str = Field(
+        description="The lease token: every later call on this run sends it as X-Ugarl-Lease."
+    )
 
 
 class HeartbeatIn(BaseModel):
@@ -65,6 +73,7 @@ class ResultsOut(BaseModel):
 class CheckpointOut(BaseModel):
     episode: int
     bytes: int
+    sha256: str = Field(description="SHA-256 (hex) of the stored bytes, checked at download.")
 
 
 class FinishIn(BaseModel):

@@ -1,7 +1,13 @@
-"""Checkpoint files: one folder per run under the data folder, names chosen by the server."""
+"""Checkpoint files: one folder per run under the data folder, names chosen by the server.
+
+The size and SHA-256 of every upload are recorded with it and checked at every
+download: a missing, truncated or altered file fails the run with an error that
+names the checkpoint, instead of being handed to a worker.
+"""
 
 from __future__ import annotations
 
+import hashlib
 import shutil
 import uuid
 from pathlib import Path
@@ -9,8 +15,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from backend.errors import Conflict, NotFound
-from backend.storage.common import get_run, touch
+from backend.errors import Conflict, Gone, NotFound
+from backend.models import Run, utcnow
+from backend.storage.common import get_run, held, touch
 
 
 def run_dir(data_dir: Path, run_id: int) -> Path:
@@ -30,12 +37,10 @@ def safe_path(data_dir: Path, relative: str) -> Path | None:
 
 
 def check_checkpoint_upload(
-    session: Session, run_id: int, worker: str | None, episode: int
+    session: Session, run_id: int, worker: str | None, lease: str | None, episode: int
 ) -> None:
-    """Refuse an upload before its body is stored: the run must be running (held)."""
-    run = get_run(session, run_id)
-    if run.status != "running" or (worker is not None and run.worker != worker):
-        raise Conflict(f"run {run_id} is not running for worker {worker!r}")
+    """Refuse an upload before its body is stored: the caller must hold the run's lease."""
+    run = held(session, run_id, worker, lease)
     if run.checkpoint_episode is not None and episode < run.checkpoint_episode:
         raise Conflict(
             f"checkpoint for episode {episode} is older than the stored one "
@@ -44,10 +49,18 @@ def check_checkpoint_upload(
 
 
 def store_checkpoint(
-    session: Session, data_dir: Path, run_id: int, worker: str | None, episode: int, upload: Path
+    session: Session,
+    data_dir: Path,
+    run_id: int,
+    worker: str | None,
+    lease: str | None,
+    episode: int,
+    upload: Path,
+    size: int,
+    sha256: str,
 ) -> dict[str, Any]:
     """Move an uploaded file into place under a server-generated name and record it."""
-    check_checkpoint_upload(session, run_id, worker, episode)
+    check_checkpoint_upload(session, run_id, worker, lease, episode)
     run = get_run(session, run_id)
     relative = f"{run_dir(Path(), run_id).name}/ckpt-{episode:09d}-{uuid.uuid4().hex[:12]}.bin"
     final = data_dir / relative
@@ -56,6 +69,8 @@ def store_checkpoint(
     old = run.checkpoint_path
     run.checkpoint_path = relative
     run.checkpoint_episode = episode
+    run.checkpoint_bytes = size
+    run.checkpoint_sha256 = sha256
     touch(session, run)
     try:
         session.commit()
@@ -64,15 +79,72 @@ def store_checkpoint(
         raise
     if old and old != relative and (old_path := safe_path(data_dir, old)) is not None:
         old_path.unlink(missing_ok=True)
-    return {"episode": episode, "bytes": final.stat().st_size}
+    return {"episode": episode, "bytes": size, "sha256": sha256}
 
 
-def checkpoint_file(session: Session, data_dir: Path, run_id: int) -> tuple[Path, int]:
-    """The latest checkpoint's path and episode; 404 if there is none or its file is gone."""
-    run = get_run(session, run_id)
+def describe(run: Run) -> str:
+    """How errors name a run's checkpoint."""
+    return f"checkpoint at episode {run.checkpoint_episode} ({run.checkpoint_path})"
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def checkpoint_problem(run: Run, data_dir: Path, checksum: bool = True) -> str | None:
+    """Why the run's recorded checkpoint cannot be used (None: it is intact or there is none).
+
+    Checks existence and size, then (``checksum``) the SHA-256 recorded at upload.
+    """
     if run.checkpoint_path is None or run.checkpoint_episode is None:
-        raise NotFound(f"run {run_id} has no checkpoint")
+        return None
     path = safe_path(data_dir, run.checkpoint_path)
     if path is None or not path.is_file():
-        raise NotFound(f"run {run_id}: checkpoint file is missing")
-    return path, run.checkpoint_episode
+        return f"{describe(run)} is missing"
+    size = path.stat().st_size
+    if run.checkpoint_bytes is not None and size != run.checkpoint_bytes:
+        return f"{describe(run)} is {size} bytes, {run.checkpoint_bytes} were uploaded"
+    if (
+        checksum
+        and run.checkpoint_sha256 is not None
+        and sha256_file(path) != run.checkpoint_sha256
+    ):
+        return f"{describe(run)} does not match the checksum (SHA-256) recorded at upload"
+    return None
+
+
+def checkpoint_file(
+    session: Session, data_dir: Path, run_id: int, lease: str | None
+) -> tuple[Path, Run] | str:
+    """The held run's latest checkpoint after checking its size and checksum, or why not.
+
+    404 if there is none; the problem (a string) if its file is missing or altered: the
+    caller then fails the run with :func:`fail_for_checkpoint`.
+    """
+    run = held(session, run_id, None, lease)
+    if run.checkpoint_path is None or run.checkpoint_episode is None:
+        raise NotFound(f"run {run_id} has no checkpoint")
+    problem = checkpoint_problem(run, data_dir)
+    if problem is not None:
+        return problem
+    path = safe_path(data_dir, run.checkpoint_path)
+    assert path is not None
+    return path, run
+
+
+def fail_for_checkpoint(session: Session, run_id: int, lease: str | None, problem: str) -> Gone:
+    """Fail the held run (committed) because its checkpoint is unusable; the 410 to raise."""
+    run = held(session, run_id, None, lease)
+    now = utcnow()
+    run.status = "failed"
+    run.finished_at = now
+    run.lease_expires_at = None
+    run.error = f"{problem}; retry the run from scratch"
+    run.traceback = None
+    touch(session, run, now)
+    session.commit()
+    return Gone(f"run {run_id}: {run.error}")

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
+import hmac
+import secrets
 from datetime import datetime
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from backend.errors import Conflict, NotFound
+from backend.errors import Conflict, Forbidden, NotFound
 from backend.models import ChangeCounter, Run, utcnow
 
 
@@ -42,10 +45,35 @@ def require_run(session: Session, run_id: int) -> None:
         raise NotFound(f"run {run_id} not found")
 
 
-def held(session: Session, run_id: int, worker: str) -> Run:
-    """The run if ``worker`` holds its lease, else 409 (the lease went elsewhere)."""
+def new_lease() -> tuple[str, str]:
+    """A fresh lease token for a claim and the hash the database keeps of it."""
+    token = secrets.token_urlsafe(32)
+    return token, lease_hash(token)
+
+
+def lease_hash(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def check_lease(run: Run, lease: str | None) -> None:
+    """403 without a lease, 409 unless ``lease`` is the one the run's last claim gave out."""
+    if not lease:
+        raise Forbidden(
+            f"run {run.id}: calls on a claimed run must carry its lease (X-Ugarl-Lease)"
+        )
+    if run.lease_hash is None or not hmac.compare_digest(lease_hash(lease), run.lease_hash):
+        raise Conflict(
+            f"run {run.id}: this lease is not the run's current one (status {run.status}); "
+            "stop working on it"
+        )
+
+
+def held(session: Session, run_id: int, worker: str | None, lease: str | None) -> Run:
+    """The running run if ``lease`` is its lease (and ``worker``, if given, its holder's
+    name), else 403/409."""
     run = get_run(session, run_id)
-    if run.status != "running" or run.worker != worker:
+    check_lease(run, lease)
+    if run.status != "running" or (worker is not None and run.worker != worker):
         raise Conflict(
             f"run {run_id} is not held by worker {worker!r} (status {run.status}, "
             f"worker {run.worker!r}); stop working on it"

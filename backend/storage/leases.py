@@ -1,8 +1,11 @@
 """Leases: the worker's side of the state machine (claim, heartbeat, expiry, finish).
 
 A running run is held by one worker until its lease expires; every call of the
-holder extends it. A server restart requeues only the runs of local worker
-processes that are gone, so remote workers keep training through it.
+holder extends it and must carry the lease token the claim gave out (only its hash
+is stored), so nobody else can upload, heartbeat or finish for it. A server restart
+requeues at once the runs whose holder vanished with the previous server (its own
+local workers, or any local process that is gone), so remote workers keep training
+through it.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from sqlalchemy.orm import Session
 
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
 from backend.settings import Settings
-from backend.storage.common import get_run, held, next_rev, touch
+from backend.storage.common import check_lease, get_run, held, new_lease, next_rev, touch
 from backend.storage.results import latest_test_success
 
 log = logging.getLogger("ugarl.backend")
@@ -48,8 +51,7 @@ def expire_leases(session: Session, settings: Settings, now: datetime | None = N
             )
         else:
             run.status = "queued"
-        run.worker = None
-        run.lease_expires_at = None
+        _release(run)
         touch(session, run, now)
         log.warning("run %s: lease of %s expired -> %s", run.id, worker, run.status)
     return list(expired)
@@ -76,23 +78,33 @@ def worker_process_gone(worker: str | None, host: str | None = None) -> bool:
     return False
 
 
+def _release(run: Run) -> None:
+    """No holder any more: the old lease token stops working."""
+    run.worker = None
+    run.lease_expires_at = None
+    run.lease_hash = None
+    run.lease_local = None
+
+
 def recover_interrupted(session: Session, settings: Settings) -> int:
     """At server start: decide what happens to the runs a previous stop left ``running``.
 
-    A run whose worker was a process of this machine that is gone (the server's
-    own local workers stop with it) goes back to the queue at once and resumes
-    from its last checkpoint; a server restart is not the run's fault, so that
-    attempt is not counted. Any other worker (on another machine, or still alive
-    here) may be training on: its lease is extended by one lease period from now,
-    so it can reconnect and carry on, and if it never does the lease expires and
-    the run is requeued as usual. Returns the number of runs requeued.
+    A run whose holder vanished with the previous server goes back to the queue at once
+    and resumes from its last checkpoint; a server restart is not the run's fault, so
+    that attempt is not counted. Vanished: a local worker of the previous server (its
+    lease was given to that server's own worker pool: such a worker may still be
+    flushing, but it stops with its server and its lease is not this server's), or a
+    process of this machine that is gone. Any other worker (on another machine, or a
+    live independent process here) may be training on: its lease is extended by one
+    lease period from now, so it can reconnect and carry on, and if it never does the
+    lease expires and the run is requeued as usual. Returns the number of runs requeued.
     """
     runs = session.scalars(select(Run).where(Run.status == "running")).all()
     now = utcnow()
     grace = now + timedelta(seconds=settings.lease_seconds)
     requeued = 0
     for run in runs:
-        if not worker_process_gone(run.worker):
+        if run.lease_local is None and not worker_process_gone(run.worker):
             lease = run.lease_expires_at
             run.lease_expires_at = grace if lease is None or lease < grace else lease
             continue
@@ -103,25 +115,33 @@ def recover_interrupted(session: Session, settings: Settings) -> int:
             run.status = "queued"
             run.attempts = max(run.attempts - 1, 0)
             requeued += 1
-        run.worker = None
-        run.lease_expires_at = None
+        log.warning(
+            "run %s: holder %s vanished with the server -> %s", run.id, run.worker, run.status
+        )
+        _release(run)
         touch(session, run, now)
     session.commit()
     return requeued
 
 
 def claim(
-    session: Session, worker: str, settings: Settings, code_version: str | None = None
-) -> Run | None:
-    """Give the oldest queued run to ``worker`` (atomic), or None if none is queued.
+    session: Session,
+    worker: str,
+    settings: Settings,
+    code_version: str | None = None,
+    local: str | None = None,
+) -> tuple[Run, str] | None:
+    """Give the oldest queued run to ``worker`` (atomic) with a new lease token, or None.
 
     One ``UPDATE ... WHERE id = (oldest queued) RETURNING`` inside a BEGIN
     IMMEDIATE transaction: two claimers can never get the same run. Rows the
     previous attempt recorded after the checkpoint being resumed are dropped;
-    the worker records them again.
+    the worker records them again. ``local`` is this server's instance id when the
+    claimer is one of its own local workers (see :func:`recover_interrupted`).
     """
     now = utcnow()
     expire_leases(session, settings, now)
+    token, digest = new_lease()
     oldest = (
         select(Run.id).where(Run.status == "queued").order_by(Run.id).limit(1).scalar_subquery()
     )
@@ -132,6 +152,8 @@ def claim(
         "lease_expires_at": now + timedelta(seconds=settings.lease_seconds),
         "started_at": func.coalesce(Run.started_at, now),
         "cancel_requested": False,
+        "lease_hash": digest,
+        "lease_local": local,
         "error": None,
         "traceback": None,
         "updated_at": now,
@@ -153,7 +175,7 @@ def claim(
     assert run is not None
     _truncate_after_checkpoint(session, run)
     session.commit()
-    return run
+    return run, token
 
 
 def _truncate_after_checkpoint(session: Session, run: Run) -> None:
@@ -188,12 +210,17 @@ def heartbeat(
     session: Session,
     run_id: int,
     worker: str,
+    lease: str | None,
     settings: Settings,
     env_steps: int | None = None,
     episodes: int | None = None,
 ) -> dict[str, Any]:
-    """Extend the lease of a held run and record progress; tell the worker to stop if needed."""
+    """Extend the lease of a held run and record progress; tell the worker to stop if needed.
+
+    A call without the run's current lease is refused (403/409) and changes nothing.
+    """
     run = get_run(session, run_id)
+    check_lease(run, lease)
     lost = run.status != "running" or run.worker != worker
     now = utcnow()
     if not lost:
@@ -203,25 +230,31 @@ def heartbeat(
         if episodes is not None:
             run.episodes = episodes
         touch(session, run, now)
-    lease = run.lease_expires_at.isoformat() if run.lease_expires_at and not lost else None
+    lease_end = run.lease_expires_at.isoformat() if run.lease_expires_at and not lost else None
     cancelled = bool(run.cancel_requested or run.status == "cancelled")
     session.commit()
-    return {"cancelled": cancelled, "lost": lost, "lease_expires_at": lease}
+    return {"cancelled": cancelled, "lost": lost, "lease_expires_at": lease_end}
 
 
 def finish(
     session: Session,
     run_id: int,
     worker: str,
+    lease: str | None,
     status: str,
     error: str | None,
     traceback: str | None,
 ) -> Run:
-    """Record the outcome. A repeated identical finish (a retried request) is a no-op."""
+    """Record the outcome. A repeated identical finish (a retried request) is a no-op.
+
+    The run keeps the lease's hash until its next claim, so the retried finish still proves
+    it; a finish without that lease is refused (403/409).
+    """
     run = get_run(session, run_id)
+    check_lease(run, lease)
     if run.status == status and run.worker == worker and run.finished_at is not None:
         return run
-    run = held(session, run_id, worker)
+    run = held(session, run_id, worker, lease)
     now = utcnow()
     run.status = status
     run.finished_at = now

@@ -76,13 +76,14 @@ def upload_results(
     session: Session,
     run_id: int,
     worker: str,
+    lease: str | None,
     settings: Settings,
     episodes: Sequence[EpisodeRecord],
     evaluations: Sequence[EvaluationRecord],
     grids: Sequence[GridRecord],
 ) -> dict[str, int]:
     """Upsert a batch of records; also extends the lease (results are a sign of life)."""
-    run = held(session, run_id, worker)
+    run = held(session, run_id, worker, lease)
     grid_rows = []
     for i, g in enumerate(grids):
         values = _grid_values(g, i)

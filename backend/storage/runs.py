@@ -6,12 +6,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from backend.errors import Conflict
-from backend.models import Run, Sweep, utcnow
-from backend.storage.checkpoints import remove_run_files
+from backend.models import EpisodeMetric, EvalMetric, Grid, Run, Sweep, utcnow
+from backend.storage.checkpoints import checkpoint_problem, remove_run_files
 from backend.storage.common import get_run, next_rev, touch
 from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES
 
@@ -109,22 +109,41 @@ def cancel_run(session: Session, run_id: int) -> Run:
     return run
 
 
-def retry_run(session: Session, run_id: int) -> Run:
-    """Failed or cancelled -> queued with fresh attempts; rows and checkpoint are kept."""
+def retry_run(session: Session, run_id: int, data_dir: Path, start: str = "checkpoint") -> Run:
+    """Failed or cancelled -> queued with fresh attempts.
+
+    ``start="checkpoint"`` keeps the rows and resumes from the stored checkpoint; 409
+    (nothing changes) when that file is missing or does not match its recorded size and
+    checksum. ``start="scratch"`` deletes the run's rows and checkpoint first.
+    """
     run = get_run(session, run_id)
     if run.status not in RETRYABLE:
         raise Conflict(
             f"run {run_id} is {run.status}; only failed or cancelled runs can be retried"
         )
+    if start == "checkpoint" and (problem := checkpoint_problem(run, data_dir)) is not None:
+        raise Conflict(f"run {run_id}: {problem}; retry it from scratch")
+    scratch = start == "scratch"
+    if scratch:
+        for model in (EpisodeMetric, EvalMetric, Grid):
+            session.execute(delete(model).where(model.run_id == run.id))
+        run.checkpoint_path = run.checkpoint_episode = None
+        run.checkpoint_bytes = run.checkpoint_sha256 = None
+        run.episodes = run.env_steps = 0
+        run.latest_test_success = None
+        run.started_at = None
     run.status = "queued"
     run.attempts = 0
     run.error = run.traceback = None
     run.worker = None
     run.lease_expires_at = None
+    run.lease_hash = run.lease_local = None
     run.cancel_requested = False
     run.finished_at = None
     touch(session, run)
     session.commit()
+    if scratch:
+        remove_run_files(data_dir, run_id)
     return run
 
 

@@ -32,6 +32,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="local worker processes (default: CPU count, env UGARL_WORKERS; 0 = API and UI only)",
     )
     p.add_argument("--token", help="bearer token for mutating and worker calls (env UGARL_TOKEN)")
+    p.add_argument(
+        "--worker-token",
+        help="a separate bearer token for the worker calls (env UGARL_WORKER_TOKEN; "
+        "default: --token)",
+    )
     p.add_argument("--database-url", help="SQLAlchemy URL (env DATABASE_URL)")
     p.add_argument("--data-dir", help="checkpoint folder (env UGARL_DATA_DIR)")
     p.add_argument("--lease-seconds", type=float, help="run lease (env UGARL_LEASE_SECONDS)")
@@ -50,6 +55,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
             "port": args.port,
             "workers": args.workers,
             "token": args.token,
+            "worker_token": args.worker_token,
             "database_url": args.database_url,
             "data_dir": args.data_dir,
             "lease_seconds": args.lease_seconds,

@@ -19,6 +19,7 @@ from backend.schemas.runs import (
     GridOut,
     GridsOut,
     MetricsOut,
+    RetryIn,
     RunCreate,
     RunOut,
     RunPage,
@@ -106,9 +107,13 @@ def cancel_run(run_id: int, session: SessionDep) -> dict[str, object]:
 
 
 @router.post("/runs/{run_id}/retry", response_model=RunOut)
-def retry_run(run_id: int, session: SessionDep) -> dict[str, object]:
-    """Failed or cancelled -> queued; resumes from the last checkpoint."""
-    return run_out(runs.retry_run(session, run_id))
+def retry_run(
+    run_id: int, session: SessionDep, settings: SettingsDep, body: RetryIn | None = None
+) -> dict[str, object]:
+    """Failed or cancelled -> queued: ``{"from": "checkpoint"}`` (the default, also without
+    a body) resumes from the stored checkpoint, ``{"from": "scratch"}`` starts over."""
+    start = body.start if body is not None else "checkpoint"
+    return run_out(runs.retry_run(session, run_id, settings.data_dir, start))
 
 
 @router.delete("/runs/{run_id}", status_code=204, response_class=Response)

@@ -1,8 +1,10 @@
 """``/api/worker``: the protocol of the worker client (claim, heartbeat, results,
-checkpoints, finish). Every call here needs the token when one is configured."""
+checkpoints, finish). Every call here needs the worker credential when one is configured,
+and every call on a claimed run the lease token of its claim (``X-Ugarl-Lease``)."""
 
 from __future__ import annotations
 
+import hashlib
 import uuid
 from typing import Annotated, Any
 
@@ -10,7 +12,7 @@ import anyio
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 
-from backend.api.deps import DatabaseDep, ReadSessionDep, SessionDep, SettingsDep
+from backend.api.deps import DatabaseDep, InstanceDep, LeaseDep, SessionDep, SettingsDep
 from backend.errors import Invalid
 from backend.schemas.common import WorkerName
 from backend.schemas.runs import RunOut, run_out
@@ -32,33 +34,41 @@ router = APIRouter(prefix="/worker", tags=["worker"])
 @router.post(
     "/claim", response_model=ClaimOut, responses={204: {"description": "Nothing is queued."}}
 )
-def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep) -> Any:
-    """Atomically take the oldest queued run, or 204 if nothing is queued."""
-    run = leases.claim(session, body.worker, settings, body.code_version)
-    if run is None:
+def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: InstanceDep) -> Any:
+    """Atomically take the oldest queued run with a new lease, or 204 if nothing is queued."""
+    local = instance if body.pool == instance else None
+    claimed = leases.claim(session, body.worker, settings, body.code_version, local)
+    if claimed is None:
         return Response(status_code=204)
+    run, lease = claimed
     checkpoint = None if run.checkpoint_episode is None else {"episode": run.checkpoint_episode}
-    return {"run": run_out(run), "checkpoint": checkpoint}
+    return {"run": run_out(run), "checkpoint": checkpoint, "lease": lease}
 
 
 @router.post("/runs/{run_id}/heartbeat", response_model=HeartbeatOut)
 def heartbeat(
-    run_id: int, body: HeartbeatIn, session: SessionDep, settings: SettingsDep
+    run_id: int,
+    body: HeartbeatIn,
+    session: SessionDep,
+    settings: SettingsDep,
+    lease: LeaseDep = None,
 ) -> dict[str, Any]:
     """Extend the lease.
 
     ``cancelled``: stop and finish as cancelled; ``lost``: stop, don't finish.
     """
-    return leases.heartbeat(session, run_id, body.worker, settings, body.env_steps, body.episodes)
+    return leases.heartbeat(
+        session, run_id, body.worker, lease, settings, body.env_steps, body.episodes
+    )
 
 
 @router.post("/runs/{run_id}/results", response_model=ResultsOut)
 def upload_results(
-    run_id: int, body: ResultsIn, session: SessionDep, settings: SettingsDep
+    run_id: int, body: ResultsIn, session: SessionDep, settings: SettingsDep, lease: LeaseDep = None
 ) -> dict[str, int]:
     """Idempotent upserts of episode, evaluation and grid records."""
     return results.upload_results(
-        session, run_id, body.worker, settings, body.episodes, body.evaluations, body.grids
+        session, run_id, body.worker, lease, settings, body.episodes, body.evaluations, body.grids
     )
 
 
@@ -72,12 +82,13 @@ async def put_checkpoint(
     worker: Annotated[
         WorkerName | None, Query(description="Checked against the lease holder.")
     ] = None,
+    lease: LeaseDep = None,
 ) -> dict[str, Any]:
     """Store the raw body as the run's latest checkpoint (streamed to disk, size-limited)."""
 
     def check() -> None:
         with db.read() as s:  # checked again under the write lock when storing
-            checkpoints.check_checkpoint_upload(s, run_id, worker, episode)
+            checkpoints.check_checkpoint_upload(s, run_id, worker, lease, episode)
 
     # Refuse before reading a large body for a run that cannot take it.
     await anyio.to_thread.run_sync(check)
@@ -86,9 +97,11 @@ async def put_checkpoint(
     tmp = folder / f".upload-{uuid.uuid4().hex}.tmp"
     try:
         size = 0
+        digest = hashlib.sha256()
         with tmp.open("wb") as f:
             async for chunk in request.stream():
                 size += len(chunk)
+                digest.update(chunk)
                 f.write(chunk)
         if size == 0:
             raise Invalid.at(["body"], "empty checkpoint")
@@ -96,8 +109,9 @@ async def put_checkpoint(
         def store() -> dict[str, Any]:
             with db.write() as s:
                 return checkpoints.store_checkpoint(
-                    s, settings.data_dir, run_id, worker, episode, tmp
-                )
+                    s, settings.data_dir, run_id, worker, lease, episode, tmp, size,
+                    digest.hexdigest(),
+                )  # fmt: skip
 
         return await anyio.to_thread.run_sync(store)
     finally:
@@ -109,18 +123,34 @@ async def put_checkpoint(
     response_class=FileResponse,
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
-def get_checkpoint(run_id: int, session: ReadSessionDep, settings: SettingsDep) -> FileResponse:
-    """The latest checkpoint's bytes with ``X-Checkpoint-Episode``; 404 if there is none."""
-    path, episode = checkpoints.checkpoint_file(session, settings.data_dir, run_id)
-    return FileResponse(
-        path,
-        media_type="application/octet-stream",
-        headers={"X-Checkpoint-Episode": str(episode)},
-    )
+def get_checkpoint(
+    run_id: int, db: DatabaseDep, settings: SettingsDep, lease: LeaseDep = None
+) -> FileResponse:
+    """The latest checkpoint's bytes with ``X-Checkpoint-Episode`` and ``X-Checkpoint-Sha256``.
+
+    404 if there is none; 410 if its file is missing or does not match the size and
+    checksum recorded at upload (the run is then failed with an error naming it).
+    """
+    with db.read() as s:  # hashing a large file must not hold the write lock
+        found = checkpoints.checkpoint_file(s, settings.data_dir, run_id, lease)
+        if not isinstance(found, str):
+            path, run = found
+            headers = {
+                "X-Checkpoint-Episode": str(run.checkpoint_episode),
+                "X-Checkpoint-Sha256": run.checkpoint_sha256 or "",
+            }
+    if isinstance(found, str):
+        with db.write() as s:
+            raise checkpoints.fail_for_checkpoint(s, run_id, lease, found)
+    return FileResponse(path, media_type="application/octet-stream", headers=headers)
 
 
 @router.post("/runs/{run_id}/finish", response_model=RunOut)
-def finish(run_id: int, body: FinishIn, session: SessionDep) -> dict[str, Any]:
+def finish(
+    run_id: int, body: FinishIn, session: SessionDep, lease: LeaseDep = None
+) -> dict[str, Any]:
     """Record the outcome of a held run (a repeated identical finish is a no-op)."""
-    run = leases.finish(session, run_id, body.worker, body.status, body.error, body.traceback)
+    run = leases.finish(
+        session, run_id, body.worker, lease, body.status, body.error, body.traceback
+    )
     return run_out(run)
