@@ -122,15 +122,15 @@ def serve(settings: Settings, access_log: bool = False) -> int:
     port = sock.getsockname()[1]
     url = _api_url(settings.host, port)
 
+    app = create_app(settings)
     pool = None
     n = settings.worker_count
     if n > 0:
         if importlib.util.find_spec("worker") is None:
             log.warning("the worker package is not available; serving the API and UI only")
         else:
-            pool = LocalExecutor(n, url, settings.token)
+            pool = LocalExecutor(n, url, settings.worker_credential, app.state.instance)
 
-    app = create_app(settings)
     config = uvicorn.Config(
         app,
         log_level="info",

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from backend.db import Database
 from backend.events import Broadcaster
 from backend.settings import Settings
+from worker.contract.records import LEASE_HEADER
 
 
 def get_settings(request: Request) -> Settings:
@@ -61,7 +62,7 @@ InstanceDep = Annotated[str, Depends(get_instance)]
 LeaseDep = Annotated[
     str | None,
     Header(
-        alias="X-Ugarl-Lease",
+        alias=LEASE_HEADER,
         max_length=200,
         description="The lease token of the claim (the claim response's lease).",
     ),

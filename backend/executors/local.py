@@ -14,6 +14,7 @@ import time
 
 from backend import blas
 from backend.settings import REPO_ROOT
+from worker.contract.records import LOCAL_POOL_ENV
 
 log = logging.getLogger("ugarl.serve")
 
@@ -38,10 +39,13 @@ def _die_with_parent() -> None:
 class LocalExecutor:
     """N worker subprocesses supervised by one thread (see :class:`backend.executors.Executor`)."""
 
-    def __init__(self, n: int, api_url: str, token: str | None) -> None:
+    def __init__(
+        self, n: int, api_url: str, token: str | None, instance: str | None = None
+    ) -> None:
         self.n = n
         self.api_url = api_url
-        self.token = token
+        self.token = token  # the worker credential
+        self.instance = instance  # the server's id: its restart takes these workers' runs back
         self.procs: list[subprocess.Popen[bytes] | None] = [None] * n
         self.started_at = [0.0] * n
         self.failures = [0] * n
@@ -59,8 +63,11 @@ class LocalExecutor:
         env = dict(os.environ)
         if blas.SET_HERE:  # the server's setting, not the user's: workers get the default
             env.pop(blas.VAR, None)
+        env.pop("UGARL_WORKER_TOKEN", None)
         if self.token:
             env["UGARL_TOKEN"] = self.token
+        if self.instance:
+            env[LOCAL_POOL_ENV] = self.instance
         # Make `worker` importable even without an editable install.
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
         self.procs[i] = subprocess.Popen(

@@ -35,6 +35,12 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
         help="bearer token if the server requires one (env UGARL_TOKEN)",
     )
     p.add_argument(
+        "--worker-token",
+        default=os.environ.get("UGARL_WORKER_TOKEN") or None,
+        help="the server's worker credential when it has one apart from the user token "
+        "(env UGARL_WORKER_TOKEN; default: --token)",
+    )
+    p.add_argument(
         "--once",
         action="store_true",
         help="train at most one run, then exit (exit at once if none is queued)",
@@ -104,7 +110,7 @@ def _run_from_args(args: argparse.Namespace) -> int:
     worker = Worker(
         WorkerOptions(
             api=args.api,
-            token=args.token,
+            token=args.worker_token or args.token,
             once=args.once,
             poll=args.poll,
             heartbeat=args.heartbeat,

@@ -9,6 +9,7 @@ requeue; a second one exits without waiting for the API.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import shutil
@@ -25,12 +26,21 @@ import httpx
 from worker.client.http import Aborted, make_client, worker_id
 from worker.client.lease import DEFAULT_HEARTBEAT
 from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter
+from worker.contract.records import (
+    CHECKPOINT_EPISODE_HEADER,
+    CHECKPOINT_SHA256_HEADER,
+    LOCAL_POOL_ENV,
+)
 from worker.core.version import code_version
 
 log = logging.getLogger("ugarl.worker")
 
 #: Default seconds between claims while the queue is empty.
 DEFAULT_POLL = float(os.environ.get("UGARL_POLL_SECONDS", "2"))
+
+
+class CheckpointCorrupted(RuntimeError):
+    """The downloaded checkpoint's bytes do not match the checksum the server sent."""
 
 
 def error_text(exc: BaseException) -> str:
@@ -55,7 +65,7 @@ def _default_signals() -> None:
 @dataclass
 class WorkerOptions:
     api: str
-    token: str | None = None
+    token: str | None = None  # the worker credential (--worker-token, else --token)
     once: bool = False
     poll: float = DEFAULT_POLL
     heartbeat: float = DEFAULT_HEARTBEAT
@@ -120,10 +130,11 @@ class Worker:
         delay = self.opts.poll
         with make_client(self.opts.api, self.opts.token) as client:
             while not self.shutdown.is_set():
+                body = {"worker": self.id, "code_version": version}
+                if pool := os.environ.get(LOCAL_POOL_ENV):
+                    body["pool"] = pool  # started by `ugarl serve`: see docs/api.md, leases
                 try:
-                    resp = client.post(
-                        "/worker/claim", json={"worker": self.id, "code_version": version}
-                    )
+                    resp = client.post("/worker/claim", json=body)
                 except httpx.TransportError as exc:
                     log.warning("claim failed (%s); retrying in %.1f s", exc, delay)
                     self.shutdown.wait(delay)
@@ -166,6 +177,7 @@ class Worker:
             spool_dir=work / "spool",
             env_steps=int(run.get("env_steps") or 0),
             episodes=int(run.get("episodes") or 0),
+            lease=claim.get("lease"),
         )
         self.reporter = rep
         if self.shutdown.is_set():
@@ -203,7 +215,8 @@ class Worker:
             from worker.core.train import train
 
             cfg = TrainConfig.model_validate(run["config"])
-            resume = self._download_checkpoint(rep, work) if claim.get("checkpoint") else None
+            ckpt = claim.get("checkpoint")
+            resume = self._download_checkpoint(rep, work, ckpt["episode"]) if ckpt else None
             if not rep.stopping:
                 result = train(cfg, out=work / "out", reporter=rep, resume=resume)
         except Aborted:
@@ -247,10 +260,15 @@ class Worker:
         # Normally wait as long as it takes for the API; after a signal, bounded.
         return self.opts.shutdown_flush_timeout if self.shutdown.is_set() else None
 
-    def _download_checkpoint(self, rep: HttpReporter, work: Path) -> Path | None:
-        """Fetch the run's latest checkpoint into ``work``; None if the API has none."""
-        dest = work / "resume.ckpt"
-        with make_client(self.opts.api, self.opts.token, timeout=300.0) as client:
+    def _download_checkpoint(self, rep: HttpReporter, work: Path, episode: int) -> Path | None:
+        """Fetch the run's latest checkpoint into ``work``; None if the API has none.
+
+        The file is named after the checkpoint, so an error loading it names it too. The
+        server checks size and checksum before sending (410 and the run fails otherwise);
+        the bytes received are checked against the same SHA-256.
+        """
+        dest = work / f"run{rep.run_id}-checkpoint-episode{episode}.pt"
+        with rep.client(timeout=300.0) as client:
             resp = rep._retry(  # retry through API outages like any other call
                 lambda: client.get(f"/worker/runs/{rep.run_id}/checkpoint"),
                 "checkpoint download",
@@ -260,11 +278,17 @@ class Worker:
             # Training is deterministic, so starting over re-creates identical rows.
             log.warning("run %s: the claim promised a checkpoint but there is none", rep.run_id)
             return None
+        expected = resp.headers.get(CHECKPOINT_SHA256_HEADER)
+        if expected and hashlib.sha256(resp.content).hexdigest() != expected:
+            raise CheckpointCorrupted(
+                f"run {rep.run_id}: the checkpoint at episode {episode} arrived with another "
+                "SHA-256 than the server recorded at upload"
+            )
         dest.write_bytes(resp.content)
         log.info(
             "run %s: resuming from checkpoint at episode %s (%.1f kB)",
             rep.run_id,
-            resp.headers.get("X-Checkpoint-Episode"),
+            resp.headers.get(CHECKPOINT_EPISODE_HEADER),
             len(resp.content) / 1e3,
         )
         return dest

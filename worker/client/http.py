@@ -18,6 +18,8 @@ from typing import Any, Protocol
 
 import httpx
 
+from worker.contract.records import LEASE_HEADER
+
 log = logging.getLogger("ugarl.worker")
 
 #: Status codes that mean "try again later" rather than "you are wrong".
@@ -50,12 +52,21 @@ def api_base(api: str) -> str:
     return base if base.endswith("/api") else base + "/api"
 
 
-def make_client(api: str, token: str | None, timeout: float = 30.0) -> httpx.Client:
-    """An HTTP client for the API root ``api`` (``http://host:port``, with or without ``/api``)."""
+def make_client(
+    api: str, token: str | None, timeout: float = 30.0, lease: str | None = None
+) -> httpx.Client:
+    """An HTTP client for the API root ``api`` (``http://host:port``, with or without ``/api``).
+
+    ``lease``: the lease token of a claimed run, sent with every call (the server refuses
+    calls on the run without it).
+    """
     base = api_base(api)
+    headers = auth_headers(token)
+    if lease:
+        headers[LEASE_HEADER] = lease
     return httpx.Client(
         base_url=base,
-        headers=auth_headers(token),
+        headers=headers,
         timeout=httpx.Timeout(timeout, connect=5.0),
         # The API is local or on a LAN; proxies from the environment would
         # only get in the way (and cannot reach 127.0.0.1).

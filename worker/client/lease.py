@@ -47,6 +47,7 @@ class LeaseKeeper:
         run_id: int,
         worker: str,
         *,
+        lease: str | None = None,
         seconds: float,
         timeout: float,
         progress: Callable[[], tuple[int, int]],
@@ -56,6 +57,7 @@ class LeaseKeeper:
     ) -> None:
         self.api = api
         self.token = token
+        self.lease_token = lease
         self.run_id = run_id
         self.worker = worker
         self.seconds = seconds
@@ -108,7 +110,9 @@ class LeaseKeeper:
 
     def _run(self) -> None:
         try:
-            with make_client(self.api, self.token, min(self.timeout, 10.0)) as client:
+            with make_client(
+                self.api, self.token, min(self.timeout, 10.0), self.lease_token
+            ) as client:
                 # A first beat right away: a run cancelled between claim and start
                 # stops before its first episode.
                 self._beat(client)

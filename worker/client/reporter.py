@@ -114,11 +114,13 @@ class HttpReporter:
         episodes: int = 0,
         timeout: float = 30.0,
         shutdown_flush_timeout: float = 30.0,
+        lease: str | None = None,
     ) -> None:
         self.api = api
         self.run_id = run_id
         self.worker = worker or worker_id()
         self.token = token
+        self.lease_token = lease  # the claim's; every call on the run carries it
         self.batch_seconds = batch_seconds
         self.batch_records = batch_records
         self.max_request_records = max_request_records
@@ -167,6 +169,7 @@ class HttpReporter:
             token,
             run_id,
             self.worker,
+            lease=lease,
             seconds=heartbeat_seconds,
             timeout=timeout,
             progress=lambda: (self.env_steps, self.episodes),
@@ -177,6 +180,10 @@ class HttpReporter:
         self._sender_thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ lifecycle
+
+    def client(self, timeout: float | None = None) -> httpx.Client:
+        """An HTTP client of the API that carries this run's lease."""
+        return make_client(self.api, self.token, timeout or self.timeout, self.lease_token)
 
     def start(self) -> HttpReporter:
         """Start the sender and heartbeat threads (idempotent)."""
@@ -310,7 +317,7 @@ class HttpReporter:
             "traceback": traceback_text,
         }
         try:
-            with make_client(self.api, self.token, self.timeout) as client:
+            with self.client() as client:
                 self._retry(
                     lambda: client.post(f"/worker/runs/{self.run_id}/finish", json=body), "finish"
                 )
@@ -396,7 +403,7 @@ class HttpReporter:
             self.stats.sender_cpu_seconds = time.thread_time()
 
     def _sender_loop(self) -> None:
-        with make_client(self.api, self.token, self.timeout) as client:
+        with self.client() as client:
             try:
                 while not self._aborted.is_set():
                     self._wake.wait(self.batch_seconds)

@@ -67,3 +67,11 @@ GRID_KEYS: tuple[str, ...] = (
     "obstacle",
 )
 CHECKPOINT_PARAMS: tuple[str, ...] = ("episode", "worker")
+
+#: Header of every worker call on a claimed run: the lease token its claim gave out.
+LEASE_HEADER = "X-Ugarl-Lease"
+#: Headers of a checkpoint download: the episode it covers (< E) and its SHA-256 (hex).
+CHECKPOINT_EPISODE_HEADER = "X-Checkpoint-Episode"
+CHECKPOINT_SHA256_HEADER = "X-Checkpoint-Sha256"
+#: Environment variable through which ``ugarl serve`` names itself to its own local workers.
+LOCAL_POOL_ENV = "UGARL_LOCAL_POOL"

@@ -27,6 +27,7 @@ from backend.schemas.worker import (
     ResultsOut,
 )
 from backend.storage import checkpoints, leases, results
+from worker.contract.records import CHECKPOINT_EPISODE_HEADER, CHECKPOINT_SHA256_HEADER
 
 router = APIRouter(prefix="/worker", tags=["worker"])
 
@@ -136,8 +137,8 @@ def get_checkpoint(
         if not isinstance(found, str):
             path, run = found
             headers = {
-                "X-Checkpoint-Episode": str(run.checkpoint_episode),
-                "X-Checkpoint-Sha256": run.checkpoint_sha256 or "",
+                CHECKPOINT_EPISODE_HEADER: str(run.checkpoint_episode),
+                CHECKPOINT_SHA256_HEADER: run.checkpoint_sha256 or "",
             }
     if isinstance(found, str):
         with db.write() as s:
