@@ -25,7 +25,7 @@ def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
         assert server.db_path.exists()
         with sqlite3.connect(server.db_path) as conn:
             assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0003"
+            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0004"
         assert server.data_dir.is_dir()
     finally:
         assert server.stop(signal.SIGINT) == 0  # Ctrl-C is a clean stop

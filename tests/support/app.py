@@ -17,6 +17,7 @@ from fastapi.testclient import TestClient
 from backend.app import create_app
 from backend.db import Database
 from backend.settings import Settings
+from tests.support.leases import keep_leases
 
 
 def settings_for(tmp: Path, **overrides: Any) -> Settings:
@@ -32,12 +33,16 @@ def settings_for(tmp: Path, **overrides: Any) -> Settings:
 
 
 @contextmanager
-def app_client(tmp: Path, *, token: str | None = None, **overrides: Any) -> Iterator[TestClient]:
-    """A ``TestClient`` of ``/api`` (bearer token set when given) on a fresh app in ``tmp``."""
+def app_client(
+    tmp: Path, *, token: str | None = None, leases: bool = True, **overrides: Any
+) -> Iterator[TestClient]:
+    """A ``TestClient`` of ``/api`` (bearer token set when given) on a fresh app in ``tmp``;
+    it keeps the lease of every run it claims unless ``leases=False`` (``tests.support.leases``).
+    """
     app = create_app(settings_for(tmp, token=token, **overrides))
     headers = {"Authorization": f"Bearer {token}"} if token else {}
     with TestClient(app, base_url="http://testserver/api", headers=headers) as client:
-        yield client
+        yield keep_leases(client) if leases else client
 
 
 @contextmanager

@@ -25,6 +25,8 @@ from typing import Any
 import httpx
 import pytest
 
+from tests.support.leases import keep_leases
+
 REPO = Path(__file__).resolve().parents[2]
 TOKEN = "test-secret-token"
 
@@ -162,10 +164,13 @@ class LiveServer:
             p.read_text(errors="replace") for p in sorted(self.tmp.glob("server-*.log"))
         )
 
-    def client(self, auth: bool = True, **kw: Any) -> httpx.Client:
-        """An HTTP client of ``/api`` (with the bearer token unless ``auth=False``)."""
+    def client(self, auth: bool = True, leases: bool = True, **kw: Any) -> httpx.Client:
+        """An HTTP client of ``/api`` (with the bearer token unless ``auth=False``) that
+        keeps the lease of every run it claims (``tests.support.leases``) unless
+        ``leases=False``."""
         headers = {"Authorization": f"Bearer {self.token}"} if auth and self.token else {}
-        return httpx.Client(base_url=self.url + "/api", headers=headers, timeout=30, **kw)
+        client = httpx.Client(base_url=self.url + "/api", headers=headers, timeout=30, **kw)
+        return keep_leases(client) if leases else client
 
 
 class TcpGate:

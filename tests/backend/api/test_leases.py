@@ -30,7 +30,7 @@ def _queue(api: TestClient, **headers: str) -> int:
 
 
 def test_workers_need_the_worker_token_and_users_the_user_token(tmp_path: Path) -> None:
-    with app_client(tmp_path, token="user-token", worker_token="worker-token") as api:
+    with app_client(tmp_path, token="user-token", worker_token="worker-token", leases=False) as api:
         user = {"Authorization": "Bearer user-token"}
         worker = {"Authorization": "Bearer worker-token"}
         _queue(api, **user)
@@ -41,7 +41,7 @@ def test_workers_need_the_worker_token_and_users_the_user_token(tmp_path: Path) 
         claimed = _claim(api, **worker)
         assert claimed["run"]["status"] == "running"
     # Without a worker token the user token serves both (documented default).
-    with app_client(tmp_path / "default", token="user-token") as api:
+    with app_client(tmp_path / "default", token="user-token", leases=False) as api:
         _queue(api)
         assert _claim(api)["lease"]
 
@@ -49,7 +49,7 @@ def test_workers_need_the_worker_token_and_users_the_user_token(tmp_path: Path) 
 def test_every_call_on_a_claimed_run_needs_its_lease_and_others_change_nothing(
     tmp_path: Path,
 ) -> None:
-    with app_client(tmp_path) as api:
+    with app_client(tmp_path, leases=False) as api:
         rid = _queue(api)
         claimed = _claim(api, "w")
         lease = claimed["lease"]
@@ -111,7 +111,7 @@ def test_checkpoint_size_and_checksum_are_recorded_and_checked_at_download(
     tmp_path: Path,
 ) -> None:
     data = bytes(range(256)) * 40
-    with app_client(tmp_path) as api:
+    with app_client(tmp_path, leases=False) as api:
         rid = _queue(api)
         lease = _claim(api)["lease"]
         stored = _upload(api, rid, lease, 2, data)
@@ -137,7 +137,7 @@ def test_checkpoint_size_and_checksum_are_recorded_and_checked_at_download(
 def test_a_missing_checkpoint_fails_the_run_then_retry_from_scratch_clears_its_rows(
     tmp_path: Path,
 ) -> None:
-    with app_client(tmp_path) as api:
+    with app_client(tmp_path, leases=False) as api:
         rid = _queue(api)
         lease = _claim(api)["lease"]
         ok = {LEASE: lease}

@@ -18,6 +18,7 @@ import pytest
 from tests.support.records import create_runs, episode_row, eval_row
 from tests.support.server import LiveServer
 from worker.contract.grids import encode_grid_values
+from worker.contract.records import LEASE_HEADER
 
 StartServer = Callable[..., LiveServer]
 
@@ -183,11 +184,9 @@ def test_lease_expiry_requeues_then_fails_after_max_attempts(lease_server: LiveS
         )
         assert requeued["worker"] is None and requeued["attempts"] == 1
 
-        # The stale worker is told it lost the run; its results and finish are refused.
-        assert (
-            api.post(f"/worker/runs/{rid}/heartbeat", json={"worker": "dead-1"}).json()["lost"]
-            is True
-        )
+        # The stale worker's lease ended: its heartbeat, results and finish are refused.
+        hb = api.post(f"/worker/runs/{rid}/heartbeat", json={"worker": "dead-1"})
+        assert hb.status_code == 409
         assert results(api, rid, "dead-1", episodes=[episode_row(0)]).status_code == 409
         fin = api.post(
             f"/worker/runs/{rid}/finish", json={"worker": "dead-1", "status": "succeeded"}
@@ -439,7 +438,7 @@ def test_restart_requeues_the_runs_of_workers_that_are_gone(start_server: StartS
         runs = create_runs(api, 3)
         claim(api, dead)
         claim(api, dead)
-        claim(api, remote)
+        lease = claim(api, remote)["lease"]
         api.post(f"/runs/{runs[1]['id']}/cancel")  # cancel requested, worker never answered
         lease_before = api.get(f"/runs/{runs[2]['id']}").json()["lease_expires_at"]
     assert server.stop() == 0
@@ -450,6 +449,7 @@ def test_restart_requeues_the_runs_of_workers_that_are_gone(start_server: StartS
         beat = api.post(
             f"/worker/runs/{runs[2]['id']}/heartbeat",
             json={"worker": remote, "env_steps": 0, "episodes": 0},
+            headers={LEASE_HEADER: lease},  # the remote worker kept it through the restart
         )
     assert (first["status"], first["worker"], first["attempts"]) == ("queued", None, 0)
     assert second["status"] == "cancelled"

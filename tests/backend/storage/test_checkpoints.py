@@ -2,50 +2,65 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import pytest
 
 from backend.db import Database
-from backend.errors import Conflict, NotFound
+from backend.errors import Conflict, Forbidden, NotFound
 from backend.settings import Settings
 from backend.storage import checkpoints, leases
 
 from .conftest import load, queue
 
 
-def _upload(db: Database, settings: Settings, rid: int, episode: int, data: bytes) -> dict:
+def _upload(
+    db: Database, settings: Settings, rid: int, lease: str | None, episode: int, data: bytes
+) -> dict:
     tmp = settings.data_dir / f"upload-{episode}.tmp"
     tmp.parent.mkdir(parents=True, exist_ok=True)
     tmp.write_bytes(data)
+    digest = hashlib.sha256(data).hexdigest()
     with db.write() as s:
-        return checkpoints.store_checkpoint(s, settings.data_dir, rid, "w:1", episode, tmp)
+        return checkpoints.store_checkpoint(
+            s, settings.data_dir, rid, "w:1", lease, episode, tmp, len(data), digest
+        )
+
+
+def _sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 
 def test_store_replace_and_read_back(db: Database, settings: Settings) -> None:
     (rid,) = queue(db)
     with db.write() as s:
-        leases.claim(s, "w:1", settings)
+        _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     with db.read() as s, pytest.raises(NotFound, match="has no checkpoint"):
-        checkpoints.checkpoint_file(s, settings.data_dir, rid)
-    assert _upload(db, settings, rid, 2, b"first") == {"episode": 2, "bytes": 5}
+        checkpoints.checkpoint_file(s, settings.data_dir, rid, lease)
+    first_out = {"episode": 2, "bytes": 5, "sha256": _sha(b"first")}
+    assert _upload(db, settings, rid, lease, 2, b"first") == first_out
     with db.read() as s:
-        first, _ = checkpoints.checkpoint_file(s, settings.data_dir, rid)
-    assert _upload(db, settings, rid, 4, b"second!") == {"episode": 4, "bytes": 7}
+        first, _ = checkpoints.checkpoint_file(s, settings.data_dir, rid, lease)  # type: ignore[misc]
+    second_out = {"episode": 4, "bytes": 7, "sha256": _sha(b"second!")}
+    assert _upload(db, settings, rid, lease, 4, b"second!") == second_out
     with db.read() as s:
-        path, episode = checkpoints.checkpoint_file(s, settings.data_dir, rid)
+        path, run = checkpoints.checkpoint_file(s, settings.data_dir, rid, lease)  # type: ignore[misc]
+        episode = run.checkpoint_episode
     assert (path.read_bytes(), episode) == (b"second!", 4)
     assert not first.exists()  # the replaced file is gone
     assert path.parent == checkpoints.run_dir(settings.data_dir, rid).resolve()
     assert load(db, rid).checkpoint_episode == 4
     with pytest.raises(Conflict, match="older than the stored one"):
-        _upload(db, settings, rid, 3, b"old")
+        _upload(db, settings, rid, lease, 3, b"old")
 
 
 def test_only_a_running_run_takes_a_checkpoint(db: Database, settings: Settings) -> None:
     (rid,) = queue(db)
-    with pytest.raises(Conflict, match="is not running"):
-        _upload(db, settings, rid, 1, b"x")
+    with pytest.raises(Forbidden, match="must carry its lease"):
+        _upload(db, settings, rid, None, 1, b"x")
+    with pytest.raises(Conflict, match="not the run's current one"):
+        _upload(db, settings, rid, "a-guessed-lease", 1, b"x")
 
 
 def test_safe_path_stays_inside_the_data_folder(tmp_path: Path) -> None:

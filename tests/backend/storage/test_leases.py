@@ -13,7 +13,7 @@ import pytest
 from sqlalchemy import select
 
 from backend.db import Database
-from backend.errors import Conflict
+from backend.errors import Conflict, Forbidden
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
 from backend.schemas.records import EpisodeRecord, EvaluationRecord, GridRecord
 from backend.settings import Settings
@@ -34,8 +34,10 @@ def _expire(db: Database, run_id: int) -> None:
 def test_claim_takes_the_oldest_queued_run_once(db: Database, settings: Settings) -> None:
     first, second = queue(db, 2)
     with db.write() as s:
-        run = leases.claim(s, "w:1", settings, "worker-sha")
-        assert run is not None and run.id == first
+        claimed = leases.claim(s, "w:1", settings, "worker-sha")
+        assert claimed is not None
+        run, lease = claimed
+        assert run.id == first and len(lease) >= 32 and run.lease_hash != lease
         assert (run.status, run.worker, run.attempts, run.code_version) == (
             "running",
             "w:1",
@@ -44,7 +46,7 @@ def test_claim_takes_the_oldest_queued_run_once(db: Database, settings: Settings
         )
         assert run.lease_expires_at > utcnow() + timedelta(seconds=59)
     with db.write() as s:
-        assert leases.claim(s, "w:2", settings).id == second  # type: ignore[union-attr]
+        assert leases.claim(s, "w:2", settings)[0].id == second  # type: ignore[index]
     with db.write() as s:
         assert leases.claim(s, "w:3", settings) is None
 
@@ -54,15 +56,15 @@ def test_heartbeat_extends_the_holders_lease_and_tells_others_they_lost(
 ) -> None:
     (rid,) = queue(db)
     with db.write() as s:
-        leases.claim(s, "w:1", settings)
+        _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     _expire(db, rid)  # not yet noticed: only claims and the periodic check expire leases
     with db.write() as s:
-        out = leases.heartbeat(s, rid, "w:1", settings, env_steps=150, episodes=3)
+        out = leases.heartbeat(s, rid, "w:1", lease, settings, env_steps=150, episodes=3)
     assert out["lost"] is False and out["cancelled"] is False and out["lease_expires_at"]
     run = load(db, rid)
     assert (run.env_steps, run.episodes) == (150, 3) and run.lease_expires_at > utcnow()
     with db.write() as s:
-        assert leases.heartbeat(s, rid, "w:2", settings) == {
+        assert leases.heartbeat(s, rid, "w:2", lease, settings) == {
             "cancelled": False,
             "lost": True,
             "lease_expires_at": None,
@@ -72,17 +74,21 @@ def test_heartbeat_extends_the_holders_lease_and_tells_others_they_lost(
 def test_finish_is_idempotent_and_only_for_the_holder(db: Database, settings: Settings) -> None:
     (rid,) = queue(db)
     with db.write() as s:
-        leases.claim(s, "w:1", settings)
+        _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     with db.write() as s, pytest.raises(Conflict, match="not held by worker 'w:2'"):
-        leases.finish(s, rid, "w:2", "succeeded", None, None)
+        leases.finish(s, rid, "w:2", lease, "succeeded", None, None)
+    with db.write() as s, pytest.raises(Conflict, match="not the run's current one"):
+        leases.finish(s, rid, "w:1", "another-lease", "succeeded", None, None)
+    with db.write() as s, pytest.raises(Forbidden):
+        leases.finish(s, rid, "w:1", None, "succeeded", None, None)
     with db.write() as s:
-        done = leases.finish(s, rid, "w:1", "succeeded", None, None)
+        done = leases.finish(s, rid, "w:1", lease, "succeeded", None, None)
         finished_at, rev = done.finished_at, done.rev
     with db.write() as s:  # a retried request changes nothing
-        again = leases.finish(s, rid, "w:1", "succeeded", None, None)
+        again = leases.finish(s, rid, "w:1", lease, "succeeded", None, None)
         assert (again.finished_at, again.rev) == (finished_at, rev)
     with db.write() as s, pytest.raises(Conflict):
-        leases.finish(s, rid, "w:1", "failed", "late", None)
+        leases.finish(s, rid, "w:1", lease, "failed", "late", None)
 
 
 def test_expired_lease_requeues_then_fails_after_max_attempts(
@@ -91,7 +97,7 @@ def test_expired_lease_requeues_then_fails_after_max_attempts(
     (rid,) = queue(db)
     for attempt in (1, 2):  # settings.max_attempts == 2
         with db.write() as s:
-            assert leases.claim(s, f"w:{attempt}", settings).attempts == attempt  # type: ignore[union-attr]
+            assert leases.claim(s, f"w:{attempt}", settings)[0].attempts == attempt  # type: ignore[index]
         _expire(db, rid)
         with db.write() as s:
             assert [r.id for r in leases.expire_leases(s, settings)] == [rid]
@@ -121,12 +127,13 @@ def test_expired_lease_of_a_cancel_requested_run_cancels_it(
 def test_reclaim_drops_rows_after_the_checkpoint(db: Database, settings: Settings) -> None:
     (rid,) = queue(db)
     with db.write() as s:
-        leases.claim(s, "w:1", settings)
+        _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     with db.write() as s:
         results.upload_results(
             s,
             rid,
             "w:1",
+            lease,
             settings,
             [EpisodeRecord.model_validate(episode_row(e)) for e in range(6)],
             [EvaluationRecord.model_validate(eval_row(k, 2 * (k + 1), 100 * (k + 1), k / 4))
@@ -140,8 +147,8 @@ def test_reclaim_drops_rows_after_the_checkpoint(db: Database, settings: Setting
         s.commit()
     _expire(db, rid)
     with db.write() as s:
-        run = leases.claim(s, "w:2", settings)
-        assert run is not None and (run.episodes, run.env_steps) == (4, 200)
+        run, _ = leases.claim(s, "w:2", settings)  # type: ignore[misc]
+        assert (run.episodes, run.env_steps) == (4, 200)
         assert run.latest_test_success == 0.25  # epoch 1 (episode 4) is the latest kept
     assert _keys(db, EpisodeMetric.episode, rid) == [0, 1, 2, 3]
     assert _keys(db, EvalMetric.epoch, rid) == [0, 1]
@@ -182,3 +189,21 @@ def test_restart_requeues_runs_of_gone_local_workers_only(db: Database, settings
         run = load(db, rid)
         assert run.status == "running" and run.attempts == 1
         assert run.lease_expires_at > utcnow() + timedelta(seconds=59)
+
+
+def test_restart_takes_back_the_runs_of_the_previous_servers_local_workers(
+    db: Database, settings: Settings
+) -> None:
+    """Its local worker may still be alive and flushing; its lease was the old server's."""
+    local, remote = queue(db, 2)
+    with db.write() as s:
+        _, old = leases.claim(s, f"{socket.gethostname()}:{os.getpid()}", settings, local="srv1")  # type: ignore[misc]
+    with db.write() as s:
+        leases.claim(s, "other-host:12", settings)
+    with db.write() as s:
+        assert leases.recover_interrupted(s, settings) == 1
+    run = load(db, local)
+    assert (run.status, run.attempts, run.worker, run.lease_hash) == ("queued", 0, None, None)
+    assert load(db, remote).status == "running"
+    with db.write() as s, pytest.raises(Conflict):  # the old holder is refused from now on
+        leases.heartbeat(s, local, f"{socket.gethostname()}:{os.getpid()}", old, settings)

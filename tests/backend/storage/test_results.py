@@ -19,12 +19,15 @@ from worker.contract.grids import encode_grid_values
 
 from .conftest import load, queue
 
+#: run id -> the lease token its claim gave out
+LEASES: dict[int, str] = {}
+
 
 @pytest.fixture
 def held(db: Database, settings: Settings) -> int:
     (rid,) = queue(db)
     with db.write() as s:
-        leases.claim(s, "w:1", settings)
+        _, LEASES[rid] = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     return rid
 
 
@@ -34,6 +37,7 @@ def _upload(db: Database, settings: Settings, rid: int, episodes=(), evaluations
             s,
             rid,
             "w:1",
+            LEASES[rid],
             settings,
             [EpisodeRecord.model_validate(r) for r in episodes],
             [EvaluationRecord.model_validate(r) for r in evaluations],
@@ -132,4 +136,4 @@ def test_bad_grid_is_422_at_the_field_and_stores_nothing(
 
 def test_only_the_lease_holder_uploads(db: Database, settings: Settings, held: int) -> None:
     with db.write() as s, pytest.raises(Conflict, match="not held by worker 'w:2'"):
-        results.upload_results(s, held, "w:2", settings, [], [], [])
+        results.upload_results(s, held, "w:2", LEASES[held], settings, [], [], [])

@@ -55,13 +55,13 @@ def test_cancel_queued_is_immediate_running_is_requested(db: Database, settings:
 def test_retry_requeues_failed_with_fresh_attempts(db: Database, settings: Settings) -> None:
     (rid,) = queue(db)
     with db.write() as s, pytest.raises(Conflict, match="only failed or cancelled"):
-        runs.retry_run(s, rid)
+        runs.retry_run(s, rid, settings.data_dir)
     with db.write() as s:
-        leases.claim(s, "w:1", settings)
+        _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     with db.write() as s:
-        leases.finish(s, rid, "w:1", "failed", "boom", "Traceback ...")
+        leases.finish(s, rid, "w:1", lease, "failed", "boom", "Traceback ...")
     with db.write() as s:
-        run = runs.retry_run(s, rid)
+        run = runs.retry_run(s, rid, settings.data_dir)
         assert (run.status, run.attempts, run.error, run.worker) == ("queued", 0, None, None)
         assert run.finished_at is None and run.traceback is None
 

@@ -78,10 +78,10 @@ def test_sweep_csv_prefixes_rows_with_the_grid_fields(db: Database, settings: Se
     sid, ids = _sweep(db, 2)
     for rid in ids:
         with db.write() as s:
-            leases.claim(s, f"w:{rid}", settings)
+            _, lease = leases.claim(s, f"w:{rid}", settings)  # type: ignore[misc]
         with db.write() as s:
             rows = [EpisodeRecord.model_validate(episode_row(e)) for e in range(2)]
-            results.upload_results(s, rid, f"w:{rid}", settings, rows, [], [])
+            results.upload_results(s, rid, f"w:{rid}", lease, settings, rows, [], [])
     with db.read() as s:
         table = list(csv.DictReader(io.StringIO(export.sweep_csv(s, sid, "episodes"))))
         assert export.sweep_csv(s, sid, "evaluations").strip() == ""  # no rows, no columns
