@@ -116,8 +116,9 @@ def seed(
         resp = api.post("/runs", json=body)
         resp.raise_for_status()
         for _ in resp.json()["runs"]:
-            claimed = api.post("/worker/claim", json={"worker": WORKER}).json()["run"]
-            rid = claimed["id"]
+            claimed = api.post("/worker/claim", json={"worker": WORKER}).json()
+            rid = claimed["run"]["id"]
+            lease = {"X-Ugarl-Lease": claimed["lease"]}
             rng = np.random.default_rng(rid)
             for lo in range(0, max(episodes, evals), 1000):
                 batch = {
@@ -125,8 +126,11 @@ def seed(
                     "episodes": [episode(e, rng) for e in range(lo, min(lo + 1000, episodes))],
                     "evaluations": [evaluation(k, rng) for k in range(lo, min(lo + 1000, evals))],
                 }
-                api.post(f"/worker/runs/{rid}/results", json=batch).raise_for_status()
-            api.post(f"/worker/runs/{rid}/finish", json={"worker": WORKER, "status": "succeeded"})
+                api.post(
+                    f"/worker/runs/{rid}/results", json=batch, headers=lease
+                ).raise_for_status()
+            done = {"worker": WORKER, "status": "succeeded"}
+            api.post(f"/worker/runs/{rid}/finish", json=done, headers=lease)
             ids.append(rid)
     return ids
 

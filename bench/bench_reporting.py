@@ -134,6 +134,7 @@ def run_http(
                 WORKER,
                 spool_dir=Path(tmp) / "spool",
                 batch_seconds=batch_seconds,
+                lease=claim.json()["lease"],
             )
             sc = server_cpu(server)
             c, t = cpu_now(), time.perf_counter()

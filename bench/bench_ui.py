@@ -49,11 +49,14 @@ WORKER = "bench:1"
 
 
 # ----------------------------------------------------------------------------- HTTP
-def call(base: str, method: str, path: str, body: object | None = None) -> object:
+def call(
+    base: str, method: str, path: str, body: object | None = None, lease: str | None = None
+) -> object:
     data = None if body is None else json.dumps(body).encode()
-    req = urllib.request.Request(
-        base + path, data=data, method=method, headers={"Content-Type": "application/json"}
-    )
+    headers = {"Content-Type": "application/json"}
+    if lease:
+        headers["X-Ugarl-Lease"] = lease  # worker calls on a claimed run carry its lease
+    req = urllib.request.Request(base + path, data=data, method=method, headers=headers)
     with urllib.request.urlopen(req, timeout=120) as res:
         raw = res.read()
         return json.loads(raw) if raw else None
@@ -222,6 +225,7 @@ def fill_run(base: str, run_id: int, episodes: list, evals: list, grids: list) -
                 "evaluations": evals[i : i + 250],
                 "grids": grids[i : i + 250],
             },
+            claimed["lease"],
         )
     last = episodes[-1] if episodes else {"env_steps": 0, "episode": -1}
     call(
@@ -229,10 +233,10 @@ def fill_run(base: str, run_id: int, episodes: list, evals: list, grids: list) -
         "POST",
         f"/api/worker/runs/{run_id}/heartbeat",
         {"worker": WORKER, "env_steps": last["env_steps"], "episodes": last["episode"] + 1},
+        claimed["lease"],
     )
-    call(
-        base, "POST", f"/api/worker/runs/{run_id}/finish", {"worker": WORKER, "status": "succeeded"}
-    )
+    done = {"worker": WORKER, "status": "succeeded"}
+    call(base, "POST", f"/api/worker/runs/{run_id}/finish", done, claimed["lease"])
 
 
 def seed(

@@ -114,12 +114,15 @@ def metrics(api: httpx.Client, run_id: int) -> dict[str, list[dict[str, Any]]]:
 
 
 def checkpoint_episode(api: httpx.Client, run_id: int) -> int | None:
-    """The episode of the run's stored checkpoint (worker endpoint, needs the token)."""
-    resp = api.get(f"/worker/runs/{run_id}/checkpoint")
-    if resp.status_code == 404:
-        return None
-    resp.raise_for_status()
-    return int(resp.headers["X-Checkpoint-Episode"])
+    """The episode of the run's stored checkpoint (None: none yet)."""
+    return get_run(api, run_id)["checkpoint_episode"]
+
+
+def stored_checkpoint(server: LiveServer, run_id: int) -> bytes:
+    """The bytes of the run's one stored checkpoint file, read from the server's data folder
+    (the download endpoint is for the lease holder only)."""
+    (path,) = sorted(server.data_dir.glob(f"run-{run_id}/ckpt-*.bin"))
+    return path.read_bytes()
 
 
 def assert_complete(api: httpx.Client, run_id: int, cfg: dict[str, Any]) -> dict[str, Any]:

@@ -19,7 +19,7 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.e2e.support import checkpoint_episode, create_run, get_run, metrics
+from tests.e2e.support import checkpoint_episode, create_run, get_run, metrics, stored_checkpoint
 from tests.support.records import TRAINABLE as TINY
 from tests.support.server import TOKEN, LiveServer, TcpGate, wait_until
 from worker.client.reporter import HttpReporter
@@ -30,12 +30,17 @@ WORKER = "unit-test:1"
 FAST = {"batch_seconds": 0.1, "backoff_initial": 0.05, "backoff_max": 0.4, "heartbeat_seconds": 0.3}
 
 
+#: run id -> the lease token its claim gave out (the reporter sends it with every call)
+LEASES: dict[int, str] = {}
+
+
 @pytest.fixture
 def claimed(api: httpx.Client) -> int:
     """A run claimed by ``WORKER``: the reporter may stream to it."""
     run_id = create_run(api, TINY)
     resp = api.post("/worker/claim", json={"worker": WORKER})
     assert resp.status_code == 200 and resp.json()["run"]["id"] == run_id, resp.text
+    LEASES[run_id] = resp.json()["lease"]
     return run_id
 
 
@@ -82,7 +87,15 @@ def test_buffers_while_unreachable_then_delivers_everything(
     live_server: LiveServer, api: httpx.Client, claimed: int, tmp_path: Path
 ):
     gate = TcpGate(live_server.port)  # closed: connection refused, the server keeps its state
-    rep = HttpReporter(gate.url, claimed, WORKER, TOKEN, spool_dir=tmp_path / "spool", **FAST)
+    rep = HttpReporter(
+        gate.url,
+        claimed,
+        WORKER,
+        TOKEN,
+        spool_dir=tmp_path / "spool",
+        lease=LEASES[claimed],
+        **FAST,
+    )
     rep.start()
     rng = np.random.default_rng(0)
     grids: dict[int, np.ndarray] = {}
@@ -140,7 +153,7 @@ def test_buffers_while_unreachable_then_delivers_everything(
     served = np.array(api.get(f"/runs/{claimed}/grids/40").json()["values"], dtype=np.float32)
     np.testing.assert_array_equal(served, grids[40])  # float32 bit-exact via values_b64
     assert checkpoint_episode(api, claimed) == 200
-    assert api.get(f"/worker/runs/{claimed}/checkpoint").content == contents[200]
+    assert stored_checkpoint(live_server, claimed) == contents[200]
     assert rep.stats.checkpoints == 1  # the superseded one was never uploaded
     assert all(acked >= episode for episode, acked in rep.stats.checkpoint_acks)
     run = get_run(api, claimed)
@@ -151,7 +164,13 @@ def test_buffers_while_unreachable_then_delivers_everything(
 def test_checkpoints_follow_their_rows(live_server: LiveServer, api, claimed: int, tmp_path: Path):
     """With the API up, every checkpoint upload comes after the rows it covers."""
     rep = HttpReporter(
-        live_server.url, claimed, WORKER, TOKEN, spool_dir=tmp_path / "spool", **FAST
+        live_server.url,
+        claimed,
+        WORKER,
+        TOKEN,
+        spool_dir=tmp_path / "spool",
+        lease=LEASES[claimed],
+        **FAST,
     )
     ckpt = tmp_path / "checkpoint.pt"
     with rep:
@@ -165,7 +184,7 @@ def test_checkpoints_follow_their_rows(live_server: LiveServer, api, claimed: in
         assert rep.stats.checkpoint_acks, "no checkpoint uploaded"
         assert all(acked >= episode for episode, acked in rep.stats.checkpoint_acks)
         assert rep.stats.checkpoint_acks[-1][0] == 60
-    assert api.get(f"/worker/runs/{claimed}/checkpoint").content == b"state after 60"
+    assert stored_checkpoint(live_server, claimed) == b"state after 60"
 
 
 def test_hung_api_does_not_block_training(
@@ -173,7 +192,14 @@ def test_hung_api_does_not_block_training(
 ):
     """A frozen server (SIGSTOP): requests time out and are retried; nothing is lost."""
     rep = HttpReporter(
-        live_server.url, claimed, WORKER, TOKEN, spool_dir=tmp_path / "spool", timeout=1.0, **FAST
+        live_server.url,
+        claimed,
+        WORKER,
+        TOKEN,
+        spool_dir=tmp_path / "spool",
+        timeout=1.0,
+        lease=LEASES[claimed],
+        **FAST,
     )
     assert live_server.proc is not None
     pid = live_server.proc.pid
@@ -198,7 +224,13 @@ def test_cancellation_reaches_should_stop(
     live_server: LiveServer, api, claimed: int, tmp_path: Path
 ):
     rep = HttpReporter(
-        live_server.url, claimed, WORKER, TOKEN, spool_dir=tmp_path / "spool", **FAST
+        live_server.url,
+        claimed,
+        WORKER,
+        TOKEN,
+        spool_dir=tmp_path / "spool",
+        lease=LEASES[claimed],
+        **FAST,
     )
     with rep:
         for i in range(5):
@@ -218,7 +250,13 @@ def test_lost_lease_stops_without_uploading(
 ):
     """A reporter whose worker does not hold the lease stops at once and stores nothing."""
     rep = HttpReporter(
-        live_server.url, claimed, "intruder:2", TOKEN, spool_dir=tmp_path / "s", **FAST
+        live_server.url,
+        claimed,
+        "intruder:2",
+        TOKEN,
+        spool_dir=tmp_path / "s",
+        lease="a-guessed-lease",
+        **FAST,
     )
     with rep:
         rep.episode(episode_row(0))
@@ -232,7 +270,13 @@ def test_lost_lease_stops_without_uploading(
 def test_rejected_records_stop_the_run(live_server: LiveServer, api, claimed: int, tmp_path: Path):
     """A record the API refuses for good (422) stops training and is reported, not retried."""
     rep = HttpReporter(
-        live_server.url, claimed, WORKER, TOKEN, spool_dir=tmp_path / "spool", **FAST
+        live_server.url,
+        claimed,
+        WORKER,
+        TOKEN,
+        spool_dir=tmp_path / "spool",
+        lease=LEASES[claimed],
+        **FAST,
     )
     with rep:
         rep.episode({"episode": 0, "env_steps": -5})
