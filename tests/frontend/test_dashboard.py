@@ -708,3 +708,29 @@ def test_api_values_are_shown_as_text_never_as_markup(page, server) -> None:
         assert evil in page.inner_text("#main"), url
         assert page.locator("#main img").count() == 0, url
     assert page.evaluate("window.__xss") is None
+
+
+def test_retry_from_the_checkpoint_or_from_scratch(page, server) -> None:
+    """A cancelled run with a checkpoint offers both retries; scratch deletes its rows first."""
+    cfg = {**TINY, "steps": 20_000, "checkpoint_every": 2}
+    with server.client() as api:
+        rid = api.post("/runs", json={"config": cfg, "tags": ["ui-retry"]}).json()["runs"][0]["id"]
+        for _ in range(600):  # until the worker stored a checkpoint (a few seconds)
+            if api.get(f"/runs/{rid}").json()["checkpoint_episode"]:
+                break
+            page.wait_for_timeout(200)
+        assert api.post(f"/runs/{rid}/cancel").status_code == 200
+    page.goto(f"/#/runs/{rid}")
+    page.wait_for_selector("#d-title .badge[data-status='cancelled']", timeout=RUN_TIMEOUT_MS)
+    with server.client() as api:
+        at = api.get(f"/runs/{rid}").json()["checkpoint_episode"]
+    assert page.inner_text("#d-actions button[data-act='retry']") == f"Retry from episode {at}"
+    page.once("dialog", lambda d: d.accept())  # "Delete the metrics and checkpoint ...?"
+    with page.expect_response(f"**/api/runs/{rid}/retry") as got:
+        page.click("#d-actions button[data-act='retry-scratch']")
+    run = got.value.json()
+    assert (run["status"], run["episodes"], run["checkpoint_episode"]) == ("queued", 0, None)
+    assert json.loads(got.value.request.post_data) == {"from": "scratch"}
+    assert not page.locator(".toast-error").count()
+    with server.client() as api:
+        api.post(f"/runs/{rid}/cancel")

@@ -1,4 +1,5 @@
 // Run header: title, meta line, progress bar, actions (cancel/retry/clone/CSV/delete), error.
+// Retry has two buttons: resume from the stored checkpoint, or start over from scratch.
 import { api, errorMessage } from "../../api.js";
 import { canCancel, canRetry } from "../../contract.js";
 import { html, raw, setHtml, when } from "../../html.js";
@@ -46,7 +47,7 @@ function actionsHtml(r) {
   const cancel = html`<button type="button" class="btn" data-act="cancel"${raw(r.cancel_requested ? " disabled" : "")}>
     ${cancelLabel}</button>`;
   return html`${when(canCancel(r.status), () => cancel)}
-    ${when(canRetry(r.status), () => html`<button type="button" class="btn" data-act="retry">Retry</button>`)}
+    ${when(canRetry(r.status), () => retryHtml(r))}
     <a class="btn" href="#/new?from=${r.id}">Clone…</a>
     <a class="btn" href="/api/runs/${r.id}/metrics.csv" download>CSV</a>
     ${when(
@@ -55,6 +56,26 @@ function actionsHtml(r) {
         html`<button type="button" class="btn btn-danger-ghost" data-act="delete">Delete</button>`,
     )}`;
 }
+
+function retryHtml(r) {
+  const at = r.checkpoint_episode;
+  const label = at === null || at === undefined ? "Retry" : `Retry from episode ${at}`;
+  return html`<button type="button" class="btn" data-act="retry"
+      title="Keep the rows the stored checkpoint covers and resume from it">${label}</button>
+    <button type="button" class="btn" data-act="retry-scratch"
+      title="Delete this run's metrics and checkpoint, then train it again">Retry from scratch</button>`;
+}
+
+/** POST body and success message of each action button. */
+const ACTIONS = {
+  cancel: { path: "cancel", body: undefined, done: "Cancel requested" },
+  retry: {
+    path: "retry",
+    body: { from: "checkpoint" },
+    done: "Queued again; resumes from the last checkpoint",
+  },
+  "retry-scratch": { path: "retry", body: { from: "scratch" }, done: "Queued again from scratch" },
+};
 
 function errorHtml(r) {
   if (!r.error && !r.traceback) return "";
@@ -94,6 +115,8 @@ export function mountActions($, store, { onRetried }) {
     if (!b) return;
     const act = b.dataset.act;
     if (act === "delete" && !confirm(`Delete run #${runId} and all its metrics?`)) return;
+    const scratch = `Delete the metrics and checkpoint of run #${runId} and train it again?`;
+    if (act === "retry-scratch" && !confirm(scratch)) return;
     b.disabled = true;
     try {
       if (act === "delete") {
@@ -102,14 +125,12 @@ export function mountActions($, store, { onRetried }) {
         location.hash = "#/runs";
         return;
       }
-      const res = await api(`/api/runs/${runId}/${act}`, { method: "POST" });
+      const { path, body, done } = ACTIONS[act];
+      const res = await api(`/api/runs/${runId}/${path}`, { method: "POST", body });
       const upd = res && res.id !== undefined ? res : res?.run;
-      if (act === "retry") onRetried();
+      if (path === "retry") onRetried();
       store.set({ run: upd ? { ...store.get("run"), ...upd } : { ...store.get("run") } });
-      toast(
-        act === "cancel" ? "Cancel requested" : "Queued again; resumes from the last checkpoint",
-        "ok",
-      );
+      toast(done, "ok");
     } catch (err) {
       toast(`${act}: ${errorMessage(err)}`, "error", 8000);
       b.disabled = false;
