@@ -111,7 +111,8 @@ def test_a_stopped_worker_resumes_exactly_like_an_uninterrupted_run(
     wait_until(lambda: (checkpoint_episode(api, run_id) or 0) >= 4, 120, 0.05, "a checkpoint")
     first.signal(sig)
     first.wait(60)
-    assert get_run(api, run_id)["status"] == "running", "finished before the stop; raise steps"
+    left = get_run(api, run_id)["status"]  # left running; requeued once the lease expires
+    assert left in ("running", "queued"), "finished before the stop; raise steps"
     second = spawn_worker()
     final = wait_status(api, run_id, FINISHED, timeout=180)
     assert final["status"] == "succeeded", (final, second.log())
