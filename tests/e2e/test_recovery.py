@@ -38,8 +38,11 @@ from .support import (
 pytestmark = pytest.mark.slow
 
 FINISHED = {"succeeded", "failed", "cancelled"}
-#: 16 episodes, a checkpoint every 2: long enough to stop in the middle.
-CFG: dict[str, Any] = {**TINY, "steps": 800}
+#: 12 episodes, a checkpoint every 2: long enough to stop in the middle.
+CFG: dict[str, Any] = {**TINY, "steps": 600}
+#: The rows of an uninterrupted run of CFG: the same on every server (training is
+#: deterministic), so the first test that needs them trains it and the others reuse them.
+_REFERENCE: list[dict[str, Any]] = []
 
 
 @pytest.fixture
@@ -67,6 +70,14 @@ def rows(api: httpx.Client, run_id: int) -> dict[str, Any]:
         "evaluations": m["evaluations"],
         "grids": [api.get(f"/runs/{run_id}/grids/{g['episode']}").json()["values"] for g in grids],
     }
+
+
+def reference_rows(api: httpx.Client) -> dict[str, Any]:
+    if not _REFERENCE:
+        run_id = create_run(api, CFG)
+        assert wait_status(api, run_id, FINISHED, timeout=180)["status"] == "succeeded"
+        _REFERENCE.append(rows(api, run_id))
+    return _REFERENCE[0]
 
 
 def test_a_pickle_checkpoint_never_runs_code_in_a_real_worker(
@@ -104,9 +115,8 @@ def test_a_pickle_checkpoint_never_runs_code_in_a_real_worker(
 def test_a_stopped_worker_resumes_exactly_like_an_uninterrupted_run(
     live_server: LiveServer, api: httpx.Client, spawn_worker, sig: int
 ) -> None:
-    reference = create_run(api, CFG)
     first = spawn_worker()
-    assert wait_status(api, reference, FINISHED, timeout=180)["status"] == "succeeded"
+    reference = reference_rows(api)
     run_id = create_run(api, CFG)
     wait_until(lambda: (checkpoint_episode(api, run_id) or 0) >= 4, 120, 0.05, "a checkpoint")
     first.signal(sig)
@@ -117,7 +127,7 @@ def test_a_stopped_worker_resumes_exactly_like_an_uninterrupted_run(
     final = wait_status(api, run_id, FINISHED, timeout=180)
     assert final["status"] == "succeeded", (final, second.log())
     assert final["attempts"] == 2
-    assert rows(api, run_id) == rows(api, reference)
+    assert rows(api, run_id) == reference
 
 
 def _pid(worker: str) -> int:
@@ -140,8 +150,7 @@ def test_serve_restart_takes_back_its_local_workers_run_at_once(tmp_path: Path, 
     holder = None
     try:
         with server.client() as api:
-            reference = create_run(api, CFG)
-            assert wait_status(api, reference, FINISHED, timeout=180)["status"] == "succeeded"
+            reference = reference_rows(api)
             run_id = create_run(api, CFG)
             wait_until(
                 lambda: (checkpoint_episode(api, run_id) or 0) >= 4, 120, 0.05, "a checkpoint"
@@ -158,7 +167,7 @@ def test_serve_restart_takes_back_its_local_workers_run_at_once(tmp_path: Path, 
             final = wait_status(api, run_id, FINISHED, timeout=50)
             assert final["status"] == "succeeded", (final, server.log())
             assert final["attempts"] == 1  # the server's own stop is not the run's fault
-            assert rows(api, run_id) == rows(api, reference)
+            assert rows(api, run_id) == reference
         wait_until(lambda: _gone(holder), 40, 0.2, "the previous server's worker to exit")
     finally:
         server.stop()

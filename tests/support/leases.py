@@ -30,7 +30,8 @@ def keep_leases(client: httpx.Client) -> httpx.Client:
         if response.request.url.path.endswith("/worker/claim") and response.status_code == 200:
             response.read()
             claimed = response.json()
-            leases[str(claimed["run"]["id"])] = claimed["lease"]
+            if claimed.get("lease"):
+                leases[str(claimed["run"]["id"])] = claimed["lease"]
 
     hooks = client.event_hooks
     client.event_hooks = {
