@@ -3,8 +3,9 @@
 One worker process trains one run at a time in its main thread (so SIGTERM and
 SIGINT reach it between episodes); the network work of a run happens on the
 threads of its :class:`worker.client.reporter.HttpReporter`. A first signal
-stops training after the current episode, flushes and leaves the run for
-requeue; a second one exits without waiting for the API.
+stops training at the next cycle boundary (after the cycle in flight, where the
+checkpoint resumes exactly: ``worker.core.train.Trainer.run``), flushes and leaves
+the run for requeue; a second one exits without waiting for the API.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ class Worker:
         self._signals += 1
         name = signal.Signals(signum).name
         if self._signals == 1:
-            log.info("%s: stopping after the current episode, flushing, then exiting", name)
+            log.info("%s: stopping after the current cycle, flushing, then exiting", name)
             self.shutdown.set()
             if self.reporter is not None:
                 self.reporter.request_stop()

@@ -148,7 +148,7 @@ class HttpReporter:
         self.lost = False
         self.stop_requested = False  # by a signal (claim loop) rather than the API
         #: Training episodes the reporter had seen when it learnt about the
-        #: cancellation or lost lease (training stops within one more episode).
+        #: cancellation or lost lease (training stops after the cycle in flight).
         self.stop_ack_episodes: int | None = None
         self.fatal: str | None = None  # set when the API rejected an upload for good
         self.episodes = episodes  # training progress as emitted (for heartbeats)
@@ -263,7 +263,8 @@ class HttpReporter:
     # ------------------------------------------------------------------ claim loop API
 
     def request_stop(self) -> None:
-        """Stop training at the next episode (SIGTERM/SIGINT); the run is left for requeue."""
+        """Stop training at the next cycle boundary (SIGTERM/SIGINT); the run is left for
+        requeue."""
         self.stop_requested = True
         self._stop.set()
 
