@@ -144,7 +144,7 @@ def _gone(pid: int) -> bool:
 
 @pytest.mark.parametrize("stop", ["sigterm", "kill"])
 def test_serve_restart_takes_back_its_local_workers_run_at_once(tmp_path: Path, stop: str) -> None:
-    """The default 60 s lease: waiting for its expiry would time this test out."""
+    """With the default 60 s lease: waiting for its expiry would time this test out."""
     server = LiveServer(tmp_path / "serve", token=TOKEN, workers=1)
     server.start()
     holder = None
@@ -155,7 +155,8 @@ def test_serve_restart_takes_back_its_local_workers_run_at_once(tmp_path: Path, 
             wait_until(
                 lambda: (checkpoint_episode(api, run_id) or 0) >= 4, 120, 0.05, "a checkpoint"
             )
-            holder = _pid(get_run(api, run_id)["worker"])
+            old_worker = get_run(api, run_id)["worker"]
+            holder = _pid(old_worker)
         if stop == "sigterm":
             assert server.stop(signal.SIGTERM, timeout=60) == 0
         else:
@@ -163,8 +164,10 @@ def test_serve_restart_takes_back_its_local_workers_run_at_once(tmp_path: Path, 
             assert not _gone(holder)
         server.start()
         with server.client() as api:
-            # Requeued at once and resumed by the new server's worker, well within a lease.
-            final = wait_status(api, run_id, FINISHED, timeout=50)
+            # Taken from the old holder at once (its 60 s lease is not waited for) and
+            # resumed by the new server's worker.
+            wait_until(lambda: get_run(api, run_id)["worker"] != old_worker, 20, 0.1, "the requeue")
+            final = wait_status(api, run_id, FINISHED, timeout=180)
             assert final["status"] == "succeeded", (final, server.log())
             assert final["attempts"] == 1  # the server's own stop is not the run's fault
             assert rows(api, run_id) == reference
