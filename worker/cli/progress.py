@@ -54,6 +54,9 @@ class ProgressReporter:
     def checkpoint(self, path: Path, episode: int) -> None:
         self.inner.checkpoint(path, episode)
 
+    def recording(self, path: Path, episode: int) -> None:
+        self.inner.recording(path, episode)
+
     def should_stop(self) -> bool:
         return self.inner.should_stop()
 

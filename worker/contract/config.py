@@ -24,6 +24,7 @@ Task = Literal[
 ]
 Critic = Literal["nn", "mc_dropout", "ensemble", "concrete_dropout"]
 GoalSelection = Literal["argmax", "proportional", "uniform"]
+RecordMode = Literal["off", "evaluations", "all"]
 
 TASKS: tuple[str, ...] = Task.__args__  # type: ignore[attr-defined]
 CRITICS: tuple[str, ...] = Critic.__args__  # type: ignore[attr-defined]
@@ -196,6 +197,14 @@ class TrainConfig(BaseModel):
         description="z of the plane for 2-D tasks; default the initial gripper height.",
     )
 
+    record: RecordMode = Field(
+        None,  # type: ignore[assignment]  # resolved by _resolve_record
+        validate_default=True,
+        description="Rerun recording (recording.rrd): 'all' = every training and evaluation "
+        "episode in 3-D with its candidate goals and grids, 'evaluations' = evaluation episodes "
+        "and metrics only, 'off'. Default: all on the 2-D and obstacle tasks, else evaluations.",
+    )
+
     torch_threads: int = Field(1, ge=1, le=64, description="Threads torch may use for the learner.")
     learner_precision: Literal["auto", "float32", "bfloat16"] = Field(
         "auto",
@@ -233,6 +242,15 @@ class TrainConfig(BaseModel):
                 f"'{rule}' needs a predictive variance; critic '{critic}' supports only 'uniform'"
             )
         return rule
+
+    @field_validator("record", mode="before")
+    @classmethod
+    def _resolve_record(cls, mode: str | None, info: ValidationInfo) -> str:
+        if mode is not None:
+            return mode
+        task = info.data.get("task")
+        # The long 3-D tasks have thousands of episodes: record only their evaluations.
+        return "all" if task in PLANAR_TASKS | OBSTACLE_TASKS else "evaluations"
 
     @property
     def planar(self) -> bool:

@@ -52,6 +52,36 @@ class Collected:
     evaluations: list[Record] = field(default_factory=list)
     grids: list[Record] = field(default_factory=list)
     stopped: bool = False
+    # For the Rerun recording (worker.recording), when the config records them:
+    goal_traces: list[GoalTrace | None] = field(default_factory=list)  # one per episode
+    eval_traces: list[EvalTrace] = field(default_factory=list)
+
+
+@dataclass
+class GoalTrace:
+    """The candidate goals of one training episode's reset and their sigma (IV-A)."""
+
+    candidates: np.ndarray  # [N, 3] float32
+    sigma: np.ndarray  # [N] float32
+
+
+@dataclass
+class EvalTrace:
+    """One evaluation episode's positions and contacts."""
+
+    epoch: int
+    episode: int  # training episodes before the epoch
+    env_steps: int
+    index: int  # within the epoch
+    positions: np.ndarray  # [T + 1, 3 or 6]: gripper, then object when there is one
+    collision: np.ndarray  # [T] bool
+    goal: np.ndarray  # [3]
+
+
+def positions(task: str, ep_obs: np.ndarray) -> np.ndarray:
+    """Gripper (and object) positions from Fetch observations: ``obs[:, 0:3]`` is the
+    gripper, ``obs[:, 3:6]`` the object on the object tasks."""
+    return ep_obs[:, :6] if task in ("push", "slide", "pick_and_place") else ep_obs[:, :3]
 
 
 #: The parts of an exported policy state that acting needs (no critic).
@@ -187,6 +217,10 @@ class Collector:
             chosen = select_goal(sigma, cfg.goal_selection, self.rng)
             scores = score_summary(sigma, chosen)
             obs = task.set_goal(candidates[chosen])
+        trace = None
+        if self.uncertain and self.cfg.record == "all":
+            trace = GoalTrace(candidates.astype(np.float32), np.asarray(sigma, np.float32))
+        out.goal_traces.append(trace)
         goal = obs["desired_goal"].astype(np.float64)
         if self.uncertain and self._grid_due(index):
             out.grids.append(
@@ -230,7 +264,9 @@ class Collector:
                 self.eval_policy.load_state(ev.policy)
                 self._eval_policy_epoch = ev.epoch
             obs, _ = self.eval_task.env.reset()
-            _, s = self._rollout(self.eval_task, obs, explore=False, policy=self.eval_policy)
+            ep, s = self._rollout(self.eval_task, obs, explore=False, policy=self.eval_policy)
+            if self.cfg.record != "off":
+                out.eval_traces.append(self._eval_trace(ev, ep))
             ev.success.append(s["success"])
             ev.returns.append(s["return"])
             if s["safe_success"] is not None:
@@ -241,6 +277,17 @@ class Collector:
             if budget is not None:
                 budget -= 1
         return False
+
+    def _eval_trace(self, ev: PendingEvaluation, ep: Episode) -> EvalTrace:
+        return EvalTrace(
+            epoch=ev.epoch,
+            episode=ev.episode,
+            env_steps=ev.env_steps,
+            index=len(ev.success),
+            positions=positions(self.cfg.task, ep.obs),
+            collision=ep.collision,
+            goal=ep.g[0].astype(np.float64),
+        )
 
     # --- state ------------------------------------------------------------------
     def load_policy(self, state: dict[str, Any]) -> None:

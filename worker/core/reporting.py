@@ -30,6 +30,9 @@ class Reporter(Protocol):
     def checkpoint(self, path: Path, episode: int) -> None:
         """A resumable checkpoint covering episodes ``< episode`` was written to ``path``."""
 
+    def recording(self, path: Path, episode: int) -> None:
+        """The Rerun recording of episodes ``< episode`` is at ``path`` (before that checkpoint)."""
+
     def should_stop(self) -> bool:
         """Polled once per episode; True stops training cleanly (cancellation)."""
 
@@ -47,6 +50,9 @@ class NullReporter:
         pass
 
     def checkpoint(self, path: Path, episode: int) -> None:
+        pass
+
+    def recording(self, path: Path, episode: int) -> None:
         pass
 
     def should_stop(self) -> bool:
@@ -95,6 +101,9 @@ class RunFolderReporter:
 
     def checkpoint(self, path: Path, episode: int) -> None:
         self.last_checkpoint = path
+
+    def recording(self, path: Path, episode: int) -> None:
+        pass  # already in the folder
 
     def should_stop(self) -> bool:
         return False

@@ -32,6 +32,7 @@ from worker.core.envs import Task, make_task
 from worker.core.pipeline import make_collector
 from worker.core.precision import flush_denormals
 from worker.core.processes import keep_freed_memory, learner_threads
+from worker.core.recording import Recorder
 from worker.core.replay import HERBuffer
 from worker.core.reporting import NullReporter, Reporter
 
@@ -89,6 +90,7 @@ class Trainer:
             "sigma_mean": None,
         }
         self.last_test_success: float | None = None
+        self.recorder: Recorder | None = None
         self.elapsed_before = 0.0
         self.t0 = time.perf_counter()
 
@@ -121,7 +123,8 @@ class Trainer:
     def absorb(self, got: Collected) -> None:
         """Store the collected episodes, then report them in order."""
         rates = self.agent.critic.dropout_rates()
-        for ep, record in got.episodes:
+        rec = self.recorder
+        for (ep, record), goals in zip(got.episodes, got.goal_traces, strict=True):
             self.buffer.store(ep)
             self.agent.policy.o_norm.update(ep.obs)
             self.agent.policy.g_norm.update(np.concatenate([ep.g, ep.ag]))
@@ -131,12 +134,26 @@ class Trainer:
             record["dropout_rates"] = rates
             record["wall_time"] = self.wall_time()
             self.reporter.episode(record)
+            if rec is not None:
+                rec.training_episode(record, ep, goals)
         for grid in got.grids:
             self.reporter.grid(grid)
+            if rec is not None:
+                rec.grid(grid)
+        if rec is not None:
+            for trace in got.eval_traces:
+                rec.evaluation_episode(trace)
         for ev in got.evaluations:
             self.epoch = ev["epoch"] + 1
             self.last_test_success = ev["test_success"]
             self.reporter.evaluation(ev)
+            if rec is not None:
+                rec.evaluation(ev)
+
+    def start_recording(self, name: str) -> None:
+        """Record to ``out/recording.rrd`` (continuing it when resumed), if the config says so."""
+        if self.cfg.record != "off":
+            self.recorder = Recorder(self.cfg, self.out, name, resume_episode=self.episodes)
 
     def checkpoint(self) -> None:
         state = {
@@ -151,6 +168,9 @@ class Trainer:
             "last_test_success": self.last_test_success,
             "wall_time": self.wall_time(),
         }
+        if self.recorder is not None:
+            # Before the checkpoint: the service keeps the recording that matches each one.
+            self.reporter.recording(self.recorder.checkpoint(self.episodes), self.episodes)
         path = save_checkpoint(state, self.out / "checkpoint.pt")
         self.reporter.checkpoint(path, self.episodes)
 
@@ -230,6 +250,8 @@ class Trainer:
         )
 
     def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
         self.collector.close()
         self.task.close()
 
@@ -239,12 +261,14 @@ def train(
     out: Path,
     reporter: Reporter | None = None,
     resume: Path | None = None,
+    recording_id: str | None = None,
 ) -> TrainResult:
     """Train one run into the folder ``out``; see the module docstring.
 
     ``resume`` is a checkpoint written by an earlier call with the same config;
     training continues exactly where it stopped and re-emits the records from
-    that point on.
+    that point on. ``recording_id`` names the Rerun recording (``cfg.record``; default:
+    the folder's name).
     """
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.model_dump(mode="json"), indent=2) + "\n")
@@ -255,6 +279,7 @@ def train(
         try:
             if resume is not None:
                 trainer.restore(resume)
+            trainer.start_recording(recording_id or out.name)
             return trainer.run(resumed=resume is not None)
         finally:
             trainer.close()
