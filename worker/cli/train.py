@@ -102,9 +102,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--resume", type=Path, default=None, help="checkpoint.pt to continue from")
     p.add_argument("--config", type=Path, default=None, help="JSON file with config values")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--rerun", type=Path, default=None, metavar="FILE.rrd", help="also record to a Rerun file"
-    )
     add_config_arguments(p)
     p.set_defaults(func=run_train)
     return p
@@ -144,18 +141,13 @@ def run_train(args: argparse.Namespace) -> int:
         done_steps = int(state["env_steps"])
     folder = RunFolderReporter(out, resume_episode=resume_episode, resume_epoch=resume_epoch)
     reporter: Reporter = folder
-    if args.rerun is not None:
-        from worker.cli.rerun_log import RerunReporter
-
-        obstacle = (cfg.obstacle_pos, cfg.obstacle_size) if cfg.has_obstacle else None
-        reporter = rerun = RerunReporter(folder, args.rerun, name, obstacle)
     progress = None
     if not args.no_progress:
         from worker.cli.progress import ProgressReporter
 
         reporter = progress = ProgressReporter(reporter, cfg.steps, done_steps)
     try:
-        result = train(cfg, out, reporter, resume=args.resume)
+        result = train(cfg, out, reporter, resume=args.resume, recording_id=name)
     except TrainingDiverged as err:
         print(f"training diverged: {err}", file=sys.stderr)
         return 1
@@ -166,11 +158,11 @@ def run_train(args: argparse.Namespace) -> int:
         if progress is not None:
             progress.close()
         folder.close()
-        if args.rerun is not None:
-            rerun.close()
     print(
         f"{out}: {result.episodes} episodes, {result.env_steps} env steps "
         f"in {result.wall_time:.1f} s; "
         f"final test success {result.final_test_success}"
     )
+    if (out / "recording.rrd").exists():
+        print(f"recording ({cfg.record}): rerun {out / 'recording.rrd'}")
     return 0

@@ -31,7 +31,7 @@ def test_train_writes_a_run_folder_and_resumes(tmp_path: Path) -> None:
     out = tmp_path / "run"
     done = ugarl(
         "train", *SMALL, "--critic", "mc_dropout", "--dropout", "0.2", "--steps", "300",
-        "--out", str(out), "--rerun", str(tmp_path / "run.rrd"), cwd=tmp_path,
+        "--out", str(out), "--record", "all", cwd=tmp_path,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "6 episodes, 300 env steps" in done.stdout
@@ -39,7 +39,8 @@ def test_train_writes_a_run_folder_and_resumes(tmp_path: Path) -> None:
     assert [e["episode"] for e in lines(out / "episodes.jsonl")] == list(range(6))
     assert len(lines(out / "evaluations.jsonl")) == 3
     assert len(lines(out / "grids.jsonl")) == 6
-    assert (tmp_path / "run.rrd").stat().st_size > 1000
+    assert (out / "recording.rrd").stat().st_size > 1000
+    assert f"rerun {out / 'recording.rrd'}" in done.stdout
     # Extend the budget and resume from the final checkpoint: rows continue, none repeat.
     config = json.loads((out / "config.json").read_text())
     config["steps"] = 400
