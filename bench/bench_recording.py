@@ -25,8 +25,8 @@ os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 from common import load, machine  # noqa: E402  (bench/common.py)
 
-from worker.config import TrainConfig  # noqa: E402
-from worker.train import train  # noqa: E402
+from worker.contract.config import TrainConfig  # noqa: E402
+from worker.core.train import train  # noqa: E402
 
 
 def run_once(cfg: TrainConfig) -> tuple[float, int]:
