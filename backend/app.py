@@ -36,13 +36,14 @@ from backend.settings import Settings
 from backend.storage import leases
 from backend.ui import missing_ui_message, mount_ui
 from backend.validation import clean_errors
+from backend.viewer import RerunViewer
 from worker.core.version import code_version
 
 log = logging.getLogger("ugarl.backend")
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 #: Uploads that may use ``max_checkpoint_bytes`` instead of ``max_json_bytes``.
-LARGE_BODY = re.compile(r"^/api/worker/runs/\d+/checkpoint$")
+LARGE_BODY = re.compile(r"^/api/worker/runs/\d+/(checkpoint|recording)$")
 
 
 class TokenAuthMiddleware:
@@ -155,6 +156,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.load()
     db = Database.open(settings.database_url)
     broadcaster = Broadcaster(db, settings.events_poll_seconds)
+    viewer = RerunViewer(settings.host)  # started on first use (POST /api/runs/{id}/viewer)
 
     async def lease_loop() -> None:
         # Claims check leases too; this catches expiries while nobody claims.
@@ -197,6 +199,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             with contextlib.suppress(asyncio.CancelledError):
                 await lease_task
             await broadcaster.stop()
+            await anyio.to_thread.run_sync(viewer.stop)
             db.dispose()
             for held in lock:
                 held.release()
@@ -211,6 +214,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.db = db
     app.state.broadcaster = broadcaster
+    app.state.viewer = viewer
     app.state.code_version = version
     # Names this server process; its local workers send it with their claims.
     app.state.instance = secrets.token_hex(16)

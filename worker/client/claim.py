@@ -218,8 +218,11 @@ class Worker:
             cfg = TrainConfig.model_validate(run["config"])
             ckpt = claim.get("checkpoint")
             resume = self._download_checkpoint(rep, work, ckpt["episode"]) if ckpt else None
+            if resume is not None and cfg.record != "off":
+                self._download_recording(rep, work / "out")
             if not rep.stopping:
-                result = train(cfg, out=work / "out", reporter=rep, resume=resume)
+                out, name = work / "out", f"run-{rep.run_id}"
+                result = train(cfg, out=out, reporter=rep, resume=resume, recording_id=name)
         except Aborted:
             pass
         except Exception as exc:
@@ -293,3 +296,20 @@ class Worker:
             len(resp.content) / 1e3,
         )
         return dest
+
+    def _download_recording(self, rep: HttpReporter, out: Path) -> None:
+        """Fetch the recording that matches the run's checkpoint, so the resumed run
+        continues it; without one the recording restarts at the checkpoint's episode."""
+        from worker.core.recording import RECORDING
+
+        with rep.client(timeout=300.0) as client:
+            resp = rep._retry(
+                lambda: client.get(f"/worker/runs/{rep.run_id}/recording"),
+                "recording download",
+                accept=frozenset({404}),
+            )
+        if resp.status_code == 404:
+            log.warning("run %s: no recording matches the checkpoint", rep.run_id)
+            return
+        out.mkdir(parents=True, exist_ok=True)
+        (out / RECORDING).write_bytes(resp.content)

@@ -59,11 +59,15 @@ MAX_ERROR_CHARS = 10_000
 MAX_TRACEBACK_CHARS = 150_000
 
 
+#: Queue items that are files uploaded whole (PUT), in order with the records.
+FILE_KINDS = ("checkpoint", "recording")
+
+
 @dataclass
 class _Item:
-    kind: str  # "episodes" | "evaluations" | "grids" | "checkpoint"
-    payload: Any  # a record, or (spooled_path, episode) for checkpoints
-    superseded: bool = False  # checkpoints: a newer one is queued behind it
+    kind: str  # "episodes" | "evaluations" | "grids" | "checkpoint" | "recording"
+    payload: Any  # a record, or (spooled_path, episode) for files
+    superseded: bool = False  # files: a newer one of the same kind is queued behind it
 
 
 @dataclass
@@ -75,6 +79,7 @@ class ReporterStats:
     failed_requests: int = 0
     checkpoints: int = 0
     bytes_checkpoints: int = 0
+    bytes_recordings: int = 0
     heartbeats: int = 0
     outage_seconds: float = 0.0
     enqueue_seconds: float = 0.0  # time spent on the training thread inside the reporter
@@ -224,16 +229,23 @@ class HttpReporter:
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def checkpoint(self, path: Path, episode: int) -> None:
-        """Queue ``path`` for upload behind every record emitted so far.
+        """Queue ``path`` for upload behind every record emitted so far."""
+        self._spool_file("checkpoint", path, episode)
 
-        The training loop rewrites its checkpoint file before the sender may
-        get to it (the API can be down for minutes), so the file is first
-        pinned in the spool directory. ``worker.core.checkpoint.save_checkpoint``
-        replaces the file atomically (temp file + rename), so a hard link keeps
-        this version's bytes for free; a copy is the fallback across devices.
+    def recording(self, path: Path, episode: int) -> None:
+        """Queue the Rerun recording of episodes ``< episode`` (it precedes that checkpoint)."""
+        self._spool_file("recording", path, episode)
+
+    def _spool_file(self, kind: str, path: Path, episode: int) -> None:
+        """Pin ``path`` in the spool directory and queue it.
+
+        The training loop rewrites the file before the sender may get to it
+        (the API can be down for minutes). Checkpoints and recordings are
+        replaced atomically (temp file + rename), so a hard link keeps this
+        version's bytes for free; a copy is the fallback across devices.
         """
         t0 = time.perf_counter()
-        spooled = self.spool_dir / f"checkpoint-{episode:09d}.bin"
+        spooled = self.spool_dir / f"{kind}-{episode:09d}.bin"
         spooled.unlink(missing_ok=True)
         try:
             os.link(path, spooled)
@@ -241,14 +253,14 @@ class HttpReporter:
             tmp = spooled.with_suffix(".tmp")
             shutil.copyfile(path, tmp)
             os.replace(tmp, spooled)
-        # Older checkpoints still waiting (API down) are obsolete: this one goes
-        # up after the same records and more. Drop their copies from the disk.
+        # Older files of this kind still waiting (API down) are obsolete: this one
+        # goes up after the same records and more. Drop their copies from the disk.
         with self._idle:  # rare (every checkpoint_every episodes), so a lock is fine
             for item in self._queue:
-                if item.kind == "checkpoint" and not item.superseded:
+                if item.kind == kind and not item.superseded:
                     item.superseded = True
                     item.payload[0].unlink(missing_ok=True)
-        self._put(_Item("checkpoint", (spooled, int(episode))), wake=True)
+        self._put(_Item(kind, (spooled, int(episode))), wake=True)
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def should_stop(self) -> bool:
@@ -358,7 +370,7 @@ class HttpReporter:
         if self._aborted.is_set() or self.fatal:
             return
         self._queue.append(item)
-        self.stats.records += item.kind != "checkpoint"
+        self.stats.records += item.kind not in FILE_KINDS
         # Waking the sender per record would cost the training thread GIL
         # hand-offs; it wakes on its own every batch_seconds.
         if wake or len(self._queue) >= self.batch_records:
@@ -382,7 +394,7 @@ class HttpReporter:
         with self._idle:
             while self._queue and n < self.max_request_records:
                 item = self._queue[0]
-                if item.kind == "checkpoint":
+                if item.kind in FILE_KINDS:
                     break
                 if item.kind == "grids" and len(batch["grids"]) >= self.max_request_grids:
                     break
@@ -450,14 +462,18 @@ class HttpReporter:
                 self._done(n)
             with self._idle:
                 item = None
-                if self._queue and self._queue[0].kind == "checkpoint":
+                if self._queue and self._queue[0].kind in FILE_KINDS:
                     item = self._queue.popleft()
                     self._inflight += 1
             if item is not None:
-                # A superseded checkpoint is skipped: the newer one queued behind
+                # A superseded file is skipped: the newer one queued behind
                 # it still goes after its rows, and an outage costs one upload.
-                if not item.superseded:
+                if item.superseded:
+                    pass
+                elif item.kind == "checkpoint":
                     self._upload_checkpoint(client, item)
+                else:
+                    self._upload_recording(client, item)
                 self._done(1)
 
     def _upload_checkpoint(self, client: httpx.Client, item: _Item) -> None:
@@ -496,6 +512,29 @@ class HttpReporter:
         log.info(
             "run %s: checkpoint at episode %d uploaded (%.1f kB)", self.run_id, episode, size / 1e3
         )
+
+    def _upload_recording(self, client: httpx.Client, item: _Item) -> None:
+        path, episode = item.payload
+
+        def send() -> httpx.Response:
+            return client.put(
+                f"/worker/runs/{self.run_id}/recording",
+                params={"episode": episode, "worker": self.worker},
+                content=path.read_bytes(),
+                headers={"Content-Type": "application/octet-stream"},
+            )
+
+        try:
+            size = path.stat().st_size
+            self._retry(send, f"recording upload (episode {episode})")
+        except FileNotFoundError:
+            return  # superseded (and deleted) by a newer recording while we retried
+        except ApiRejected as exc:
+            # The recording is a view of the run, not its data: keep training.
+            log.error("run %s: recording at episode %d refused: %s", self.run_id, episode, exc)
+        else:
+            self.stats.bytes_recordings += size
+        path.unlink(missing_ok=True)
 
     def heartbeat_once(self, client: httpx.Client) -> dict[str, Any] | None:
         """One heartbeat now (see :class:`LeaseKeeper`); None if the API did not answer."""

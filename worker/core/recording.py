@@ -114,14 +114,14 @@ class Recorder:
             self.path.unlink(missing_ok=True)
         self.recording_id = name
         self.stream: rr.RecordingStream | None = None
-        self._open(resume_episode)
+        self._open(resume_episode, static=not self.path.exists())
 
     # --- segments ---------------------------------------------------------------
-    def _open(self, first_episode: int) -> None:
+    def _open(self, first_episode: int, static: bool = False) -> None:
         self.segment = self.segments / f"{first_episode:09d}.rrd"
         self.stream = rr.RecordingStream("ugarl", recording_id=self.recording_id)
         self.stream.save(str(self.segment))
-        if first_episode == 0 and self.cfg.has_obstacle:
+        if static and self.cfg.has_obstacle:
             lo, hi = _obstacle_box(self.cfg)
             self.stream.log(
                 "world/obstacle",

@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
-import rerun as rr
 
+from tests.support.recordings import column, read
 from worker.contract.config import TrainConfig
 from worker.core.envs import make_task
 from worker.core.recording import Recorder, colours
 from worker.core.replay import Episode
 from worker.core.train import train
-
-os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 ENTITIES = (
     "/world/train/gripper",
@@ -30,20 +27,6 @@ ENTITIES = (
     "/metrics/success",
     "/metrics/safe_success",
 )
-
-
-def read(path: Path, entity: str, index: str | None = "episode") -> dict[str, list]:
-    """Every row of ``entity`` on ``index`` as columns (Rerun's catalog reader)."""
-    with rr.server.Server(host="127.0.0.1", datasets={"run": [str(path)]}) as server:
-        dataset = server.client().get_dataset("run")
-        table = dataset.filter_contents([entity]).reader(index=index).to_arrow_table()
-    return {name: table.column(name).to_pylist() for name in table.column_names}
-
-
-def column(rows: dict[str, list], suffix: str) -> list:
-    """The column named ``suffix`` (an index) or ending in ``:suffix`` (a component)."""
-    (name,) = [n for n in rows if n == suffix or n.endswith(":" + suffix)]
-    return rows[name]
 
 
 def cfg(**kw: object) -> TrainConfig:
