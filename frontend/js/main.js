@@ -6,6 +6,7 @@ import { errorBox, esc, toast } from "./util.js";
 import * as compareView from "./views/compare/index.js";
 import * as detailView from "./views/detail/index.js";
 import * as newView from "./views/new/index.js";
+import * as rerunView from "./views/rerun/index.js";
 import * as runsView from "./views/runs/index.js";
 import * as studiesView from "./views/studies/index.js";
 
@@ -23,6 +24,7 @@ const ROUTES = [
     title: "Study",
     keys: ["name"],
   },
+  { re: /^\/rerun\/?$/, view: rerunView, nav: "compare", title: "Rerun" },
 ];
 
 let current = null; // { unmount }

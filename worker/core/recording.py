@@ -18,7 +18,7 @@ Entity paths (timelines ``episode`` and ``env_steps``; evaluation episodes also
 ``world/train/contacts``        ``Points3D``: the gripper at each step in contact with the obstacle
 ``world/eval/...``              ``gripper``, ``object``, ``goal``, ``contacts`` of test episodes
 ``world/uncertainty``           ``Points3D``: the grid over its plane, height and colour = sigma
-``uncertainty/sigma``           ``Image`` of the grid (+y up)
+``uncertainty/sigma``           ``Image`` of the grid in viridis (+y up)
 ``metrics/<name>``              ``Scalars``: the episode and evaluation records' numbers
 ==============================  ==========================================================
 
@@ -191,7 +191,8 @@ class Recorder:
         rows, cols = grid["shape"]
         sigma = decode_grid_values(grid["values_b64"], (rows, cols)).astype(np.float64)
         # Rows run along +y; an image's rows run downwards, so flip for a map view.
-        s.log("uncertainty/sigma", rr.Image(np.flipud(sigma).astype(np.float32)))
+        rgb = colours(np.flipud(sigma).ravel()).reshape(rows, cols, 3)
+        s.log("uncertainty/sigma", rr.Image(rgb))
         x0, x1, y0, y1 = grid["extent"]
         gx, gy = np.meshgrid(np.linspace(x0, x1, cols), np.linspace(y0, y1, rows))
         z = grid["height"] + FIELD_HEIGHT * _unit(sigma)

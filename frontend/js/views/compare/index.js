@@ -47,7 +47,9 @@ function shellHtml(ids, sweepName, state) {
   return html`<div class="page-head">
       <div><h1>Compare ${ids.length} run${ids.length === 1 ? "" : "s"}${sweep}</h1>
         <p class="muted" id="cmp-sub">Mean across seeds with a band, aligned on env steps by the API.</p></div>
-      <div class="page-actions"><a class="btn" href="#/runs">← Runs</a></div>
+      <div class="page-actions"><a class="btn" href="#/runs">← Runs</a>
+        <a class="btn" id="cmp-rerun" href="#/rerun?runs=${ids.slice(0, 2).join(",")}"
+          title="The first two runs' recordings side by side">Open in Rerun</a></div>
     </div>
     ${controlsHtml(state)}
     <div class="card plot-card"><div id="cmp-plot" class="plot" style="height:460px" role="img"

@@ -3,6 +3,7 @@
 import { api, errorMessage } from "../../api.js";
 import { canCancel, canRetry } from "../../contract.js";
 import { html, raw, setHtml, when } from "../../html.js";
+import { openInRerun, records } from "../../rerun.js";
 import {
   fmtDuration,
   fmtSteps,
@@ -50,6 +51,7 @@ function actionsHtml(r) {
     ${when(canRetry(r.status), () => retryHtml(r))}
     <a class="btn" href="#/new?from=${r.id}">Clone…</a>
     <a class="btn" href="/api/runs/${r.id}/metrics.csv" download>CSV</a>
+    ${when(records(r) && r.episodes > 0, () => rerunHtml(r))}
     ${when(
       r.status !== "running" || r.cancel_requested,
       () =>
@@ -76,6 +78,13 @@ const ACTIONS = {
   },
   "retry-scratch": { path: "retry", body: { from: "scratch" }, done: "Queued again from scratch" },
 };
+
+function rerunHtml(r) {
+  const hint = `Download, then: rerun run-${r.id}.rrd`;
+  return html`<button type="button" class="btn" data-act="rerun"
+      title="The run's recording in the Rerun viewer served from this machine">Open in Rerun</button>
+    <a class="btn" href="/api/runs/${r.id}/recording.rrd" download="run-${r.id}.rrd" title="${hint}">Recording</a>`;
+}
 
 function errorHtml(r) {
   if (!r.error && !r.traceback) return "";
@@ -117,6 +126,10 @@ export function mountActions($, store, { onRetried }) {
     if (act === "delete" && !confirm(`Delete run #${runId} and all its metrics?`)) return;
     const scratch = `Delete the metrics and checkpoint of run #${runId} and train it again?`;
     if (act === "retry-scratch" && !confirm(scratch)) return;
+    if (act === "rerun") {
+      openInRerun(runId).catch((err) => toast(`Rerun: ${errorMessage(err)}`, "error", 8000));
+      return;
+    }
     b.disabled = true;
     try {
       if (act === "delete") {
