@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import anyio
@@ -11,8 +13,15 @@ from fastapi import Request
 from backend.errors import Invalid
 
 
-async def receive_file(request: Request, folder: Path, what: str) -> Path:
-    """Stream the body to a temporary file in ``folder``; the caller moves or deletes it.
+@dataclass
+class Upload:
+    path: Path  # a temporary file in the run's folder: the caller moves or deletes it
+    size: int
+    sha256: str
+
+
+async def receive_file(request: Request, folder: Path, what: str) -> Upload:
+    """Stream the body to a temporary file in ``folder``, counting and hashing it.
 
     The body limit is enforced by ``backend.app.BodyLimitMiddleware``.
     """
@@ -20,13 +29,15 @@ async def receive_file(request: Request, folder: Path, what: str) -> Path:
     tmp = folder / f".upload-{uuid.uuid4().hex}.tmp"
     try:
         size = 0
+        digest = hashlib.sha256()
         with tmp.open("wb") as f:
             async for chunk in request.stream():
                 size += len(chunk)
+                digest.update(chunk)
                 f.write(chunk)
         if size == 0:
             raise Invalid.at(["body"], f"empty {what}")
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return tmp
+    return Upload(tmp, size, digest.hexdigest())

@@ -9,7 +9,7 @@ import anyio
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse
 
-from backend.api.deps import DatabaseDep, ReadSessionDep, SettingsDep
+from backend.api.deps import DatabaseDep, LeaseDep, ReadSessionDep, SettingsDep
 from backend.api.uploads import receive_file
 from backend.schemas.common import WorkerName
 from backend.schemas.recordings import RecordingOut, ViewerOut
@@ -32,24 +32,28 @@ async def put_recording(
     worker: Annotated[
         WorkerName | None, Query(description="Checked against the lease holder.")
     ] = None,
+    lease: LeaseDep = None,
 ) -> dict[str, Any]:
     """Store the body as the recording of episodes < ``episode`` (lease holder only)."""
 
     def check() -> None:
         with db.read() as s:  # checked again under the write lock when storing
-            checkpoints.check_checkpoint_upload(s, run_id, worker, episode)
+            checkpoints.check_checkpoint_upload(s, run_id, worker, lease, episode)
 
     await anyio.to_thread.run_sync(check)
-    tmp = await receive_file(request, checkpoints.run_dir(settings.data_dir, run_id), "recording")
+    folder = checkpoints.run_dir(settings.data_dir, run_id)
+    upload = await receive_file(request, folder, "recording")
 
     def store() -> dict[str, Any]:
         with db.write() as s:
-            return recordings.store_recording(s, settings.data_dir, run_id, worker, episode, tmp)
+            return recordings.store_recording(
+                s, settings.data_dir, run_id, worker, lease, episode, upload.path
+            )
 
     try:
         return await anyio.to_thread.run_sync(store)
     finally:
-        tmp.unlink(missing_ok=True)
+        upload.path.unlink(missing_ok=True)
 
 
 @router.get(
@@ -58,10 +62,10 @@ async def put_recording(
     responses={200: {"content": {RRD: {}}}},
 )
 def get_resume_recording(
-    run_id: int, session: ReadSessionDep, settings: SettingsDep
+    run_id: int, session: ReadSessionDep, settings: SettingsDep, lease: LeaseDep = None
 ) -> FileResponse:
     """The version a resumed run continues (it matches the checkpoint); 404 if none."""
-    path, episode = recordings.resume_recording(session, settings.data_dir, run_id)
+    path, episode = recordings.resume_recording(session, settings.data_dir, run_id, lease)
     return FileResponse(path, media_type=RRD, headers={"X-Recording-Episode": str(episode)})
 
 

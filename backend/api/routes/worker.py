@@ -4,8 +4,6 @@ and every call on a claimed run the lease token of its claim (``X-Ugarl-Lease``)
 
 from __future__ import annotations
 
-import hashlib
-import uuid
 from typing import Annotated, Any
 
 import anyio
@@ -13,7 +11,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, InstanceDep, LeaseDep, SessionDep, SettingsDep
-from backend.errors import Invalid
+from backend.api.uploads import receive_file
 from backend.schemas.common import WorkerName
 from backend.schemas.runs import RunOut, run_out
 from backend.schemas.worker import (
@@ -94,29 +92,19 @@ async def put_checkpoint(
     # Refuse before reading a large body for a run that cannot take it.
     await anyio.to_thread.run_sync(check)
     folder = checkpoints.run_dir(settings.data_dir, run_id)
-    await anyio.to_thread.run_sync(lambda: folder.mkdir(parents=True, exist_ok=True))
-    tmp = folder / f".upload-{uuid.uuid4().hex}.tmp"
+    upload = await receive_file(request, folder, "checkpoint")
+
+    def store() -> dict[str, Any]:
+        with db.write() as s:
+            return checkpoints.store_checkpoint(
+                s, settings.data_dir, run_id, worker, lease, episode, upload.path, upload.size,
+                upload.sha256,
+            )  # fmt: skip
+
     try:
-        size = 0
-        digest = hashlib.sha256()
-        with tmp.open("wb") as f:
-            async for chunk in request.stream():
-                size += len(chunk)
-                digest.update(chunk)
-                f.write(chunk)
-        if size == 0:
-            raise Invalid.at(["body"], "empty checkpoint")
-
-        def store() -> dict[str, Any]:
-            with db.write() as s:
-                return checkpoints.store_checkpoint(
-                    s, settings.data_dir, run_id, worker, lease, episode, tmp, size,
-                    digest.hexdigest(),
-                )  # fmt: skip
-
         return await anyio.to_thread.run_sync(store)
     finally:
-        tmp.unlink(missing_ok=True)
+        upload.path.unlink(missing_ok=True)
 
 
 @router.get(
