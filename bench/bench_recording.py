@@ -29,14 +29,16 @@ from worker.contract.config import TrainConfig  # noqa: E402
 from worker.core.train import train  # noqa: E402
 
 
-def run_once(cfg: TrainConfig) -> tuple[float, int]:
-    """Wall seconds of one whole run and the size of its recording in bytes."""
+def run_once(cfg: TrainConfig) -> tuple[float, float, int]:
+    """Wall and CPU seconds of one whole run (learner and its collector child, which has
+    exited when train() returns) and the size of its recording in bytes."""
     with tempfile.TemporaryDirectory() as tmp:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), os.times()
         train(cfg, Path(tmp))
-        wall = time.perf_counter() - t
+        wall, c1 = time.perf_counter() - t, os.times()
+        cpu = sum(c1[:4]) - sum(c[:4])
         rec = Path(tmp) / "recording.rrd"
-        return wall, rec.stat().st_size if rec.exists() else 0
+        return wall, cpu, rec.stat().st_size if rec.exists() else 0
 
 
 def main() -> None:
@@ -49,17 +51,19 @@ def main() -> None:
     args = p.parse_args()
     tasks = args.tasks.split(",")
     walls: dict[tuple[str, str], list[float]] = {}
+    cpus: dict[tuple[str, str], list[float]] = {}
     sizes: dict[str, int] = {}
     modes = {t: TrainConfig(task=t).record for t in tasks}  # each task's default
     for rep in range(args.reps):
         for task in tasks:
             for mode in ("off", modes[task]):
                 cfg = TrainConfig(task=task, critic=args.critic, steps=args.steps, record=mode)
-                wall, size = run_once(cfg)
+                wall, cpu, size = run_once(cfg)
                 walls.setdefault((task, mode), []).append(wall)
+                cpus.setdefault((task, mode), []).append(cpu)
                 if mode != "off":
                     sizes[task] = size
-                print(f"rep {rep} {task} record={mode}: {wall:.1f} s, {size / 1e6:.1f} MB")
+                print(f"rep {rep} {task} record={mode}: {wall:.1f} s wall, {cpu:.1f} s CPU")
     lines = [
         "## Rerun recording: whole-run cost",
         "",
@@ -72,17 +76,19 @@ def main() -> None:
         f"Critic `{args.critic}`, {args.steps} env steps, each task's default `record` mode "
         "against `off`, alternating.",
         "",
-        "| task | record | median wall off (s) | median wall on (s) | ratio | runs off / on (s) "
-        "| recording (MB) |",
-        "| --- | --- | ---: | ---: | ---: | --- | ---: |",
+        "| task | record | median wall off / on (s) | wall ratio | median CPU off / on (s) "
+        "| CPU ratio | runs off / on (wall s) | recording (MB) |",
+        "| --- | --- | ---: | ---: | ---: | ---: | --- | ---: |",
     ]
     for task in tasks:
         off, on = walls[(task, "off")], walls[(task, modes[task])]
         m_off, m_on = statistics.median(off), statistics.median(on)
+        c_off = statistics.median(cpus[(task, "off")])
+        c_on = statistics.median(cpus[(task, modes[task])])
         runs = f"{', '.join(f'{w:.1f}' for w in off)} / {', '.join(f'{w:.1f}' for w in on)}"
         lines.append(
-            f"| {task} | {modes[task]} | {m_off:.1f} | {m_on:.1f} | {m_on / m_off:.3f}x | {runs} "
-            f"| {sizes[task] / 1e6:.1f} |"
+            f"| {task} | {modes[task]} | {m_off:.1f} / {m_on:.1f} | {m_on / m_off:.3f}x "
+            f"| {c_off:.1f} / {c_on:.1f} | {c_on / c_off:.3f}x | {runs} | {sizes[task] / 1e6:.1f} |"
         )
     args.out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
