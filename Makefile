@@ -5,6 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 JS_STAMP := node_modules/.installed
 BIOME  := node_modules/.bin/biome
+RAY_STAMP := $(VENV)/.installed-ray
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
@@ -18,6 +19,11 @@ $(VENV)/bin/python:
 $(STAMP): pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
+
+# The Ray executor's tests need a real Ray; `make run` (local executor) does not.
+$(RAY_STAMP): pyproject.toml | $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,ray]'
+	touch $(RAY_STAMP)
 
 # Browser tests drive Debian's Chromium; playwright cannot download browsers here.
 chromium:
@@ -50,7 +56,7 @@ format: $(STAMP) $(JS_STAMP)
 	$(BIOME) format --write frontend
 	$(BIOME) check --write frontend
 
-test: $(STAMP) chromium lint
+test: $(STAMP) $(RAY_STAMP) chromium lint
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

@@ -123,6 +123,10 @@ class Run(Base):
     status: Mapped[str] = mapped_column(String(16), default="queued")
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     worker: Mapped[str | None] = mapped_column(String(200))
+    # Where the current or last attempt ran when an executor's cluster placed it (Ray node, task).
+    node_id: Mapped[str | None] = mapped_column(String(100))
+    node_ip: Mapped[str | None] = mapped_column(String(100))
+    task_id: Mapped[str | None] = mapped_column(String(100))
     lease_expires_at: Mapped[datetime | None] = mapped_column()
     #: SHA-256 (hex) of the lease token given at claim; its holder's calls must carry it.
     lease_hash: Mapped[str | None] = mapped_column(String(64))

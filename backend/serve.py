@@ -123,9 +123,18 @@ def serve(settings: Settings, access_log: bool = False) -> int:
     url = _api_url(settings.host, port)
 
     app = create_app(settings)
-    pool = None
+    pool: Executor | None = None
     n = settings.worker_count
-    if n > 0:
+    if settings.executor == "ray":
+        try:
+            from backend.executors.ray import RayExecutor
+        except ImportError as exc:
+            print(f"ugarl serve: --executor ray needs Ray ({exc}): pip install -e '.[ray]'",
+                  file=sys.stderr)  # fmt: skip
+            sock.close()
+            return 2
+        pool = RayExecutor(settings, url, settings.worker_credential)
+    elif n > 0:
         if importlib.util.find_spec("worker") is None:
             log.warning("the worker package is not available; serving the API and UI only")
         else:
@@ -137,8 +146,10 @@ def serve(settings: Settings, access_log: bool = False) -> int:
         access_log=access_log,
         timeout_graceful_shutdown=5,
     )
+    app.state.executor = pool
     server = Server(config, pool, app.state.broadcaster.close_streams)
-    print(f"ugarl: serving on {url} with {n if pool else 0} workers", file=sys.stderr, flush=True)
+    where = "Ray tasks" if settings.executor == "ray" else f"{n if pool else 0} workers"
+    print(f"ugarl: serving on {url} with {where}", file=sys.stderr, flush=True)
     # uvicorn re-raises the signal that stopped it once it is done; keep
     # handlers installed that ignore that echo so the exit is clean.
     previous = {s: signal.signal(s, lambda *_: None) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -11,7 +11,7 @@ import ipaddress
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -38,6 +38,10 @@ ENV_VARS: dict[str, str] = {
     "max_json_bytes": "UGARL_MAX_JSON_BYTES",
     "max_checkpoint_bytes": "UGARL_MAX_CHECKPOINT_BYTES",
     "events_poll_seconds": "UGARL_EVENTS_POLL_SECONDS",
+    "executor": "UGARL_EXECUTOR",
+    "ray_address": "UGARL_RAY_ADDRESS",
+    "ray_cpus_per_run": "UGARL_RAY_CPUS_PER_RUN",
+    "ray_cancel_grace_seconds": "UGARL_RAY_CANCEL_GRACE_SECONDS",
 }
 
 
@@ -91,6 +95,31 @@ class Settings(BaseModel):
     )
     events_poll_seconds: float = Field(
         0.5, gt=0, le=60, description="How often the SSE broadcaster polls for run changes."
+    )
+    executor: Literal["local", "ray"] = Field(
+        "local",
+        description="Who trains queued runs: 'local' worker subprocesses or tasks on a Ray cluster "
+        "(backend/executors/).",
+    )
+    ray_address: str | None = Field(
+        None,
+        max_length=500,
+        description="Ray cluster to join (e.g. 10.0.0.5:6379 or 'auto'); None = start a private "
+        "single-machine Ray for this server.",
+    )
+    ray_cpus_per_run: float | None = Field(
+        None,
+        gt=0,
+        le=1024,
+        description="CPUs one run asks Ray for; None = what its config uses (2 with pipeline, "
+        "else 1).",
+    )
+    ray_cancel_grace_seconds: float = Field(
+        20.0,
+        gt=0,
+        le=3600,
+        description="After a cancel, how long a run's Ray task may take to stop before it is "
+        "killed (ray.cancel force).",
     )
 
     @classmethod

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import Any
 
 from backend import blas
 from backend.settings import REPO_ROOT
@@ -58,6 +59,10 @@ class LocalExecutor:
 
     def has_workers(self) -> bool:
         return any(self.procs)
+
+    def health(self) -> dict[str, Any]:
+        alive = sum(p is not None and p.poll() is None for p in self.procs)
+        return {"kind": "local", "workers": self.n, "alive": alive}
 
     def _spawn(self, i: int) -> None:
         env = dict(os.environ)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -34,6 +36,10 @@ class Limits(BaseModel):
 
 class HealthOut(BaseModel):
     ok: bool
+    executor: dict[str, Any] = Field(
+        description="Who trains queued runs: kind 'local' (workers) or 'ray' (address, nodes, "
+        "total and available resources, tasks running and waiting)."
+    )
     code_version: str
     auth: bool = Field(description="Whether mutating and worker calls need the bearer token.")
     limits: Limits

@@ -53,6 +53,9 @@ class RunOut(BaseModel):
     name: str
     attempts: int
     worker: str | None
+    node_id: str | None = Field(None, description="Cluster node of the last claim (Ray executor).")
+    node_ip: str | None = Field(None, description="That node's IP address.")
+    task_id: str | None = Field(None, description="Cluster task of the last claim (Ray task id).")
     lease_expires_at: Timestamp | None
     env_steps: int
     total_steps: int
@@ -121,6 +124,9 @@ def run_out(run: Run) -> dict[str, Any]:
         "name": run.name,
         "attempts": run.attempts,
         "worker": run.worker,
+        "node_id": run.node_id,
+        "node_ip": run.node_ip,
+        "task_id": run.task_id,
         "lease_expires_at": iso(run.lease_expires_at),
         "env_steps": run.env_steps,
         "total_steps": run.total_steps,

@@ -25,6 +25,12 @@ class ClaimIn(BaseModel):
         max_length=64,
         description="Set by the server's own local workers (UGARL_LOCAL_POOL): its instance id.",
     )
+    run_id: int | None = Field(
+        None, ge=1, description="Claim this queued run only (an executor's task); None = oldest."
+    )
+    node_id: str | None = Field(None, max_length=100, description="Cluster node of the claimer.")
+    node_ip: str | None = Field(None, max_length=100, description="IP address of that node.")
+    task_id: str | None = Field(None, max_length=100, description="Cluster task of the claimer.")
 
 
 class ClaimedCheckpoint(BaseModel):

@@ -130,22 +130,32 @@ def claim(
     settings: Settings,
     code_version: str | None = None,
     local: str | None = None,
+    run_id: int | None = None,
+    placement: dict[str, str | None] | None = None,
 ) -> tuple[Run, str] | None:
-    """Give the oldest queued run to ``worker`` (atomic) with a new lease token, or None.
+    """Give the oldest queued run (or run ``run_id`` if queued) to ``worker`` (atomic) with a new
+    lease token, or None.
 
     One ``UPDATE ... WHERE id = (oldest queued) RETURNING`` inside a BEGIN
     IMMEDIATE transaction: two claimers can never get the same run. Rows the
     previous attempt recorded after the checkpoint being resumed are dropped;
     the worker records them again. ``local`` is this server's instance id when the
-    claimer is one of its own local workers (see :func:`recover_interrupted`).
+    claimer is one of its own local workers (see :func:`recover_interrupted`). ``placement``
+    (``node_id``, ``node_ip``, ``task_id``) says where an executor's cluster runs the claimer.
     """
     now = utcnow()
     expire_leases(session, settings, now)
     token, digest = new_lease()
     oldest = (
         select(Run.id).where(Run.status == "queued").order_by(Run.id).limit(1).scalar_subquery()
+        if run_id is None
+        else run_id
     )
+    placement = placement or {}
     values: dict[str, Any] = {
+        "node_id": placement.get("node_id"),
+        "node_ip": placement.get("node_ip"),
+        "task_id": placement.get("task_id"),
         "status": "running",
         "worker": worker,
         "attempts": Run.attempts + 1,
@@ -261,6 +271,41 @@ def finish(
     run.lease_expires_at = None
     run.error = error
     run.traceback = traceback
+    touch(session, run, now)
+    session.commit()
+    return run
+
+
+def end_stopped_task(session: Session, run_id: int, task_id: str) -> Run | None:
+    """An executor's task that held ``run_id`` is gone after a cancel: the run ends ``cancelled``.
+
+    Only a run still ``running`` under that task with a cancel requested changes; a run the
+    task finished itself, or one another claimer holds by now, is left as it is.
+    """
+    run = session.get(Run, run_id)
+    if run is None or run.status != "running" or run.task_id != task_id or not run.cancel_requested:
+        session.commit()
+        return None
+    now = utcnow()
+    run.status = "cancelled"
+    run.finished_at = now
+    run.lease_expires_at = None
+    run.lease_hash = None  # the task is gone: its lease ends with it
+    touch(session, run, now)
+    session.commit()
+    return run
+
+
+def fail_unclaimed(session: Session, run_id: int, error: str) -> Run | None:
+    """Fail a queued run whose executor tasks keep dying before they can claim it."""
+    run = session.get(Run, run_id)
+    if run is None or run.status != "queued":
+        session.commit()
+        return None
+    now = utcnow()
+    run.status = "failed"
+    run.finished_at = now
+    run.error = error[:20_000]
     touch(session, run, now)
     session.commit()
     return run

@@ -11,7 +11,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+from alembic.script import ScriptDirectory
 
+from backend.db import alembic_config
 from backend.executors.local import LocalExecutor
 from backend.settings import REPO_ROOT, Settings, SettingsError
 from tests.support.server import REPO, LiveServer, ugarl_command
@@ -25,7 +27,8 @@ def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
         assert server.db_path.exists()
         with sqlite3.connect(server.db_path) as conn:
             assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-            assert conn.execute("SELECT version_num FROM alembic_version").fetchone()[0] == "0004"
+            version = conn.execute("SELECT version_num FROM alembic_version").fetchone()[0]
+            assert version == ScriptDirectory.from_config(alembic_config()).get_current_head()
         assert server.data_dir.is_dir()
     finally:
         assert server.stop(signal.SIGINT) == 0  # Ctrl-C is a clean stop

@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "reporting": "overhead of streaming a run to the API",
     "api": "latency of compare and metrics endpoints",
     "ui": "in-browser render and redraw times",
+    "ray": "Ray executor vs the local process pool: sweep wall time, dispatch overhead",
 }
 HEADER = """# Benchmarks
 

@@ -40,6 +40,23 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--database-url", help="SQLAlchemy URL (env DATABASE_URL)")
     p.add_argument("--data-dir", help="checkpoint folder (env UGARL_DATA_DIR)")
     p.add_argument("--lease-seconds", type=float, help="run lease (env UGARL_LEASE_SECONDS)")
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        help="who trains queued runs: local worker processes (default) or Ray tasks on a "
+        "cluster (env UGARL_EXECUTOR; needs the 'ray' extra, docs/ray.md)",
+    )
+    p.add_argument(
+        "--ray-address",
+        help="Ray cluster to join, e.g. HEAD_IP:6379 (env UGARL_RAY_ADDRESS; default: start a "
+        "private Ray on this machine)",
+    )
+    p.add_argument(
+        "--ray-cpus-per-run",
+        type=float,
+        help="CPUs each run asks Ray for (env UGARL_RAY_CPUS_PER_RUN; default 2 with "
+        "pipeline=True, else 1)",
+    )
     p.add_argument("--access-log", action="store_true", help="log every request")
     p.set_defaults(func=run_serve)
     return p
@@ -59,6 +76,9 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
             "database_url": args.database_url,
             "data_dir": args.data_dir,
             "lease_seconds": args.lease_seconds,
+            "executor": args.executor,
+            "ray_address": args.ray_address,
+            "ray_cpus_per_run": args.ray_cpus_per_run,
         }
     )
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -103,6 +104,27 @@ def setup_logging(verbose: bool = False) -> None:
     root.handlers[:] = [handler]
     root.setLevel(logging.DEBUG if verbose else logging.INFO)
     root.propagate = False
+
+
+def run_one(
+    api: str, token: str | None, run_id: int, placement: dict[str, str], heartbeat: float
+) -> str:
+    """``ugarl worker`` for exactly run ``run_id`` in a process that lives on (a Ray task).
+
+    SIGINT (``ray.cancel``) and SIGTERM stop the run at the next episode after flushing, as
+    in ``ugarl worker``; the process's own handlers come back afterwards.
+    """
+    import worker.core.train  # noqa: F401  load torch and MuJoCo before holding a lease
+
+    setup_logging()
+    runner = Worker(WorkerOptions(api=api, token=token, once=True, heartbeat=heartbeat))
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    runner.install_signal_handlers()
+    try:
+        return runner.claim_run(run_id, placement)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def _run_from_args(args: argparse.Namespace) -> int:

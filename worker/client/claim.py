@@ -162,6 +162,29 @@ class Worker:
         log.info("worker %s exiting", self.id)
         return 0
 
+    def claim_run(self, run_id: int, placement: dict[str, str] | None = None) -> str:
+        """Claim queued run ``run_id`` (an executor's task) and train it; what happened.
+
+        ``placement`` (``node_id``, ``node_ip``, ``task_id``) is stored on the run.
+        """
+        body = {"worker": self.id, "code_version": code_version(), "run_id": run_id}
+        body.update(placement or {})
+        with make_client(self.opts.api, self.opts.token) as client:
+            for delay in (0.5, 1.0, 2.0, 4.0, 8.0, None):  # the API may be restarting
+                if self.shutdown.is_set():
+                    return "stopped before claiming"
+                try:
+                    resp = client.post("/worker/claim", json=body)
+                    break
+                except httpx.TransportError:
+                    if delay is None:
+                        raise
+                    self.shutdown.wait(delay)
+        if resp.status_code == 204:
+            return f"run {run_id} is not queued any more"
+        resp.raise_for_status()
+        return self.run_claim(resp.json())
+
     def run_claim(self, claim: dict[str, Any]) -> str:
         """Train one claimed run end to end; returns what happened (for logs and tests)."""
         run = claim["run"]

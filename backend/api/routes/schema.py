@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import cache
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from backend.api.deps import CodeVersionDep, SettingsDep
 from backend.schemas.meta import HealthOut, SchemaOut
@@ -41,10 +41,13 @@ def get_schema() -> dict[str, Any]:
 
 
 @router.get("/health", response_model=HealthOut)
-def health(settings: SettingsDep, code_version: CodeVersionDep) -> dict[str, Any]:
-    """Liveness, the server's code version and whether a token is required."""
+def health(request: Request, settings: SettingsDep, code_version: CodeVersionDep) -> dict[str, Any]:
+    """Liveness, the server's code version, whether a token is required, the executor."""
+    executor = getattr(request.app.state, "executor", None)
+    info = executor.health() if executor is not None else {"kind": "local", "workers": 0}
     return {
         "ok": True,
+        "executor": info,
         "code_version": code_version,
         "auth": settings.token is not None,
         "limits": {

@@ -34,9 +34,12 @@ router = APIRouter(prefix="/worker", tags=["worker"])
     "/claim", response_model=ClaimOut, responses={204: {"description": "Nothing is queued."}}
 )
 def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: InstanceDep) -> Any:
-    """Atomically take the oldest queued run with a new lease, or 204 if nothing is queued."""
+    """Atomically take the oldest queued run (or ``run_id``) with a new lease, or 204."""
     local = instance if body.pool == instance else None
-    claimed = leases.claim(session, body.worker, settings, body.code_version, local)
+    placement = {"node_id": body.node_id, "node_ip": body.node_ip, "task_id": body.task_id}
+    claimed = leases.claim(
+        session, body.worker, settings, body.code_version, local, body.run_id, placement
+    )
     if claimed is None:
         return Response(status_code=204)
     run, lease = claimed

@@ -14,6 +14,13 @@ import {
   toast,
 } from "../../util.js";
 
+/** Where a cluster ran the run (Ray executor): node IP and id, task id; full ids on hover. */
+function placementHtml(r) {
+  const task = r.task_id || "";
+  return html`<span title="Ray node ${r.node_id}, task ${task}">
+    node ${r.node_ip} ${r.node_id.slice(0, 8)} · task ${task.slice(0, 8)}</span>`;
+}
+
 function metaHtml(r) {
   const c = r.config || {};
   const items = [
@@ -24,6 +31,7 @@ function metaHtml(r) {
     html`created ${fmtTime(r.created_at)}`,
     r.started_at ? html`ran ${fmtDuration(runElapsed(r))}` : null,
     r.worker ? html`worker ${r.worker}` : null,
+    r.node_id ? placementHtml(r) : null,
     r.attempts ? html`attempt ${r.attempts}` : null,
     r.code_version ? html`code ${String(r.code_version).slice(0, 10)}` : null,
     (r.tags || []).length ? r.tags.map((t) => html`<span class="tag">${t}</span>`) : null,
