@@ -13,6 +13,8 @@ NOT_JSON = {
     ("get", "/api/runs/{run_id}/metrics.csv"),
     ("get", "/api/sweeps/{sweep_id}/metrics.csv"),
     ("get", "/api/worker/runs/{run_id}/checkpoint"),
+    ("get", "/api/worker/runs/{run_id}/recording"),
+    ("get", "/api/runs/{run_id}/recording.rrd"),
     ("get", "/api/events"),
 }
 
