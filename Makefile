@@ -9,7 +9,7 @@ RAY_STAMP := $(VENV)/.installed-ray
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: run test lint format bench chromium node clean
+.PHONY: run test lint format bench chromium postgres node clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +42,12 @@ $(JS_STAMP): package.json package-lock.json | node
 	npm ci --no-audit --no-fund --loglevel=error
 	touch $(JS_STAMP)
 
+# The backend tests start a throwaway PostgreSQL 15 cluster from Debian's server binaries.
+postgres:
+	@test -x /usr/lib/postgresql/15/bin/initdb || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql-15; }
+
 run: $(STAMP)
 	$(VENV)/bin/ugarl serve --host $(HOST) --port $(PORT)
 
@@ -56,7 +62,7 @@ format: $(STAMP) $(JS_STAMP)
 	$(BIOME) format --write frontend
 	$(BIOME) check --write frontend
 
-test: $(STAMP) $(RAY_STAMP) chromium lint
+test: $(STAMP) $(RAY_STAMP) chromium postgres lint
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

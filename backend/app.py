@@ -29,7 +29,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 import backend.blas  # noqa: F401 - must run before numpy is imported
 from backend.api.main import api_router
-from backend.db import Database
+from backend.db import Database, PostgresServerLock
 from backend.errors import ServiceError
 from backend.events import Broadcaster
 from backend.settings import Settings
@@ -151,6 +151,15 @@ class ServerLock:
             os.close(self.fd)
 
 
+def acquire_server_lock(settings: Settings) -> ServerLock | PostgresServerLock | None:
+    """One server per database: the lock file next to SQLite, an advisory lock on PostgreSQL."""
+    if settings.sqlite_path is not None:
+        return ServerLock.acquire(settings.sqlite_path)
+    if settings.database_url.startswith("postgresql"):
+        return PostgresServerLock.acquire(settings.database_url)
+    return None
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application; the schema is migrated and interrupted runs requeued at startup."""
     settings = settings or Settings.load()
@@ -172,12 +181,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             leases.expire_leases(s, settings)
             s.commit()
 
-    lock: list[ServerLock] = []
+    lock: list[ServerLock | PostgresServerLock] = []
 
     def _startup() -> None:
-        if settings.sqlite_path is not None:
-            # Before requeueing "interrupted" runs: they may be another server's live runs.
-            lock.append(ServerLock.acquire(settings.sqlite_path))
+        # Before requeueing "interrupted" runs: they may be another server's live runs.
+        if (held := acquire_server_lock(settings)) is not None:
+            lock.append(held)
         db.migrate()
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         if not (settings.frontend_dir / "index.html").is_file():

@@ -1,6 +1,6 @@
-"""Engines and sessions for the experiment database.
+"""Engines and sessions for the experiment database: SQLite (default) or PostgreSQL.
 
-SQLite is the store: one file, one server process. Two engines share the file:
+SQLite is the embedded store: one file, one server process. Two engines share the file:
 
 - the *write* engine starts every transaction with ``BEGIN IMMEDIATE`` so a
   writer takes SQLite's write lock up front. A deferred transaction that reads
@@ -15,10 +15,16 @@ Both follow SQLAlchemy's documented pysqlite recipe ("Serializable isolation /
 Savepoints / Transactional DDL"): the connect event sets
 ``isolation_level = None`` so the sqlite3 driver stops emitting its own BEGIN,
 and the begin event emits ours.
+
+PostgreSQL (``postgresql+psycopg://``) is the shared store: writers run in READ
+COMMITTED and lock the rows they change (the claim takes its run with
+``FOR NO KEY UPDATE SKIP LOCKED``); readers run READ ONLY in REPEATABLE READ, the
+equivalent of SQLite's snapshot.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -30,6 +36,7 @@ from alembic import command
 from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.pool import NullPool
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 
@@ -37,12 +44,26 @@ MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 BUSY_TIMEOUT_MS = 30_000
 
 
+#: Key of the advisory locks on PostgreSQL ("ugarl" in ASCII): one server, one migration at a time.
+SERVER_LOCK_KEY = 0x7567_6172_6C00
+MIGRATION_LOCK_KEY = 0x7567_6172_6C01
+
+
+def dialect_of(url: str) -> str:
+    """``sqlite`` or ``postgresql`` for a supported DATABASE_URL, else a ValueError naming it."""
+    if url.startswith("sqlite:"):
+        return "sqlite"
+    if url.startswith("postgresql+psycopg:"):
+        return "postgresql"
+    raise ValueError(
+        f"unsupported DATABASE_URL {url.split('@')[-1]!r}: use sqlite:///path/to/experiments.db "
+        "or postgresql+psycopg://user:password@host:5432/dbname"
+    )
+
+
 def _make_engine(url: str, *, readonly: bool) -> Engine:
-    if not url.startswith("sqlite"):
-        raise ValueError(
-            f"unsupported DATABASE_URL {url!r}: the service stores experiments in SQLite "
-            "(sqlite:///path/to/experiments.db)"
-        )
+    if dialect_of(url) == "postgresql":
+        return _make_postgres_engine(url, readonly=readonly)
     path = url.split("///", 1)[-1].split("?", 1)[0]
     if path and path != ":memory:":
         Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -81,6 +102,21 @@ def _make_engine(url: str, *, readonly: bool) -> Engine:
     return engine
 
 
+def _make_postgres_engine(url: str, *, readonly: bool) -> Engine:
+    options = {"postgresql_readonly": True} if readonly else {}
+    return create_engine(
+        url,
+        # Every connection is a server process: smaller pools than SQLite's, readers
+        # wait for a free one (pool_timeout) rather than exhaust max_connections.
+        pool_size=5,
+        max_overflow=15 if readonly else 5,
+        pool_timeout=60,
+        pool_pre_ping=True,
+        isolation_level="REPEATABLE READ" if readonly else "READ COMMITTED",
+        execution_options=options,
+    )
+
+
 @dataclass
 class Database:
     """The write and read engines of one database plus their session factories."""
@@ -115,6 +151,11 @@ class Database:
         with self.read_factory() as session:
             yield session
 
+    @property
+    def dialect(self) -> str:
+        """``sqlite`` or ``postgresql``."""
+        return self.write_engine.dialect.name
+
     def migrate(self) -> None:
         """Bring the schema to the newest revision (``alembic upgrade head``)."""
         with self.write_engine.connect() as connection:
@@ -126,16 +167,66 @@ class Database:
 
 
 def raw_rows(session: Session, sql: str, params: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
-    """Run ``sql`` on the session's sqlite3 connection and return plain tuples.
+    """Run ``sql`` (``?`` placeholders) on the session's driver connection; plain tuples.
 
     For the hot read paths (metrics, compare): SQLAlchemy's Row objects cost
     microseconds each, and numpy probing them for the array protocol is slower
     still; tuples straight from the driver avoid both. Same transaction as the
-    session, so the snapshot is consistent.
+    session, so the snapshot is consistent. On PostgreSQL JSON columns come back
+    as text, as they do from SQLite.
     """
     dbapi = session.connection().connection.driver_connection
     assert dbapi is not None
-    return dbapi.execute(sql, params).fetchall()
+    if isinstance(dbapi, sqlite3.Connection):
+        return dbapi.execute(sql, params).fetchall()
+    from psycopg.types.string import TextLoader
+
+    with dbapi.cursor() as cur:
+        cur.adapters.register_loader("jsonb", TextLoader)
+        cur.adapters.register_loader("json", TextLoader)
+        # The hot queries hold no literal '?' or '%': the placeholders are the only ones.
+        cur.execute(sql.replace("?", "%s"), params)
+        return cur.fetchall()
+
+
+def json_number_sql(dialect: str, column: str, key: str) -> str:
+    """SQL for the number under ``key`` of a JSON text column (``key`` from a fixed list)."""
+    if dialect == "postgresql":
+        return f"CAST(CAST({column} AS jsonb) ->> '{key}' AS double precision)"
+    return f"json_extract({column}, '$.{key}')"
+
+
+class PostgresServerLock:
+    """A session advisory lock held on its own connection for the server's lifetime.
+
+    The PostgreSQL form of ``app.ServerLock``: the lock goes when the connection
+    does, so a crashed server never leaves it behind.
+    """
+
+    def __init__(self, engine: Engine, connection: Any) -> None:
+        self.engine = engine
+        self.connection = connection
+
+    @classmethod
+    def acquire(cls, url: str) -> PostgresServerLock:
+        engine = create_engine(url, poolclass=NullPool)
+        connection = engine.connect()
+        got = connection.exec_driver_sql(f"SELECT pg_try_advisory_lock({SERVER_LOCK_KEY})")
+        if not got.scalar():
+            connection.close()
+            engine.dispose()
+            where = url.split("@")[-1]
+            raise RuntimeError(
+                f"another ugarl server is already using {where} (PostgreSQL advisory lock "
+                f"{SERVER_LOCK_KEY}); stop it or set DATABASE_URL to another database"
+            )
+        connection.commit()
+        return cls(engine, connection)
+
+    def release(self) -> None:
+        with contextlib.suppress(Exception):
+            self.connection.close()
+        self.engine.dispose()
 
 
 def alembic_config(url: str | None = None) -> Config:
@@ -148,7 +239,10 @@ def alembic_config(url: str | None = None) -> Config:
 
 
 def upgrade(connection: Any, revision: str = "head") -> None:
-    """Run migrations on an open connection (its BEGIN IMMEDIATE serialises them)."""
+    """Run migrations on an open connection (its BEGIN IMMEDIATE or an advisory lock
+    serialises concurrent starts)."""
+    if connection.dialect.name == "postgresql":
+        connection.exec_driver_sql(f"SELECT pg_advisory_xact_lock({MIGRATION_LOCK_KEY})")
     cfg = alembic_config()
     cfg.attributes["connection"] = connection
     command.upgrade(cfg, revision)

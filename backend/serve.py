@@ -26,6 +26,7 @@ from collections.abc import Callable
 from types import FrameType
 
 import uvicorn
+from sqlalchemy.exc import OperationalError
 
 from backend.db import Database
 from backend.executors import Executor
@@ -99,15 +100,18 @@ def serve(settings: Settings, access_log: bool = False) -> int:
     except SettingsError as exc:
         print(f"ugarl serve: {exc}", file=sys.stderr)
         return 2
-    from backend.app import ServerLock, create_app
+    from backend.app import acquire_server_lock, create_app
 
     # Fail early (before binding) on a database in use, broken or too new.
-    if settings.sqlite_path is not None:
-        try:
-            ServerLock.acquire(settings.sqlite_path).release()  # the app takes it for real
-        except RuntimeError as exc:
-            print(f"ugarl serve: {exc}", file=sys.stderr)
-            return 2
+    try:
+        if (held := acquire_server_lock(settings)) is not None:
+            held.release()  # the app takes it for real
+    except RuntimeError as exc:
+        print(f"ugarl serve: {exc}", file=sys.stderr)
+        return 2
+    except OperationalError as exc:
+        print(f"ugarl serve: cannot open the database: {exc.orig}", file=sys.stderr)
+        return 2
     db = Database.open(settings.database_url)
     try:
         db.migrate()

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 #: The repository (or source tree) root: ``backend/`` lives directly under it.
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -56,7 +56,7 @@ class Settings(BaseModel):
 
     database_url: str = Field(
         f"sqlite:///{REPO_ROOT / 'experiments.db'}",
-        description="SQLAlchemy URL of the experiment database (SQLite).",
+        description="SQLAlchemy URL: sqlite:///file.db or postgresql+psycopg://user:pw@host/db.",
     )
     token: str | None = Field(
         None, description="Bearer token required by mutating and worker calls; None = open."
@@ -121,6 +121,14 @@ class Settings(BaseModel):
         description="After a cancel, how long a run's Ray task may take to stop before it is "
         "killed (ray.cancel force).",
     )
+
+    @field_validator("database_url")
+    @classmethod
+    def _known_engine(cls, url: str) -> str:
+        from backend.db import dialect_of  # db imports SQLAlchemy; settings stay light
+
+        dialect_of(url)
+        return url
 
     @classmethod
     def load(

@@ -30,12 +30,22 @@ from typing import Any
 import numpy as np
 from sqlalchemy.orm import Session
 
-from backend.db import raw_rows
+from backend.db import json_number_sql, raw_rows
 from backend.errors import Invalid, NotFound
 from worker.contract.config import TrainConfig
 
-#: metric -> (table, SQL expression). Real columns where they exist, else the stored JSON.
-EPISODE_METRICS: dict[str, str] = {
+#: Episode metrics read from the stored JSON (no real column).
+JSON_EPISODE_METRICS = (
+    "score_mean",
+    "score_std",
+    "score_min",
+    "score_max",
+    "score_chosen",
+    "wall_time",
+)
+#: metric -> SQL expression. Real columns where they exist, else the stored JSON (None here,
+#: the engine's JSON operator at query time).
+EPISODE_METRICS: dict[str, str | None] = {
     "success": "success",
     "return": '"return"',
     "critic_loss": "critic_loss",
@@ -43,17 +53,7 @@ EPISODE_METRICS: dict[str, str] = {
     "q_mean": "q_mean",
     "sigma_mean": "sigma_mean",
     "collisions": "collisions",
-    **{
-        key: f"json_extract(data, '$.{key}')"
-        for key in (
-            "score_mean",
-            "score_std",
-            "score_min",
-            "score_max",
-            "score_chosen",
-            "wall_time",
-        )
-    },
+    **dict.fromkeys(JSON_EPISODE_METRICS),
 }
 EVAL_METRICS: dict[str, str] = {
     "test_success": "test_success",
@@ -80,10 +80,13 @@ def load_points(
     session: Session, run_ids: Sequence[int], metric: str
 ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """(env_steps, values) per run for ``metric``, from one query."""
+    expr: str | None
     if metric in EVAL_METRICS:
         table, expr, order = "eval_metrics", EVAL_METRICS[metric], "epoch"
     elif metric in EPISODE_METRICS:
         table, expr, order = "episode_metrics", EPISODE_METRICS[metric], "episode"
+        if expr is None:
+            expr = json_number_sql(session.get_bind().dialect.name, "data", metric)
     else:
         raise Invalid.at(
             ["query", "metric"], f"unknown metric {metric!r}; one of {', '.join(METRICS)}"

@@ -34,8 +34,11 @@ def expire_leases(session: Session, settings: Settings, now: datetime | None = N
     commit it (the periodic check).
     """
     now = now or utcnow()
+    # On PostgreSQL a run whose row another transaction holds (its heartbeat) is skipped.
     expired = session.scalars(
-        select(Run).where(Run.status == "running", Run.lease_expires_at < now)
+        select(Run)
+        .where(Run.status == "running", Run.lease_expires_at < now)
+        .with_for_update(skip_locked=True, key_share=True)
     ).all()
     for run in expired:
         worker = run.worker
@@ -99,7 +102,9 @@ def recover_interrupted(session: Session, settings: Settings) -> int:
     lease period from now, so it can reconnect and carry on, and if it never does the
     lease expires and the run is requeued as usual. Returns the number of runs requeued.
     """
-    runs = session.scalars(select(Run).where(Run.status == "running")).all()
+    runs = session.scalars(
+        select(Run).where(Run.status == "running").with_for_update(key_share=True)
+    ).all()
     now = utcnow()
     grace = now + timedelta(seconds=settings.lease_seconds)
     requeued = 0
@@ -136,21 +141,26 @@ def claim(
     """Give the oldest queued run (or run ``run_id`` if queued) to ``worker`` (atomic) with a new
     lease token, or None.
 
-    One ``UPDATE ... WHERE id = (oldest queued) RETURNING`` inside a BEGIN
-    IMMEDIATE transaction: two claimers can never get the same run. Rows the
-    previous attempt recorded after the checkpoint being resumed are dropped;
-    the worker records them again. ``local`` is this server's instance id when the
-    claimer is one of its own local workers (see :func:`recover_interrupted`). ``placement``
-    (``node_id``, ``node_ip``, ``task_id``) says where an executor's cluster runs the claimer.
+    SQLite: the pick and the update run inside one BEGIN IMMEDIATE transaction.
+    PostgreSQL: the pick locks its row ``FOR NO KEY UPDATE SKIP LOCKED``, so concurrent
+    claimers take different runs without waiting for each other. Either way two
+    claimers never get the same run. The change counter is taken last (see
+    ``common.get_run``: the lock order that keeps PostgreSQL writers free of
+    deadlocks). Rows the previous attempt recorded after the checkpoint being resumed
+    are dropped; the worker records them again. ``local`` is this server's instance id
+    when the claimer is one of its own local workers (see :func:`recover_interrupted`).
+    ``placement`` (``node_id``, ``node_ip``, ``task_id``) says where an executor's cluster
+    runs the claimer.
     """
     now = utcnow()
     expire_leases(session, settings, now)
     token, digest = new_lease()
-    oldest = (
-        select(Run.id).where(Run.status == "queued").order_by(Run.id).limit(1).scalar_subquery()
-        if run_id is None
-        else run_id
-    )
+    pick = select(Run.id).where(Run.status == "queued")
+    pick = pick.order_by(Run.id).limit(1) if run_id is None else pick.where(Run.id == run_id)
+    oldest = session.scalar(pick.with_for_update(skip_locked=True, key_share=True))
+    if oldest is None:
+        session.commit()  # the lease expiries
+        return None
     placement = placement or {}
     values: dict[str, Any] = {
         "node_id": placement.get("node_id"),

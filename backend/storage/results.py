@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 import numpy as np
 from sqlalchemy import select
-from sqlalchemy.dialects.sqlite import insert
+from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from backend.db import raw_rows
@@ -153,7 +153,8 @@ def _upsert(
     """``INSERT ... ON CONFLICT (keys) DO UPDATE SET <every other column> = excluded``."""
     # When one batch repeats a key, the last row wins (as a later batch would).
     unique = list({tuple(r[k] for k in keys): r for r in rows}.values())
-    stmt = insert(model.__table__)
+    dialect = postgresql if session.get_bind().dialect.name == "postgresql" else sqlite
+    stmt = dialect.insert(model.__table__)
     cols = [c.name for c in model.__table__.columns if c.name not in keys]
     stmt = stmt.on_conflict_do_update(index_elements=keys, set_={c: stmt.excluded[c] for c in cols})
     session.execute(stmt, unique)

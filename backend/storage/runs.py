@@ -6,7 +6,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, func, select, type_coerce
+from sqlalchemy.dialects import postgresql
 from sqlalchemy.orm import Session
 
 from backend.errors import Conflict
@@ -81,7 +82,9 @@ def list_runs(
         query = query.where(Run.critic == critic)
     if sweep_id is not None:
         query = query.where(Run.sweep_id == sweep_id)
-    if tag:
+    if tag and session.get_bind().dialect.name == "postgresql":
+        query = query.where(type_coerce(Run.tags, postgresql.JSONB).contains([tag]))
+    elif tag:
         tags = func.json_each(Run.tags).table_valued("value")
         query = query.where(select(tags.c.value).where(tags.c.value == tag).exists())
     if q:

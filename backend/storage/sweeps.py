@@ -75,7 +75,9 @@ def cancel_sweep(session: Session, sweep_id: int) -> list[Run]:
     """Cancel every queued or running run of a sweep."""
     get_sweep(session, sweep_id)
     runs = session.scalars(
-        select(Run).where(Run.sweep_id == sweep_id, Run.status.in_(sorted(CANCELLABLE)))
+        select(Run)
+        .where(Run.sweep_id == sweep_id, Run.status.in_(sorted(CANCELLABLE)))
+        .with_for_update(key_share=True)  # rows before the counter (see leases.claim)
     ).all()
     now = utcnow()
     rev = next_rev(session)

@@ -1,19 +1,18 @@
-"""The database: migrations match the models and upgrade old files."""
+"""The database: migrations match the models and upgrade old databases, on both engines."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
+from sqlalchemy import inspect
 
 from backend.db import Database, alembic_config
 from backend.models import Base
 
 
-def test_migrations_match_the_models(tmp_path: Path) -> None:
-    db = Database.open(f"sqlite:///{tmp_path}/m.db")
+def test_migrations_match_the_models(database_url: str) -> None:
+    db = Database.open(database_url)
     try:
         db.migrate()
         db.migrate()  # idempotent
@@ -24,21 +23,16 @@ def test_migrations_match_the_models(tmp_path: Path) -> None:
             cfg = alembic_config()
             cfg.attributes["connection"] = conn
             command.downgrade(cfg, "base")
-            assert (
-                conn.exec_driver_sql(
-                    "SELECT name FROM sqlite_master WHERE name = 'runs'"
-                ).fetchall()
-                == []
-            )
+            assert not inspect(conn).has_table("runs")
             command.upgrade(cfg, "head")
             assert conn.exec_driver_sql("SELECT value FROM change_counter").scalar() == 0
     finally:
         db.dispose()
 
 
-def test_upgrade_backfills_actor_loss(tmp_path: Path) -> None:
+def test_upgrade_backfills_actor_loss(database_url: str) -> None:
     """Rows stored under revision 0002 get their actor_loss column from their JSON."""
-    db = Database.open(f"sqlite:///{tmp_path}/old.db")
+    db = Database.open(database_url)
     try:
         with db.write_engine.connect() as conn:
             cfg = alembic_config()
@@ -47,7 +41,7 @@ def test_upgrade_backfills_actor_loss(tmp_path: Path) -> None:
             conn.exec_driver_sql(
                 "INSERT INTO runs (id, name, tags, config, task, critic, seed, status, attempts, "
                 "cancel_requested, env_steps, total_steps, episodes, created_at, updated_at, rev) "
-                "VALUES (1, 'r', '[]', '{}', 'reach', 'nn', 0, 'queued', 0, 0, 0, 10, 0, "
+                "VALUES (1, 'r', '[]', '{}', 'reach', 'nn', 0, 'queued', 0, false, 0, 10, 0, "
                 "'2026-01-01 00:00:00.000000', '2026-01-01 00:00:00.000000', 1)"
             )
             conn.exec_driver_sql(

@@ -19,6 +19,7 @@ from backend.settings import REPO_ROOT, Settings, SettingsError
 from tests.support.server import REPO, LiveServer, ugarl_command
 
 
+@pytest.mark.single_store
 def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
     server = LiveServer(tmp_path / "fresh", db_path=tmp_path / "fresh" / "sub" / "experiments.db")
     assert not server.db_path.exists()
@@ -153,7 +154,7 @@ def test_bound_socket_is_tcp_so_responses_are_not_delayed() -> None:
 
 
 def test_second_server_on_the_same_database_is_refused(tmp_path: Path) -> None:
-    first = LiveServer(tmp_path / "one", db_path=tmp_path / "shared.db").start()
+    first = LiveServer(tmp_path / "one").start()
     try:
         env = {**first.env, "UGARL_DATA_DIR": str(tmp_path / "two")}
         out = subprocess.run(

@@ -1,4 +1,4 @@
-"""The service in-process: the real app on a real SQLite file, without a subprocess.
+"""The service in-process: the real app on a real database, without a subprocess.
 
 :func:`app_client` runs the app's lifespan (migration, restart recovery, lease
 loop) inside FastAPI's ``TestClient``; :func:`open_database` gives the storage
@@ -18,12 +18,13 @@ from backend.app import create_app
 from backend.db import Database
 from backend.settings import Settings
 from tests.support.leases import keep_leases
+from tests.support.stores import new_database_url
 
 
 def settings_for(tmp: Path, **overrides: Any) -> Settings:
     """Settings for a server whose database and data folder live in ``tmp``."""
     values: dict[str, Any] = {
-        "database_url": f"sqlite:///{tmp / 'experiments.db'}",
+        "database_url": new_database_url(tmp),
         "data_dir": tmp / "data",
         "token": None,
         "events_poll_seconds": 0.2,
@@ -47,8 +48,8 @@ def app_client(
 
 @contextmanager
 def open_database(tmp: Path) -> Iterator[Database]:
-    """A migrated database file in ``tmp``, disposed afterwards."""
-    db = Database.open(f"sqlite:///{tmp / 'experiments.db'}")
+    """A migrated database of the current store (files in ``tmp``), disposed afterwards."""
+    db = Database.open(new_database_url(tmp))
     try:
         db.migrate()
         yield db

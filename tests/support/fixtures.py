@@ -1,4 +1,9 @@
-"""pytest fixtures of the harness; a conftest imports the ones it uses."""
+"""pytest fixtures of the harness; a conftest imports the ones it uses.
+
+``store`` is module-scoped and parametrized by the backend conftest over
+``sqlite`` and ``postgresql``; fixtures that make servers depend on it, so each
+engine gets its own.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +16,37 @@ from fastapi.testclient import TestClient
 
 from backend.db import Database
 from tests.support.app import app_client, open_database
+from tests.support.postgres import PostgresCluster
 from tests.support.server import LiveServer
+from tests.support.stores import databases_from, new_database_url
+
+STORES = ("sqlite", "postgresql")
+
+
+@pytest.fixture(scope="session")
+def postgres_cluster() -> Iterator[PostgresCluster]:
+    """One throwaway PostgreSQL server for the session (each test server gets a database)."""
+    cluster = PostgresCluster().start()
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture(scope="module")
+def store(request: pytest.FixtureRequest) -> Iterator[str]:
+    """``sqlite`` or ``postgresql``: where this module's servers and apps keep their data."""
+    engine = getattr(request, "param", "sqlite")
+    if engine == "sqlite":
+        yield engine
+        return
+    cluster: PostgresCluster = request.getfixturevalue("postgres_cluster")
+    with databases_from(lambda _tmp: cluster.create_database()):
+        yield engine
+
+
+@pytest.fixture
+def database_url(store: str, tmp_path: Path) -> str:
+    """A fresh, empty database of the current store."""
+    return new_database_url(tmp_path)
 
 
 @pytest.fixture
@@ -30,7 +65,7 @@ def start_server(tmp_path: Path) -> Iterator[Callable[..., LiveServer]]:
 
 
 @pytest.fixture(scope="module")
-def shared_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def shared_server(store: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """One open (token-less, worker-less) server per test module."""
     server = LiveServer(tmp_path_factory.mktemp("shared")).start()
     yield server
@@ -38,14 +73,14 @@ def shared_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServ
 
 
 @pytest.fixture
-def app(tmp_path: Path) -> Iterator[TestClient]:
+def app(store: str, tmp_path: Path) -> Iterator[TestClient]:
     """The app in-process on a fresh database: a ``TestClient`` of ``/api``."""
     with app_client(tmp_path / "app") as client:
         yield client
 
 
 @pytest.fixture
-def db(tmp_path: Path) -> Iterator[Database]:
-    """A migrated SQLite file for storage-layer tests."""
+def db(store: str, tmp_path: Path) -> Iterator[Database]:
+    """A migrated database of the current store for storage-layer tests."""
     with open_database(tmp_path) as database:
         yield database

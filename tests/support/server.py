@@ -1,5 +1,8 @@
 """A real ``ugarl serve`` in a subprocess on 127.0.0.1, a temporary database and data folder.
 
+The database is a SQLite file, or a PostgreSQL database when the ``store`` fixture
+says so (:mod:`tests.support.stores`).
+
 Nothing is mocked: the server is the ``ugarl`` entry point's ``serve`` command,
 configured through its environment variables (``backend.settings``), with
 ``--workers N`` real training workers when asked. It listens on a free port
@@ -26,6 +29,7 @@ import httpx
 import pytest
 
 from tests.support.leases import keep_leases
+from tests.support.stores import new_database_url
 
 REPO = Path(__file__).resolve().parents[2]
 TOKEN = "test-secret-token"
@@ -68,6 +72,8 @@ class LiveServer:
 
     ``token`` goes through ``UGARL_TOKEN`` (never argv); ``env`` adds or overrides
     server environment variables; ``args`` are further ``ugarl serve`` flags.
+    ``db_path`` names a SQLite file, ``database_url`` any database; without either
+    the server gets a new database of the current store.
     """
 
     def __init__(
@@ -78,6 +84,7 @@ class LiveServer:
         workers: int = 0,
         env: dict[str, str] | None = None,
         db_path: Path | None = None,
+        database_url: str | None = None,
         args: list[str] | None = None,
     ) -> None:
         self.tmp = tmp
@@ -86,6 +93,9 @@ class LiveServer:
         self.workers = workers
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
+        if database_url is None:
+            database_url = f"sqlite:///{db_path}" if db_path else new_database_url(tmp)
+        self.database_url = database_url
         self.db_path = db_path or tmp / "experiments.db"
         self.data_dir = tmp / "data"
         self.env = {
@@ -93,7 +103,7 @@ class LiveServer:
             "PYTHONPATH": os.pathsep.join(
                 p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p
             ),
-            "DATABASE_URL": f"sqlite:///{self.db_path}",
+            "DATABASE_URL": self.database_url,
             "UGARL_DATA_DIR": str(self.data_dir),
             "UGARL_TOKEN": token or "",
             "UGARL_LEASE_CHECK_SECONDS": "0.5",

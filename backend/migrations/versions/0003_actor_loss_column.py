@@ -12,6 +12,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
+from backend.db import json_number_sql
+
 revision: str = "0003"
 down_revision: str | None = "0002"
 branch_labels: str | Sequence[str] | None = None
@@ -26,7 +28,8 @@ _AFTER = ["run_id", "episode", "env_steps", "success", "return", "critic_loss", 
 def upgrade() -> None:
     op.add_column("episode_metrics", sa.Column("actor_loss", sa.Float(), nullable=True))
     # Rows stored before this revision keep the value in their JSON.
-    op.execute("UPDATE episode_metrics SET actor_loss = json_extract(data, '$.actor_loss')")
+    value = json_number_sql(op.get_bind().dialect.name, "data", "actor_loss")
+    op.execute(f"UPDATE episode_metrics SET actor_loss = {value}")
     op.drop_index("ix_episode_metrics_curves", table_name="episode_metrics")
     op.create_index("ix_episode_metrics_curves", "episode_metrics", _AFTER)
 

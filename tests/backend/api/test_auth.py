@@ -17,7 +17,7 @@ from tests.support.server import REPO, TOKEN, LiveServer
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def server(store: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     s = LiveServer(tmp_path_factory.mktemp("auth"), token=TOKEN)
     s.start()
     yield s

@@ -133,7 +133,7 @@ def test_constant_values_have_a_point_interval() -> None:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def server(store: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     s = LiveServer(tmp_path_factory.mktemp("compare"))
     s.start()
     yield s

@@ -18,7 +18,7 @@ from tests.support.server import LiveServer
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def server(store: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     s = LiveServer(tmp_path_factory.mktemp("events"))
     s.start()
     yield s

@@ -15,7 +15,7 @@ from tests.support.server import LiveServer
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def server(store: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     # A small limit keeps the over-the-limit test cheap.
     s = LiveServer(tmp_path_factory.mktemp("sweeps"), env={"UGARL_MAX_SWEEP_RUNS": "24"})
     s.start()

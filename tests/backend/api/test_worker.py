@@ -42,7 +42,7 @@ def _drain(api: httpx.Client) -> None:
 
 
 @pytest.fixture(scope="module")
-def wserver(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def wserver(store: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """One server for the protocol tests that need no special lease settings."""
     server = LiveServer(
         tmp_path_factory.mktemp("worker"), env={"UGARL_MAX_CHECKPOINT_BYTES": "100000"}
@@ -62,7 +62,7 @@ def api(wserver: LiveServer) -> Iterator[httpx.Client]:
 
 
 @pytest.fixture(scope="module")
-def lease_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def lease_server(store: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """Leases of 1 s checked every 0.2 s; two attempts per run."""
     env = {
         "UGARL_LEASE_SECONDS": "1",

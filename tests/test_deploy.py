@@ -1,0 +1,161 @@
+"""docker-compose.yml, Dockerfile and .env.example, checked without a Docker engine.
+
+The compose file validates against the Compose Specification's JSON schema; every
+``ugarl`` command in it (and the image's CMD) parses with the CLI's own parser;
+every variable it hands the ugarl containers is a setting of the service; every
+variable it reads is listed in .env.example; the Dockerfile's commands are the
+README's "Deploy" commands.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+from ruamel.yaml import YAML
+
+from backend.settings import ENV_VARS
+
+REPO = Path(__file__).resolve().parents[1]
+COMPOSE = REPO / "docker-compose.yml"
+DOCKERFILE = REPO / "Dockerfile"
+ENV_EXAMPLE = REPO / ".env.example"
+#: Services that run the ugarl image (the postgres service takes the postgres image's variables).
+UGARL_SERVICES = ("api", "worker", "ray-head")
+
+
+def _compose() -> dict[str, Any]:
+    return YAML(typ="safe").load(COMPOSE.read_text())
+
+
+def _validate(path: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "check_jsonschema", "--builtin-schema", "vendor.compose-spec",
+         str(path)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def _parse(argv: list[str]) -> Any:
+    """``argv`` (without ``ugarl``) through the ``ugarl`` entry point's own argparse parser."""
+    from worker.cli.main import build_parser
+
+    try:
+        return build_parser().parse_args(argv)
+    except SystemExit as exc:
+        pytest.fail(f"`ugarl {shlex.join(argv)}` does not parse (exit {exc.code})")
+
+
+def _dockerfile() -> list[tuple[str, str]]:
+    """(instruction, argument) pairs with continuation lines joined."""
+    text = re.sub(r"\\\n\s*", " ", DOCKERFILE.read_text())
+    out = []
+    for line in text.splitlines():
+        if line.strip() and not line.lstrip().startswith("#"):
+            instruction, _, rest = line.strip().partition(" ")
+            out.append((instruction.upper(), rest.strip()))
+    return out
+
+
+def _exec_form(argument: str) -> list[str]:
+    value = json.loads(argument)
+    assert isinstance(value, list), f"use the exec form: {argument}"
+    return value
+
+
+def test_compose_file_validates_against_the_compose_spec(tmp_path: Path) -> None:
+    out = _validate(COMPOSE)
+    assert out.returncode == 0, out.stdout + out.stderr
+    # The check has teeth: a misspelled condition is caught.
+    broken = tmp_path / "docker-compose.yml"
+    broken.write_text(COMPOSE.read_text().replace("service_healthy", "service_healty", 1))
+    assert _validate(broken).returncode != 0
+
+
+def test_every_command_is_a_real_ugarl_command_with_real_flags() -> None:
+    services = _compose()["services"]
+    api = _parse(services["api"]["command"][1:])
+    assert (api.command, api.workers, api.host) == ("serve", 0, "0.0.0.0")
+    worker = _parse(services["worker"]["command"][1:])
+    assert (worker.command, worker.api) == ("worker", "http://api:8000")
+    ray = _parse(services["ray-head"]["command"][1:])
+    assert (ray.command, ray.executor, ray.workers) == ("serve", "ray", 0)
+    assert services["ray-head"]["profiles"] == ["ray-head"]
+    for name in UGARL_SERVICES:
+        assert services[name]["command"][0] == "ugarl", name
+    # ... and the parser refuses what is not a flag.
+    with pytest.raises(pytest.fail.Exception):
+        _parse(["serve", "--wokers", "0"])
+
+
+def test_ugarl_containers_get_only_real_settings_and_a_required_token() -> None:
+    services = _compose()["services"]
+    settings = set(ENV_VARS.values())
+    for name in UGARL_SERVICES:
+        env = services[name]["environment"]
+        unknown = sorted(set(env) - settings)
+        assert not unknown, f"{name} sets {unknown}, which are not settings (backend/settings.py)"
+        assert env["UGARL_TOKEN"].startswith("${UGARL_TOKEN:?"), f"{name}: token not required"
+    for name in ("api", "ray-head"):
+        assert services[name]["environment"]["DATABASE_URL"].startswith("postgresql+psycopg://")
+        assert services[name]["depends_on"]["postgres"]["condition"] == "service_healthy"
+        assert "checkpoints:/data/checkpoints" in services[name]["volumes"]
+    assert services["worker"]["depends_on"]["api"]["condition"] == "service_healthy"
+    assert "ports" not in services["worker"] and "container_name" not in services["worker"]
+    postgres = services["postgres"]
+    assert postgres["healthcheck"]["test"] and postgres["volumes"] == [
+        "pgdata:/var/lib/postgresql/data"
+    ]
+
+
+def test_env_example_lists_every_variable_the_compose_file_reads() -> None:
+    used = set(re.findall(r"\$\{(\w+)", COMPOSE.read_text()))
+    listed = {
+        line.split("=", 1)[0]
+        for line in ENV_EXAMPLE.read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    }
+    assert used == listed, (sorted(used - listed), sorted(listed - used))
+
+
+def test_dockerfile_runs_the_readmes_commands_as_a_non_root_user() -> None:
+    steps = _dockerfile()
+    readme = (REPO / "README.md").read_text()
+    deploy = readme[readme.index("## Deploy") :]
+    runs = [arg for ins, arg in steps if ins == "RUN" and arg.startswith("pip install")]
+    assert len(runs) == 2, runs
+    for command in runs:
+        assert f"\n{command}\n" in deploy, f"README's Deploy section lacks `{command}`"
+    (cmd,) = [_exec_form(arg) for ins, arg in steps if ins == "CMD"]
+    assert f"\n{shlex.join(cmd)}\n" in deploy
+    assert cmd[0] == "ugarl" and _parse(cmd[1:]).command == "serve"
+
+    # The CPU build of exactly the torch that pyproject pins; every other pin exact.
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    pins = project["dependencies"]
+    assert f"pip install {next(p for p in pins if p.startswith('torch=='))} " in runs[0]
+    assert "--index-url https://download.pytorch.org/whl/cpu" in runs[0]
+    loose = [p for p in pins if "==" not in p]
+    assert not loose, f"unpinned dependencies: {loose}"
+
+    users = [arg for ins, arg in steps if ins == "USER"]
+    assert users and users[-1] not in ("root", "0")
+    order = [ins for ins, _ in steps]
+    assert order.index("USER") < order.index("CMD")
+    (check,) = [arg for ins, arg in steps if ins == "HEALTHCHECK"]
+    assert "http://127.0.0.1:8000/api/health" in check
+
+
+def test_the_healthcheck_path_is_the_apis_health_route(tmp_path: Path) -> None:
+    from backend.app import create_app
+    from backend.settings import Settings
+
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'e.db'}", data_dir=tmp_path))
+    assert "get" in app.openapi()["paths"]["/api/health"]
