@@ -16,8 +16,8 @@ from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import (
-    BigInteger,
     JSON,
+    BigInteger,
     CheckConstraint,
     DateTime,
     Float,

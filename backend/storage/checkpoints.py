@@ -37,10 +37,19 @@ def safe_path(data_dir: Path, relative: str) -> Path | None:
 
 
 def check_checkpoint_upload(
-    session: Session, run_id: int, worker: str | None, lease: str | None, episode: int
+    session: Session,
+    run_id: int,
+    worker: str | None,
+    lease: str | None,
+    episode: int,
+    *,
+    lock: bool = False,
 ) -> None:
-    """Refuse an upload before its body is stored: the caller must hold the run's lease."""
-    run = held(session, run_id, worker, lease)
+    """Refuse an upload before its body is stored: the caller must hold the run's lease.
+
+    ``lock``: in a write session, lock the run's row first (``common.get_run``).
+    """
+    run = held(session, run_id, worker, lease, lock=lock)
     if run.checkpoint_episode is not None and episode < run.checkpoint_episode:
         raise Conflict(
             f"checkpoint for episode {episode} is older than the stored one "
@@ -60,7 +69,7 @@ def store_checkpoint(
     sha256: str,
 ) -> dict[str, Any]:
     """Move an uploaded file into place under a server-generated name and record it."""
-    check_checkpoint_upload(session, run_id, worker, lease, episode)
+    check_checkpoint_upload(session, run_id, worker, lease, episode, lock=True)
     run = get_run(session, run_id)
     relative = f"{run_dir(Path(), run_id).name}/ckpt-{episode:09d}-{uuid.uuid4().hex[:12]}.bin"
     final = data_dir / relative

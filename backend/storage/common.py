@@ -31,9 +31,17 @@ def touch(session: Session, run: Run, now: datetime | None = None) -> None:
     run.updated_at = now or utcnow()
 
 
-def get_run(session: Session, run_id: int) -> Run:
-    """The run, or 404."""
-    run = session.get(Run, run_id)
+def get_run(session: Session, run_id: int, *, lock: bool = False) -> Run:
+    """The run, or 404. ``lock``: a writer about to change the run locks its row first.
+
+    Lock order of every write transaction on PostgreSQL: the run rows, then their
+    metric rows, then the change counter (``touch``). Taken in that order, writers
+    never deadlock (SQLite's BEGIN IMMEDIATE ignores the lock).
+    """
+    if lock:
+        run = session.get(Run, run_id, with_for_update={"key_share": True}, populate_existing=True)
+    else:
+        run = session.get(Run, run_id)
     if run is None:
         raise NotFound(f"run {run_id} not found")
     return run
@@ -68,10 +76,12 @@ def check_lease(run: Run, lease: str | None) -> None:
         )
 
 
-def held(session: Session, run_id: int, worker: str | None, lease: str | None) -> Run:
-    """The running run if ``lease`` is its lease (and ``worker``, if given, its holder's
-    name), else 403/409."""
-    run = get_run(session, run_id)
+def held(
+    session: Session, run_id: int, worker: str | None, lease: str | None, *, lock: bool = True
+) -> Run:
+    """The running run, locked (``get_run``), if ``lease`` is its lease (and ``worker``, if
+    given, its holder's name), else 403/409. ``lock=False`` in a read-only session."""
+    run = get_run(session, run_id, lock=lock)
     check_lease(run, lease)
     if run.status != "running" or (worker is not None and run.worker != worker):
         raise Conflict(

@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session
 
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
 from backend.settings import Settings
-from backend.storage.common import check_lease, get_run, held, new_lease, next_rev, touch
+from backend.storage.common import check_lease, get_run, held, new_lease, touch
 from backend.storage.results import latest_test_success
 
 log = logging.getLogger("ugarl.backend")
@@ -176,8 +176,6 @@ def claim(
         "lease_local": local,
         "error": None,
         "traceback": None,
-        "updated_at": now,
-        "rev": next_rev(session),
     }
     if code_version:
         values["code_version"] = code_version
@@ -194,6 +192,7 @@ def claim(
     run = session.get(Run, run_id, populate_existing=True)
     assert run is not None
     _truncate_after_checkpoint(session, run)
+    touch(session, run, now)  # the counter last: its lock is held to commit
     session.commit()
     return run, token
 
@@ -239,7 +238,7 @@ def heartbeat(
 
     A call without the run's current lease is refused (403/409) and changes nothing.
     """
-    run = get_run(session, run_id)
+    run = get_run(session, run_id, lock=True)
     check_lease(run, lease)
     lost = run.status != "running" or run.worker != worker
     now = utcnow()
@@ -270,7 +269,7 @@ def finish(
     The run keeps the lease's hash until its next claim, so the retried finish still proves
     it; a finish without that lease is refused (403/409).
     """
-    run = get_run(session, run_id)
+    run = get_run(session, run_id, lock=True)
     check_lease(run, lease)
     if run.status == status and run.worker == worker and run.finished_at is not None:
         return run

@@ -96,7 +96,7 @@ def list_runs(
 
 def cancel_run(session: Session, run_id: int) -> Run:
     """Queued -> cancelled now; running -> ``cancel_requested`` (the worker stops)."""
-    run = get_run(session, run_id)
+    run = get_run(session, run_id, lock=True)
     now = utcnow()
     if run.status == "queued":
         run.status = "cancelled"
@@ -119,7 +119,7 @@ def retry_run(session: Session, run_id: int, data_dir: Path, start: str = "check
     (nothing changes) when that file is missing or does not match its recorded size and
     checksum. ``start="scratch"`` deletes the run's rows and checkpoint first.
     """
-    run = get_run(session, run_id)
+    run = get_run(session, run_id, lock=True)
     if run.status not in RETRYABLE:
         raise Conflict(
             f"run {run_id} is {run.status}; only failed or cancelled runs can be retried"
@@ -152,7 +152,7 @@ def retry_run(session: Session, run_id: int, data_dir: Path, start: str = "check
 
 def delete_run(session: Session, run_id: int, data_dir: Path) -> None:
     """Delete a run, its rows and its checkpoints; 409 while it runs (cancel first)."""
-    run = get_run(session, run_id)
+    run = get_run(session, run_id, lock=True)
     if run.status == "running" and not run.cancel_requested:
         raise Conflict(f"run {run_id} is running; cancel it first")
     session.delete(run)

@@ -1,4 +1,5 @@
-"""Storage-layer tests: the storage functions called directly on a real, migrated SQLite file."""
+"""Storage-layer tests: the storage functions called directly on a real, migrated database
+(a SQLite file, and a PostgreSQL database: see tests/backend/conftest.py)."""
 
 from __future__ import annotations
 
