@@ -8,6 +8,11 @@ so the delete routes publish them directly.
 
 The SSE ``id`` of a run event is its ``rev``; a reconnecting browser sends it
 back as ``Last-Event-ID`` and first gets every run changed since.
+
+On PostgreSQL a listener thread also ``LISTEN``s on the channel that every
+change-counter update notifies (migration 0005): a notification ends the wait
+between polls, so changes arrive in milliseconds; the poll stays the source of
+truth (a dropped listener connection only costs latency).
 """
 
 from __future__ import annotations
@@ -16,10 +21,12 @@ import asyncio
 import contextlib
 import json
 import logging
+import threading
 from dataclasses import dataclass, field
 
 import anyio
 from sqlalchemy import select
+from sqlalchemy.engine import make_url
 
 from backend.db import Database
 from backend.models import ChangeCounter, Run
@@ -31,6 +38,8 @@ log = logging.getLogger("ugarl.events")
 QUEUE_SIZE = 2000
 #: Most runs one poll reads; more are read on the next iteration right away.
 POLL_BATCH = 500
+#: PostgreSQL channel of the change counter's trigger (migrations/versions/0005).
+CHANNEL = "ugarl_changes"
 
 
 @dataclass(frozen=True)
@@ -60,16 +69,23 @@ class Broadcaster:
         self.last_rev = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task[None] | None = None
+        self._wake: asyncio.Event | None = None
+        self._unlisten = threading.Event()
         self.closing = False
 
     # --- lifecycle (app lifespan) ------------------------------------------------
 
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
+        self._wake = asyncio.Event()
         self.last_rev = await anyio.to_thread.run_sync(self._current_rev)
         self._task = asyncio.create_task(self._run(), name="ugarl-events")
+        if self.db.dialect == "postgresql":
+            self._unlisten.clear()
+            threading.Thread(target=self._listen, name="ugarl-listen", daemon=True).start()
 
     async def stop(self) -> None:
+        self._unlisten.set()
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -92,7 +108,32 @@ class Broadcaster:
                     continue
             except Exception:  # keep streaming through a transient DB error
                 log.exception("event poll failed")
-            await asyncio.sleep(self.poll_seconds)
+            assert self._wake is not None
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._wake.wait(), self.poll_seconds)
+            self._wake.clear()  # before polling: a notification during the poll wakes the next wait
+
+    def _listen(self) -> None:
+        """PostgreSQL: wake the poll loop on every notification (reconnects after errors)."""
+        import psycopg
+
+        url = make_url(self.db.url).set(drivername="postgresql")
+        conninfo = url.render_as_string(hide_password=False)
+        while not self._unlisten.is_set():
+            try:
+                with psycopg.connect(conninfo, autocommit=True) as conn:
+                    conn.execute(f"LISTEN {CHANNEL}")
+                    self._wake_soon()  # changes made while not listening
+                    while not self._unlisten.is_set():
+                        for _ in conn.notifies(timeout=1.0, stop_after=1):
+                            self._wake_soon()
+            except psycopg.Error as exc:
+                log.warning("LISTEN %s failed (%s); polling only, retrying in 5 s", CHANNEL, exc)
+                self._unlisten.wait(5.0)
+
+    def _wake_soon(self) -> None:
+        if self._loop is not None and not self._loop.is_closed() and self._wake is not None:
+            self._loop.call_soon_threadsafe(self._wake.set)
 
     # --- queries -----------------------------------------------------------------
 
