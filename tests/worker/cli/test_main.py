@@ -15,7 +15,7 @@ def test_every_command_is_registered(capsys: pytest.CaptureFixture[str]) -> None
         main(["--help"])
     assert done.value.code == 0
     out = capsys.readouterr().out
-    for command in ("train", "worker", "sweep", "bench", "serve", "study"):
+    for command in ("train", "worker", "sweep", "bench", "serve", "study", "db"):
         assert command in out
 
 
