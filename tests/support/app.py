@@ -46,6 +46,15 @@ def app_client(
         yield keep_leases(client) if leases else client
 
 
+def head_revision() -> str | None:
+    """The newest Alembic revision of ``backend/migrations``."""
+    from alembic.script import ScriptDirectory
+
+    from backend.db import alembic_config
+
+    return ScriptDirectory.from_config(alembic_config()).get_current_head()
+
+
 @contextmanager
 def open_database(tmp: Path) -> Iterator[Database]:
     """A migrated database of the current store (files in ``tmp``), disposed afterwards."""

@@ -39,8 +39,15 @@ def store(request: pytest.FixtureRequest) -> Iterator[str]:
         yield engine
         return
     cluster: PostgresCluster = request.getfixturevalue("postgres_cluster")
-    with databases_from(lambda _tmp: cluster.create_database()):
+    made: list[str] = []
+
+    def new(_tmp: Path) -> str:
+        made.append(cluster.create_database())
+        return made[-1]
+
+    with databases_from(new):
         yield engine
+    cluster.drop_databases(made)  # keeps the throwaway cluster small over the session
 
 
 @pytest.fixture

@@ -115,6 +115,16 @@ class PostgresCluster:
             conn.execute(f'CREATE DATABASE "{name}"')
         return self.url(name)
 
+    def drop_databases(self, urls: list[str]) -> None:
+        """Drop databases made by ``create_database`` (their servers have stopped)."""
+        import psycopg
+
+        dsn = f"host=127.0.0.1 port={self.port} user=postgres password={self.password}"
+        with psycopg.connect(dsn + " dbname=postgres", autocommit=True) as conn:
+            for url in urls:
+                name = url.rsplit("/", 1)[-1]
+                conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
     def stop(self) -> None:
         if self.data.exists():
             self._as_postgres(

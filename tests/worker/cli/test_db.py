@@ -6,6 +6,7 @@ import sqlite3
 import subprocess
 from pathlib import Path
 
+from tests.support.app import head_revision
 from tests.support.server import REPO, ugarl_command
 
 
@@ -22,7 +23,7 @@ def test_migrate_creates_the_newest_schema(tmp_path: Path) -> None:
     with sqlite3.connect(path) as conn:
         (version,) = conn.execute("SELECT version_num FROM alembic_version").fetchone()
         tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-    assert version == "0005" and {"runs", "sweeps", "episode_metrics", "grids"} <= tables
+    assert version == head_revision() and {"runs", "sweeps", "episode_metrics", "grids"} <= tables
     assert _db("migrate", "--database-url", f"sqlite:///{path}").returncode == 0  # idempotent
 
 
