@@ -132,9 +132,9 @@ def checkpoint_file(
     """The held run's latest checkpoint after checking its size and checksum, or why not.
 
     404 if there is none; the problem (a string) if its file is missing or altered: the
-    caller then fails the run with :func:`fail_for_checkpoint`.
+    caller then fails the run with :func:`fail_for_checkpoint`. A read: no row lock.
     """
-    run = held(session, run_id, None, lease)
+    run = held(session, run_id, None, lease, lock=False)
     if run.checkpoint_path is None or run.checkpoint_episode is None:
         raise NotFound(f"run {run_id} has no checkpoint")
     problem = checkpoint_problem(run, data_dir)

@@ -7,7 +7,8 @@ import hmac
 import secrets
 from datetime import datetime
 
-from sqlalchemy import select, update
+from sqlalchemy import ColumnElement, func, select, type_coerce, update
+from sqlalchemy.dialects import postgresql
 from sqlalchemy.orm import Session
 
 from backend.errors import Conflict, Forbidden, NotFound
@@ -45,6 +46,14 @@ def get_run(session: Session, run_id: int, *, lock: bool = False) -> Run:
     if run is None:
         raise NotFound(f"run {run_id} not found")
     return run
+
+
+def has_tag(session: Session, tag: str) -> ColumnElement[bool]:
+    """Filter: the run's tags contain ``tag`` (JSONB ``@>`` on PostgreSQL, json_each on SQLite)."""
+    if session.get_bind().dialect.name == "postgresql":
+        return type_coerce(Run.tags, postgresql.JSONB).contains([tag])
+    tags = func.json_each(Run.tags).table_valued("value")
+    return select(tags.c.value).where(tags.c.value == tag).exists()
 
 
 def require_run(session: Session, run_id: int) -> None:

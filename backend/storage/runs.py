@@ -6,14 +6,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, func, select, type_coerce
-from sqlalchemy.dialects import postgresql
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from backend.errors import Conflict
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, Sweep, utcnow
 from backend.storage.checkpoints import checkpoint_problem, remove_run_files
-from backend.storage.common import get_run, next_rev, touch
+from backend.storage.common import get_run, has_tag, next_rev, touch
 from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES
 
 #: Statuses from which ``cancel_run`` / ``retry_run`` move a run.
@@ -82,11 +81,8 @@ def list_runs(
         query = query.where(Run.critic == critic)
     if sweep_id is not None:
         query = query.where(Run.sweep_id == sweep_id)
-    if tag and session.get_bind().dialect.name == "postgresql":
-        query = query.where(type_coerce(Run.tags, postgresql.JSONB).contains([tag]))
-    elif tag:
-        tags = func.json_each(Run.tags).table_valued("value")
-        query = query.where(select(tags.c.value).where(tags.c.value == tag).exists())
+    if tag:
+        query = query.where(has_tag(session, tag))
     if q:
         query = query.where(Run.name.contains(q, autoescape=True))
     total = session.scalar(select(func.count()).select_from(query.subquery())) or 0

@@ -11,12 +11,13 @@ import json
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.db import raw_rows
 from backend.models import Grid, Run
 from backend.schemas.runs import run_out
+from backend.storage.common import has_tag
 
 Record = dict[str, Any]
 
@@ -26,12 +27,7 @@ class DbSource:
         self.session = session
 
     def runs(self, tag: str) -> list[Record]:
-        tags = func.json_each(Run.tags).table_valued("value")
-        query = (
-            select(Run)
-            .where(select(tags.c.value).where(tags.c.value == tag).exists())
-            .order_by(Run.id)
-        )
+        query = select(Run).where(has_tag(self.session, tag)).order_by(Run.id)
         return [run_out(r) for r in self.session.scalars(query)]
 
     def evaluations(self, run_id: int) -> list[Record]:
