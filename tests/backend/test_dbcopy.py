@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from sqlalchemy import select
 
 from backend.db import Database, alembic_config
 from backend.dbcopy import TABLES, CopyError, copy_database
-from backend.models import ChangeCounter
+from backend.models import ChangeCounter, Run
 from tests.support.postgres import PostgresCluster
 from tests.support.records import TINY, episode_row, eval_row
 from tests.support.server import REPO, LiveServer, ugarl_command
@@ -118,11 +119,22 @@ def test_copy_sqlite_to_postgresql_keeps_every_row(
             assert api.get("/runs/3/metrics").json() == before["metrics"]
             assert api.get("/runs/3/grids", params={"full": 1}).json() == before["grids"]
             assert api.get("/sweeps").json() == before["sweeps"]
-            assert api.get("/worker/runs/1/checkpoint").content == bytes([0]) * 1000
             new = api.post("/runs", json={"config": TINY}).json()["runs"][0]
             assert new["id"] == 6
     finally:
         copy.stop()
+
+    # The copied reference names the same file, with its recorded size and checksum.
+    db = Database.open(target)
+    try:
+        with db.read() as s:
+            run = s.get(Run, 1)
+            assert run is not None and run.checkpoint_path is not None
+            data = (copy.data_dir / run.checkpoint_path).read_bytes()
+            assert data == bytes([0]) * 1000 and run.checkpoint_bytes == 1000
+            assert run.checkpoint_sha256 == hashlib.sha256(data).hexdigest()
+    finally:
+        db.dispose()
 
     # Back from PostgreSQL into a new SQLite file: the same rows again.
     back = f"sqlite:///{tmp_path / 'back.db'}"
