@@ -17,8 +17,8 @@ COPY pyproject.toml README.md ./
 COPY backend backend
 COPY worker worker
 COPY frontend frontend
-# Every other dependency at its exact pin from pyproject.toml (psycopg for PostgreSQL included).
-RUN pip install -e .
+# Every other dependency at its exact pin from pyproject.toml (psycopg for PostgreSQL, Ray).
+RUN pip install -e ".[ray]"
 
 USER ugarl
 ENV UGARL_DATA_DIR=/data/checkpoints

@@ -1,5 +1,7 @@
 # One-command lab deployment: PostgreSQL, the API + dashboard, N training workers.
 #   cp .env.example .env && docker compose up -d --scale worker=4
+# Optional Ray executor instead of the api service (see README, "Deploy"):
+#   docker compose --profile ray-head up -d postgres ray-head
 name: ugarl
 
 services:
@@ -48,6 +50,30 @@ services:
       disable: true  # the image's check asks for the API, which runs in the api container
     depends_on:
       api:
+        condition: service_healthy
+    restart: unless-stopped
+
+  # The server with the Ray executor: runs are Ray tasks (a private Ray in this container, or
+  # the cluster named by UGARL_RAY_ADDRESS) instead of `worker` containers.
+  ray-head:
+    build: .
+    image: ugarl:latest
+    profiles: ["ray-head"]
+    command:
+      ["ugarl", "serve", "--workers", "0", "--host", "0.0.0.0", "--port", "8000",
+       "--executor", "ray"]
+    environment:
+      DATABASE_URL: postgresql+psycopg://${POSTGRES_USER:-ugarl}:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}@postgres:5432/${POSTGRES_DB:-ugarl}
+      UGARL_TOKEN: ${UGARL_TOKEN:?set UGARL_TOKEN in .env}
+      UGARL_DATA_DIR: /data/checkpoints
+      UGARL_RAY_ADDRESS: ${UGARL_RAY_ADDRESS:-}
+    ports:
+      - "${UGARL_PUBLISH:-127.0.0.1:8000}:8000"
+    volumes:
+      - checkpoints:/data/checkpoints
+    shm_size: 2gb  # Ray's object store lives in /dev/shm
+    depends_on:
+      postgres:
         condition: service_healthy
     restart: unless-stopped
 

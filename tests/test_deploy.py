@@ -28,7 +28,7 @@ COMPOSE = REPO / "docker-compose.yml"
 DOCKERFILE = REPO / "Dockerfile"
 ENV_EXAMPLE = REPO / ".env.example"
 #: Services that run the ugarl image (the postgres service takes the postgres image's variables).
-UGARL_SERVICES = ("api", "worker")
+UGARL_SERVICES = ("api", "worker", "ray-head")
 
 
 def _compose() -> dict[str, Any]:
@@ -85,6 +85,9 @@ def test_every_command_is_a_real_ugarl_command_with_real_flags() -> None:
     assert (api.command, api.workers, api.host) == ("serve", 0, "0.0.0.0")
     worker = _parse(services["worker"]["command"][1:])
     assert (worker.command, worker.api) == ("worker", "http://api:8000")
+    ray = _parse(services["ray-head"]["command"][1:])
+    assert (ray.command, ray.executor, ray.workers) == ("serve", "ray", 0)
+    assert services["ray-head"]["profiles"] == ["ray-head"]
     for name in UGARL_SERVICES:
         assert services[name]["command"][0] == "ugarl", name
     # ... and the parser refuses what is not a flag.
@@ -100,10 +103,10 @@ def test_ugarl_containers_get_only_real_settings_and_a_required_token() -> None:
         unknown = sorted(set(env) - settings)
         assert not unknown, f"{name} sets {unknown}, which are not settings (backend/settings.py)"
         assert env["UGARL_TOKEN"].startswith("${UGARL_TOKEN:?"), f"{name}: token not required"
-    api = services["api"]
-    assert api["environment"]["DATABASE_URL"].startswith("postgresql+psycopg://")
-    assert api["depends_on"]["postgres"]["condition"] == "service_healthy"
-    assert "checkpoints:/data/checkpoints" in api["volumes"]
+    for name in ("api", "ray-head"):
+        assert services[name]["environment"]["DATABASE_URL"].startswith("postgresql+psycopg://")
+        assert services[name]["depends_on"]["postgres"]["condition"] == "service_healthy"
+        assert "checkpoints:/data/checkpoints" in services[name]["volumes"]
     assert services["worker"]["depends_on"]["api"]["condition"] == "service_healthy"
     assert "ports" not in services["worker"] and "container_name" not in services["worker"]
     postgres = services["postgres"]
