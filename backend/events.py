@@ -10,7 +10,7 @@ The SSE ``id`` of a run event is its ``rev``; a reconnecting browser sends it
 back as ``Last-Event-ID`` and first gets every run changed since.
 
 On PostgreSQL a listener thread also ``LISTEN``s on the channel that every
-change-counter update notifies (migration 0006): a notification ends the wait
+change-counter update notifies (migration 0007): a notification ends the wait
 between polls, so changes arrive in milliseconds; the poll stays the source of
 truth (a dropped listener connection only costs latency).
 """
@@ -38,7 +38,7 @@ log = logging.getLogger("ugarl.events")
 QUEUE_SIZE = 2000
 #: Most runs one poll reads; more are read on the next iteration right away.
 POLL_BATCH = 500
-#: PostgreSQL channel of the change counter's trigger (migrations/versions/0006).
+#: PostgreSQL channel of the change counter's trigger (migrations/versions/0007).
 CHANNEL = "ugarl_changes"
 
 

@@ -2,8 +2,8 @@
 ``runs.checkpoint_bytes`` as BIGINT (a checkpoint may reach 2 GiB, past int4). Nothing
 changes on SQLite, whose integers are 64-bit already.
 
-Revision ID: 0005
-Revises: 0004
+Revision ID: 0006
+Revises: 0005
 Create Date: 2026-12-15
 """
 
@@ -13,8 +13,8 @@ from collections.abc import Sequence
 
 from alembic import op
 
-revision: str = "0005"
-down_revision: str | None = "0004"
+revision: str = "0006"
+down_revision: str | None = "0005"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
