@@ -23,6 +23,9 @@ from ray.cluster_utils import Cluster
 from tests.support.records import HORIZON
 from tests.support.server import REPO, LiveServer, wait_until
 
+# Tests the executor, not the store: once, on SQLite (tests/backend/conftest.py).
+pytestmark = pytest.mark.single_store
+
 TOKEN = "ray-test-token"
 MiB = 1024 * 1024
 #: A run of a few seconds: small networks, an evaluation and a checkpoint every 2 episodes.
