@@ -1,8 +1,9 @@
 """``create_app(settings) -> FastAPI``: the API, the SSE stream and the static UI.
 
-Request pipeline (outermost first): bearer-token check -> body-size limit ->
-FastAPI routing. Auth comes first so an unauthorised client learns nothing
-(not even whether its body was too large) and nothing is read or changed.
+Request pipeline (outermost first, ``backend.security``): Host -> Origin ->
+bearer token -> body content type, size and encoding -> FastAPI routing. Auth
+comes before the body so an unauthorised client learns nothing (not even
+whether its body was too large) and nothing is read or changed.
 """
 
 from __future__ import annotations
@@ -10,10 +11,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import fcntl
-import hmac
 import logging
 import os
-import re
 import secrets
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -24,14 +23,14 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import OperationalError
-from starlette.middleware.body_limit import RequestBodyLimitMiddleware
-from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import backend.blas  # noqa: F401 - must run before numpy is imported
 from backend.api.main import api_router
 from backend.db import Database, PostgresServerLock
 from backend.errors import ServiceError
 from backend.events import Broadcaster
+from backend.security import BodyGuard, HostGuard, OriginGuard, TokenAuth, json_invalid
 from backend.settings import Settings
 from backend.storage import leases
 from backend.ui import missing_ui_message, mount_ui
@@ -40,80 +39,6 @@ from backend.viewer import RerunViewer
 from worker.core.version import code_version
 
 log = logging.getLogger("ugarl.backend")
-
-SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
-#: Uploads that may use ``max_checkpoint_bytes`` instead of ``max_json_bytes``.
-LARGE_BODY = re.compile(r"^/api/worker/runs/\d+/(checkpoint|recording)$")
-
-
-class TokenAuthMiddleware:
-    """Bearer tokens: the user token on mutating ``/api`` calls, the worker credential on
-    every ``/api/worker`` call (``Settings.worker_credential``).
-
-    A valid token of the other kind gets 403: a user token holder cannot act as a worker
-    (claim a run, upload its checkpoint), nor a worker token holder as a user.
-    """
-
-    def __init__(self, app: ASGIApp, token: str | None, worker_token: str | None = None) -> None:
-        self.app = app
-        self.user = None if token is None else token.encode()
-        worker = worker_token or token
-        self.worker = None if worker is None else worker.encode()
-
-    def _expected(self, scope: Scope) -> tuple[bytes | None, bytes | None]:
-        """(the token this request needs, the other kind's token) or (None, None): open."""
-        path: str = scope.get("path", "")
-        if not path.startswith("/api/"):
-            return None, None
-        if path.startswith("/api/worker/"):
-            return self.worker, self.user
-        if scope.get("method", "GET") not in SAFE_METHODS:
-            return self.user, self.worker
-        return None, None
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        expected, other = (None, None) if scope["type"] != "http" else self._expected(scope)
-        if expected is None:
-            await self.app(scope, receive, send)
-            return
-        given = dict(scope.get("headers") or ()).get(b"authorization", b"")
-        scheme, _, credentials = given.partition(b" ")
-        # Constant-time comparisons: response time does not reveal a prefix match.
-        # (The scheme is case-insensitive, RFC 9110 11.1.)
-        bearer = scheme.lower() == b"bearer"
-        if bearer and hmac.compare_digest(credentials, expected):
-            await self.app(scope, receive, send)
-            return
-        if bearer and other is not None and hmac.compare_digest(credentials, other):
-            kind = "worker" if expected is self.worker else "user"
-            response = JSONResponse(
-                {"detail": f"this token may not make this call: it needs the {kind} token"},
-                status_code=403,
-            )
-        else:
-            detail = "missing bearer token" if not given else "invalid bearer token"
-            response = JSONResponse(
-                {"detail": detail}, status_code=401, headers={"WWW-Authenticate": "Bearer"}
-            )
-        await response(scope, receive, send)
-
-
-class BodyLimitMiddleware:
-    """413 for bodies over the limit: checkpoint uploads get the large one, JSON the small."""
-
-    def __init__(self, app: ASGIApp, json_bytes: int, checkpoint_bytes: int) -> None:
-        self.small = RequestBodyLimitMiddleware(app, json_bytes)
-        self.large = RequestBodyLimitMiddleware(app, checkpoint_bytes)
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if (
-            scope["type"] == "http"
-            and scope.get("method") == "PUT"
-            and LARGE_BODY.match(scope.get("path", ""))
-        ):
-            await self.large(scope, receive, send)
-        else:
-            await self.small(scope, receive, send)
 
 
 class ServerLock:
@@ -236,6 +161,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         return JSONResponse({"detail": clean_errors(exc.errors())}, status_code=422)
 
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # FastAPI turns a body json.loads cannot parse for other reasons than syntax
+        # (nesting deeper than the recursion limit) into a bare 400.
+        if exc.status_code == 400 and isinstance(exc.__cause__, RecursionError | ValueError):
+            return JSONResponse({"detail": json_invalid(None, f"{exc.__cause__}")}, status_code=422)
+        return JSONResponse(
+            {"detail": exc.detail}, status_code=exc.status_code, headers=exc.headers
+        )
+
     @app.exception_handler(OperationalError)
     async def _db_busy(request: Request, exc: OperationalError) -> JSONResponse:
         # busy_timeout makes this rare; a 503 tells clients to retry rather than give up.
@@ -248,12 +183,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(api_router, prefix="/api")
     mount_ui(app, settings.frontend_dir)
+    # add_middleware wraps: the last added runs first.
     app.add_middleware(
-        BodyLimitMiddleware,
+        BodyGuard,
         json_bytes=settings.max_json_bytes,
         checkpoint_bytes=settings.max_checkpoint_bytes,
     )
-    app.add_middleware(
-        TokenAuthMiddleware, token=settings.token, worker_token=settings.worker_token
-    )
+    app.add_middleware(TokenAuth, token=settings.token, worker_token=settings.worker_token)
+    app.add_middleware(OriginGuard)
+    app.add_middleware(HostGuard, names=settings.host_names)
     return app

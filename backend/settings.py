@@ -42,7 +42,16 @@ ENV_VARS: dict[str, str] = {
     "ray_address": "UGARL_RAY_ADDRESS",
     "ray_cpus_per_run": "UGARL_RAY_CPUS_PER_RUN",
     "ray_cancel_grace_seconds": "UGARL_RAY_CANCEL_GRACE_SECONDS",
+    "allowed_hosts": "UGARL_ALLOWED_HOSTS",
+    "heavy_reads": "UGARL_HEAVY_READS",
+    "heavy_read_wait_seconds": "UGARL_HEAVY_READ_WAIT_SECONDS",
+    "stall_seconds": "UGARL_STALL_SECONDS",
 }
+
+#: Host names every server answers to (a loopback bind is reached by these).
+LOOPBACK_HOSTS: frozenset[str] = frozenset({"localhost", "127.0.0.1", "::1"})
+#: Bind addresses that are not a name a client can use in its Host header.
+WILDCARD_HOSTS: frozenset[str] = frozenset({"0.0.0.0", "::", ""})
 
 
 class SettingsError(ValueError):
@@ -129,6 +138,31 @@ class Settings(BaseModel):
 
         dialect_of(url)
         return url
+    allowed_hosts: tuple[str, ...] = Field(
+        (),
+        description="Further Host header names the server answers to (comma-separated in the "
+        "environment), besides localhost, 127.0.0.1, [::1] and the bound host.",
+    )
+    heavy_reads: int = Field(
+        4, ge=1, le=256, description="Heavy reads (metrics, CSV, full grids, compare) at once."
+    )
+    heavy_read_wait_seconds: float = Field(
+        10.0, ge=0, le=600, description="How long a heavy read queues before a 503."
+    )
+    stall_seconds: float = Field(
+        30.0, gt=0, le=3600, description="A streamed response whose reader stops is cut off."
+    )
+
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _split_hosts(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            value = value.split(",")
+        if isinstance(value, list | tuple):
+            return tuple(
+                h.strip().lower().removeprefix("[").removesuffix("]") for h in value if h.strip()
+            )
+        return value
 
     @classmethod
     def load(
@@ -170,6 +204,13 @@ class Settings(BaseModel):
     def worker_credential(self) -> str | None:
         """The bearer the ``/api/worker`` calls need (None: open)."""
         return self.worker_token or self.token
+
+    @property
+    def host_names(self) -> frozenset[str]:
+        """Host header names (lower case, no port or brackets) this server answers to."""
+        bound = self.host.lower().removeprefix("[").removesuffix("]")
+        extra = set() if bound in WILDCARD_HOSTS else {bound}
+        return LOOPBACK_HOSTS | extra | set(self.allowed_hosts)
 
     @property
     def worker_count(self) -> int:
