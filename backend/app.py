@@ -26,6 +26,7 @@ from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import backend.blas  # noqa: F401 - must run before numpy is imported
+from backend.api.heavy import HeavyReads
 from backend.api.main import api_router
 from backend.db import Database, PostgresServerLock
 from backend.errors import ServiceError
@@ -149,13 +150,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.db = db
     app.state.broadcaster = broadcaster
     app.state.viewer = viewer
+    app.state.heavy_reads = HeavyReads(
+        settings.heavy_reads, settings.heavy_read_wait_seconds, settings.stall_seconds
+    )
     app.state.code_version = version
     # Names this server process; its local workers send it with their claims.
     app.state.instance = secrets.token_hex(16)
 
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status)
+        headers = getattr(exc, "headers", None)
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

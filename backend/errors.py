@@ -49,3 +49,13 @@ class Invalid(ServiceError):
     @classmethod
     def at(cls, loc: Sequence[str | int], msg: str, type_: str = "value_error") -> Invalid:
         return cls([{"loc": list(loc), "msg": msg, "type": type_}])
+
+
+class Busy(ServiceError):
+    """503 with ``Retry-After``: the server is at its bound for this kind of work."""
+
+    status = 503
+
+    def __init__(self, detail: Any, retry_after: int = 1) -> None:
+        super().__init__(detail)
+        self.headers = {"Retry-After": str(retry_after)}

@@ -7,7 +7,11 @@ path) sees every change, whoever made it. Deletions have no row left to poll,
 so the delete routes publish them directly.
 
 The SSE ``id`` of a run event is its ``rev``; a reconnecting browser sends it
-back as ``Last-Event-ID`` and first gets every run changed since.
+back as ``Last-Event-ID`` and first gets every run changed since. That catch-up
+comes from the same feed: the broadcaster keeps each run's latest event (up
+to ``FEED_SIZE`` runs), so a reconnect storm costs no queries; only an id older
+than what the feed has seen (the server's start, or evicted runs) is read from
+the database.
 
 On PostgreSQL a listener thread also ``LISTEN``s on the channel that every
 change-counter update notifies (migration 0007): a notification ends the wait
@@ -22,6 +26,7 @@ import contextlib
 import json
 import logging
 import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import anyio
@@ -40,6 +45,8 @@ QUEUE_SIZE = 2000
 POLL_BATCH = 500
 #: PostgreSQL channel of the change counter's trigger (migrations/versions/0007).
 CHANNEL = "ugarl_changes"
+#: Runs whose latest event the feed keeps for catch-ups (~1.5 kB each).
+FEED_SIZE = 10_000
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,7 @@ class Event:
     event: str
     data: str
     rev: int | None = None
+    run_id: int | None = None
 
 
 #: Tells a stream to end (see Broadcaster.close_streams).
@@ -67,6 +75,9 @@ class Broadcaster:
         self.poll_seconds = poll_seconds
         self.subscribers: set[Subscriber] = set()
         self.last_rev = 0
+        #: run id -> its latest event, in rev order; complete for every rev > horizon.
+        self.feed: OrderedDict[int, Event] = OrderedDict()
+        self.horizon = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task[None] | None = None
         self._wake: asyncio.Event | None = None
@@ -79,6 +90,7 @@ class Broadcaster:
         self._loop = asyncio.get_running_loop()
         self._wake = asyncio.Event()
         self.last_rev = await anyio.to_thread.run_sync(self._current_rev)
+        self.horizon = self.last_rev
         self._task = asyncio.create_task(self._run(), name="ugarl-events")
         if self.db.dialect == "postgresql":
             self._unlisten.clear()
@@ -101,6 +113,7 @@ class Broadcaster:
             try:
                 events = await anyio.to_thread.run_sync(self.changes_since, self.last_rev)
                 for ev in events:
+                    self._remember(ev)
                     self._fan_out(ev)
                 if events:
                     self.last_rev = max(self.last_rev, max(ev.rev or 0 for ev in events))
@@ -141,7 +154,29 @@ class Broadcaster:
         """One ``run`` event per run changed after ``rev``, in rev order."""
         with self.db.read() as s:
             runs = s.scalars(select(Run).where(Run.rev > rev).order_by(Run.rev).limit(limit)).all()
-            return [Event("run", json.dumps(run_out(r)), r.rev) for r in runs]
+            return [Event("run", json.dumps(run_out(r)), r.rev, r.id) for r in runs]
+
+    # --- the shared feed -----------------------------------------------------------
+
+    def _remember(self, ev: Event) -> None:
+        if ev.run_id is None or ev.rev is None:
+            return
+        self.feed.pop(ev.run_id, None)
+        self.feed[ev.run_id] = ev
+        if len(self.feed) > FEED_SIZE:
+            _, oldest = self.feed.popitem(last=False)
+            self.horizon = max(self.horizon, oldest.rev or 0)
+
+    def catch_up(self, rev: int) -> list[Event] | None:
+        """Every run's latest event after ``rev``, from the feed; None if it has not seen them."""
+        if rev < self.horizon:
+            return None
+        out = []
+        for ev in reversed(self.feed.values()):
+            if (ev.rev or 0) <= rev:
+                break
+            out.append(ev)
+        return out[::-1]
 
     # --- subscribers ---------------------------------------------------------------
 
@@ -154,6 +189,8 @@ class Broadcaster:
         self.subscribers.discard(sub)
 
     def _fan_out(self, ev: Event) -> None:
+        if ev.event == "run_deleted" and ev.run_id is not None:
+            self.feed.pop(ev.run_id, None)
         for sub in list(self.subscribers):
             try:
                 sub.queue.put_nowait(ev)
@@ -175,6 +212,8 @@ class Broadcaster:
     def publish(self, event: str, payload: dict[str, object]) -> None:
         """Send an event from any thread (route handlers run in a thread pool)."""
         ev = Event(event, json.dumps(payload))
+        if event == "run_deleted" and isinstance(payload.get("id"), int):
+            ev = Event(event, ev.data, None, payload["id"])
         if self._loop is None or self._loop.is_closed():
             return
         try:

@@ -14,9 +14,13 @@ def json_response(body: str | dict[str, Any]) -> Response:
     return Response(text, media_type="application/json")
 
 
+CSV = "text/csv"
+
+
+def csv_headers(filename: str) -> dict[str, str]:
+    """Download as ``filename`` (server-generated: digits and a fixed word, no quoting needed)."""
+    return {"Content-Disposition": f'attachment; filename="{filename}"'}
+
+
 def csv_response(text: str, filename: str) -> Response:
-    return Response(
-        text,
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
-    )
+    return Response(text, media_type=CSV, headers=csv_headers(filename))

@@ -12,6 +12,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from backend.schemas.common import Count
 from worker.contract.config import MAX_GRID
 
 OptFloat = float | None
@@ -20,23 +21,23 @@ OptFloat = float | None
 class EpisodeRecord(BaseModel):
     model_config = ConfigDict(extra="allow", populate_by_name=True)
 
-    episode: int = Field(ge=0)
-    env_steps: int = Field(ge=0)
+    episode: Count
+    env_steps: Count
     success: OptFloat = None
     return_: OptFloat = Field(None, alias="return")
     critic_loss: OptFloat = None
     actor_loss: OptFloat = None
     q_mean: OptFloat = None
     sigma_mean: OptFloat = None
-    collisions: int | None = Field(None, ge=0)
+    collisions: Count | None = None
 
 
 class EvaluationRecord(BaseModel):
     model_config = ConfigDict(extra="allow")
 
-    epoch: int = Field(ge=0)
-    episode: int = Field(ge=0)
-    env_steps: int = Field(ge=0)
+    epoch: Count
+    episode: Count
+    env_steps: Count
     test_success: OptFloat = None
     safe_success: OptFloat = None
     test_return: OptFloat = None
@@ -51,7 +52,7 @@ class GridRecord(BaseModel):
     # NaN cells are allowed (a diverged critic); they come back as null.
     model_config = ConfigDict(extra="allow")
 
-    episode: int = Field(ge=0)
+    episode: Count
     shape: tuple[GridSide, GridSide]
     extent: tuple[float, float, float, float]
     values: list[list[float | None]] | list[float | None] | None = Field(

@@ -7,7 +7,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.models import Run
-from backend.schemas.common import STRICT, Seed, Tag, Timestamp, iso
+from backend.schemas.common import STRICT, Name, Seed, Tag, Timestamp, iso
 from worker.contract.config import TrainConfig
 from worker.contract.statuses import RunStatus
 
@@ -26,7 +26,7 @@ class RunCreate(BaseModel):
     config: StrictTrainConfig = Field(default_factory=StrictTrainConfig)
     seeds: list[Seed] | None = Field(None, min_length=1)
     tags: list[Tag] = Field(default_factory=list, max_length=32)
-    name: str | None = Field(None, min_length=1, max_length=200)
+    name: Name | None = None
 
 
 class RetryIn(BaseModel):

@@ -7,7 +7,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from backend.models import Sweep
-from backend.schemas.common import STRICT, Tag, Timestamp, iso
+from backend.schemas.common import STRICT, Name, Tag, Timestamp, iso
 from backend.schemas.runs import RunOut
 
 
@@ -28,7 +28,7 @@ class SweepCreate(BaseModel):
             "worker.contract.ranges: '0:3' (0, 1, 2; stop excluded), '0:10:2', '0.1,0.2'."
         ),
     )
-    name: str | None = Field(None, min_length=1, max_length=200)
+    name: Name | None = None
     tags: list[Tag] = Field(default_factory=list, max_length=32)
 
 

@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from backend.schemas.common import STRICT, Timestamp, WorkerName
+from backend.schemas.common import STRICT, Count, Text, Timestamp, WorkerName
 from backend.schemas.records import EpisodeRecord, EvaluationRecord, GridRecord
 from backend.schemas.runs import RunOut
 
@@ -17,7 +17,7 @@ class ClaimIn(BaseModel):
     model_config = STRICT
 
     worker: WorkerName
-    code_version: str | None = Field(
+    code_version: Text | None = Field(
         None, max_length=100, description="The worker's git sha or package version."
     )
     pool: str | None = Field(
@@ -49,8 +49,8 @@ class HeartbeatIn(BaseModel):
     model_config = STRICT
 
     worker: WorkerName
-    env_steps: int | None = Field(None, ge=0)
-    episodes: int | None = Field(None, ge=0)
+    env_steps: Count | None = None
+    episodes: Count | None = None
 
 
 class HeartbeatOut(BaseModel):
@@ -87,5 +87,5 @@ class FinishIn(BaseModel):
 
     worker: WorkerName
     status: FinishStatus
-    error: str | None = Field(None, max_length=20_000)
-    traceback: str | None = Field(None, max_length=200_000)
+    error: Text | None = Field(None, max_length=20_000)
+    traceback: Text | None = Field(None, max_length=200_000)

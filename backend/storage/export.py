@@ -1,81 +1,119 @@
-"""CSV export of metric rows: one run's, or a sweep's with the grid's fields as columns."""
+"""CSV export of metric rows: one run's, or a sweep's with the grid's fields as columns.
+
+Exports are written in pages (``results.PAGE_ROWS`` rows per short read
+transaction): one pass collects the columns (the union of the records' keys),
+a second writes the rows, so a sweep of many long runs is never in memory
+whole. Text cells a spreadsheet would run as a formula are neutralised.
+"""
 
 from __future__ import annotations
 
 import csv
 import io
 import json
+from collections.abc import Iterator
+from contextlib import nullcontext
 from typing import Any, Literal
 
 from sqlalchemy.orm import Session
 
 from backend.db import raw_rows
 from backend.storage.common import require_run
+from backend.storage.results import PAGE_ROWS, Pages, Reader
 from backend.storage.sweeps import get_sweep, sweep_runs
 
 Kind = Literal["episodes", "evaluations"]
 
+#: First characters that make Excel, LibreOffice and Sheets read a cell as a formula
+#: (OWASP "CSV injection"); tab and carriage return hide one behind whitespace.
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
 
-def _csv_rows(rows: list[tuple[int, str]], prefix: dict[int, dict[str, Any]]) -> str:
-    """CSV with the union of the records' keys (lists as JSON), after ``prefix`` columns."""
-    records = [(rid, json.loads(data)) for rid, data in rows]
+
+def cell(value: Any) -> Any:
+    """A CSV cell: "" for null, JSON for lists and objects, a quote before a formula.
+
+    Only text is neutralised: numbers are written by Python (``-1.5``) and stay numbers.
+    """
+    if value is None:
+        return ""
+    if isinstance(value, list | dict):
+        return json.dumps(value)
+    if isinstance(value, str) and value.startswith(FORMULA_STARTS):
+        return "'" + value
+    return value
+
+
+def _record_pages(read: Reader, run_ids: list[int], kind: Kind) -> Iterator[list[tuple[int, Any]]]:
+    """(run id, record) pages of every run in turn, in episode (or epoch) order."""
+    table, key = ("episode_metrics", "episode") if kind == "episodes" else ("eval_metrics", "epoch")
+    # `table` and `key` come from the fixed pair above, never from the request.
+    sql = f"SELECT {key}, data FROM {table} WHERE run_id = ? AND {key} >= ? ORDER BY {key} LIMIT ?"
+    for rid in run_ids:
+        start = 0
+        while True:
+            with read() as s:
+                rows = raw_rows(s, sql, (rid, start, PAGE_ROWS))
+            if rows:
+                yield [(rid, json.loads(data)) for _, data in rows]
+            if len(rows) < PAGE_ROWS:
+                break
+            start = rows[-1][0] + 1
+
+
+def csv_pages(
+    read: Reader, run_ids: list[int], kind: Kind, prefix: dict[int, dict[str, Any]]
+) -> Pages:
+    """The runs' episode (or evaluation) rows as CSV, each row after its run's ``prefix``."""
     keys: dict[str, None] = {}
-    for rid, _ in records:
-        keys.update(dict.fromkeys(prefix.get(rid, {})))
-    for _, rec in records:
-        keys.update(dict.fromkeys(rec))
+    record_keys: dict[str, None] = {}
+    for page in _record_pages(read, run_ids, kind):
+        keys.update(dict.fromkeys(prefix.get(page[0][0], {})))
+        for _, rec in page:
+            record_keys.update(dict.fromkeys(rec))
+    keys.update(record_keys)
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(keys)
-    for rid, rec in records:
-        row = {**prefix.get(rid, {}), **rec}
-        writer.writerow(
-            ""
-            if row.get(k) is None
-            else json.dumps(row[k])
-            if isinstance(row[k], list | dict)
-            else row[k]
-            for k in keys
-        )
-    return out.getvalue()
+    for page in _record_pages(read, run_ids, kind):
+        for rid, rec in page:
+            row = {**prefix.get(rid, {}), **rec}
+            writer.writerow(cell(row.get(k)) for k in keys)
+        yield out.getvalue()
+        out.seek(0)
+        out.truncate()
+    yield out.getvalue()
 
 
-def metrics_csv(
-    session: Session, run_ids: list[int], kind: Kind, prefix: dict[int, dict[str, Any]]
-) -> str:
-    """The runs' episode (or evaluation) rows as CSV, each row after its run's ``prefix``."""
-    if not run_ids:
-        return _csv_rows([], prefix)
-    table, order = (
-        ("episode_metrics", "episode") if kind == "episodes" else ("eval_metrics", "epoch")
-    )
-    marks = ",".join("?" * len(run_ids))
-    rows = raw_rows(
-        session,
-        f"SELECT run_id, data FROM {table} WHERE run_id IN ({marks}) ORDER BY run_id, {order}",
-        tuple(run_ids),
-    )
-    return _csv_rows(rows, prefix)
+def run_csv_pages(read: Reader, run_id: int, kind: Kind) -> Pages:
+    """One run's rows (404 for an unknown run, raised before the first page)."""
+    with read() as s:
+        require_run(s, run_id)
+    return csv_pages(read, [run_id], kind, {})
+
+
+def sweep_csv_pages(read: Reader, sweep_id: int, kind: Kind) -> Pages:
+    """Every run's rows, prefixed with run id, name, seed and the grid's fields."""
+    with read() as s:
+        sweep = get_sweep(s, sweep_id)
+        runs = sweep_runs(s, sweep_id)
+        fields = [k for k in sweep.grid if k != "seed"]
+        prefix = {
+            r.id: {
+                "run_id": r.id,
+                "run_name": r.name,
+                "seed": r.seed,
+                **{k: r.config.get(k) for k in fields},
+            }
+            for r in runs
+        }
+    return csv_pages(read, [r.id for r in runs], kind, prefix)
 
 
 def run_csv(session: Session, run_id: int, kind: Kind) -> str:
-    """One run's rows (404 for an unknown run)."""
-    require_run(session, run_id)
-    return metrics_csv(session, [run_id], kind, {})
+    """:func:`run_csv_pages` as one string, on an open session."""
+    return "".join(run_csv_pages(lambda: nullcontext(session), run_id, kind))
 
 
 def sweep_csv(session: Session, sweep_id: int, kind: Kind) -> str:
-    """Every run's rows, prefixed with run id, name, seed and the grid's fields."""
-    sweep = get_sweep(session, sweep_id)
-    runs = sweep_runs(session, sweep_id)
-    fields = [k for k in sweep.grid if k != "seed"]
-    prefix = {
-        r.id: {
-            "run_id": r.id,
-            "run_name": r.name,
-            "seed": r.seed,
-            **{k: r.config.get(k) for k in fields},
-        }
-        for r in runs
-    }
-    return metrics_csv(session, [r.id for r in runs], kind, prefix)
+    """:func:`sweep_csv_pages` as one string, on an open session."""
+    return "".join(sweep_csv_pages(lambda: nullcontext(session), sweep_id, kind))

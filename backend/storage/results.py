@@ -7,7 +7,8 @@ overlapping upload overwrites the same keys: no duplicates, nothing lost.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from datetime import timedelta
 from typing import Any, Literal
 
@@ -163,29 +164,70 @@ def _upsert(
 # --- reading -------------------------------------------------------------------------
 
 
-def metrics_json(session: Session, run_id: int, since: int) -> str:
-    """``{"episodes": [...], "evaluations": [...]}`` with ``episode >= since``, in order.
+#: Rows (episode or evaluation records, ~0.2-0.5 kB each) per page of a streamed read.
+PAGE_ROWS = 500
+#: Grid records per page (up to 256 x 256 cells each).
+PAGE_GRIDS = 8
 
-    The stored JSON rows are concatenated as they are: one indexed range scan
-    and a string join, no dicts rebuilt.
+#: A streamed body: text pieces, read from the database page by page as they are taken.
+Pages = Generator[str, None, None]
+
+#: Opens a short read transaction (``Database.read``): one per page, none held between pages.
+Reader = Callable[[], AbstractContextManager[Session]]
+
+
+def _pages(read: Reader, sql: str, params: tuple[Any, ...], start: int) -> Iterator[list[str]]:
+    """Keyset pages of ``sql`` (``key >= ?`` ... ``LIMIT ?`` selecting ``key, data``)."""
+    while True:
+        with read() as s:
+            rows = raw_rows(s, sql, (*params, start, PAGE_ROWS))
+        if rows:
+            yield [data for _, data in rows]
+        if len(rows) < PAGE_ROWS:
+            return
+        start = rows[-1][0] + 1
+
+
+def _json_list(pages: Iterator[list[str]]) -> Iterator[str]:
+    sep = ""
+    for page in pages:
+        yield sep + ",".join(page)
+        sep = ","
+
+
+def metrics_pages(read: Reader, run_id: int, since: int) -> Pages:
+    """``{"episodes": [...], "evaluations": [...]}`` with ``episode >= since``, in order, in pages.
+
+    The stored JSON rows are concatenated as they are (no dicts rebuilt), one
+    page of rows per short read transaction: a large run is never in memory
+    whole, and a slow reader holds no database snapshot.
     """
-    episodes = raw_rows(
-        session,
-        "SELECT data FROM episode_metrics WHERE run_id = ? AND episode >= ? ORDER BY episode",
-        (run_id, since),
+    yield '{"episodes":['
+    yield from _json_list(
+        _pages(
+            read,
+            "SELECT episode, data FROM episode_metrics WHERE run_id = ? AND episode >= ? "
+            "ORDER BY episode LIMIT ?",
+            (run_id,),
+            since,
+        )
     )
-    evaluations = raw_rows(
-        session,
-        "SELECT data FROM eval_metrics WHERE run_id = ? AND episode >= ? ORDER BY epoch",
-        (run_id, since),
+    yield '],"evaluations":['
+    yield from _json_list(
+        _pages(
+            read,
+            "SELECT epoch, data FROM eval_metrics WHERE run_id = ? AND episode >= ? "
+            "AND epoch >= ? ORDER BY epoch LIMIT ?",
+            (run_id, since),
+            0,
+        )
     )
-    return (
-        '{"episodes":['
-        + ",".join(r[0] for r in episodes)
-        + '],"evaluations":['
-        + ",".join(r[0] for r in evaluations)
-        + "]}"
-    )
+    yield "]}"
+
+
+def metrics_json(session: Session, run_id: int, since: int) -> str:
+    """:func:`metrics_pages` as one string, on an open session."""
+    return "".join(metrics_pages(lambda: nullcontext(session), run_id, since))
 
 
 def grid_index(session: Session, run_id: int, since: int) -> list[dict[str, Any]]:
@@ -198,12 +240,30 @@ def grid_index(session: Session, run_id: int, since: int) -> list[dict[str, Any]
     return [{"episode": e, "shape": [r, c]} for e, r, c in rows]
 
 
+def grids_pages(read: Reader, run_id: int, since: int, encoding: GridEncoding) -> Pages:
+    """``{"grids": [record, ...]}``: every grid record from episode ``since``, in pages."""
+    yield '{"grids":['
+    sep, start = "", since
+    while True:
+        with read() as s:
+            grids = s.scalars(
+                select(Grid)
+                .where(Grid.run_id == run_id, Grid.episode >= start)
+                .order_by(Grid.episode)
+                .limit(PAGE_GRIDS)
+            ).all()
+            page = ",".join(grid_json(g, encoding) for g in grids)
+        if grids:
+            yield sep + page
+            sep, start = ",", grids[-1].episode + 1
+        if len(grids) < PAGE_GRIDS:
+            break
+    yield "]}"
+
+
 def grids_json(session: Session, run_id: int, since: int, encoding: GridEncoding) -> str:
-    """``{"grids": [record, ...]}``: every grid record from episode ``since``."""
-    records = session.scalars(
-        select(Grid).where(Grid.run_id == run_id, Grid.episode >= since).order_by(Grid.episode)
-    ).all()
-    return '{"grids":[' + ",".join(grid_json(g, encoding) for g in records) + "]}"
+    """:func:`grids_pages` as one string, on an open session."""
+    return "".join(grids_pages(lambda: nullcontext(session), run_id, since, encoding))
 
 
 def one_grid_json(session: Session, run_id: int, episode: int, encoding: GridEncoding) -> str:

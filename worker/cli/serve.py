@@ -31,11 +31,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         type=int,
         help="local worker processes (default: CPU count, env UGARL_WORKERS; 0 = API and UI only)",
     )
-    p.add_argument("--token", help="bearer token for mutating and worker calls (env UGARL_TOKEN)")
+    p.add_argument(
+        "--token", help="bearer token every /api call but /api/health needs (env UGARL_TOKEN)"
+    )
     p.add_argument(
         "--worker-token",
         help="a separate bearer token for the worker calls (env UGARL_WORKER_TOKEN; "
         "default: --token)",
+    )
+    p.add_argument(
+        "--allowed-hosts",
+        help="comma-separated further Host names to answer to, besides localhost, 127.0.0.1, "
+        "[::1] and --host (env UGARL_ALLOWED_HOSTS), e.g. the machine's name behind --host 0.0.0.0",
     )
     p.add_argument("--database-url", help="SQLAlchemy URL (env DATABASE_URL)")
     p.add_argument("--data-dir", help="checkpoint folder (env UGARL_DATA_DIR)")
@@ -79,6 +86,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
             "executor": args.executor,
             "ray_address": args.ray_address,
             "ray_cpus_per_run": args.ray_cpus_per_run,
+            "allowed_hosts": args.allowed_hosts,
         }
     )
 

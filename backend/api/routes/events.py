@@ -11,6 +11,7 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from backend.api.deps import BroadcasterDep
 from backend.events import CLOSE
+from backend.schemas.common import Count
 
 router = APIRouter(tags=["events"])
 
@@ -21,7 +22,7 @@ RETRY_MS = 2000
 @router.get("/events", response_class=EventSourceResponse)
 async def events(
     broadcaster: BroadcasterDep,
-    last_event_id: Annotated[str | None, Header()] = None,
+    last_event_id: Annotated[Count | None, Header()] = None,
 ) -> AsyncIterator[ServerSentEvent]:
     """``event: run`` (data: the run object, id: its change counter) whenever a run changes;
     ``event: run_deleted`` (data: ``{"id": n}``) when one is deleted.
@@ -33,12 +34,18 @@ async def events(
     try:
         yield ServerSentEvent(comment="connected", retry=RETRY_MS)
         seen = 0
-        if last_event_id and last_event_id.isdigit():
-            seen = int(last_event_id)
-            while batch := await anyio.to_thread.run_sync(broadcaster.changes_since, seen):
-                for ev in batch:
+        if last_event_id is not None:
+            seen = last_event_id
+            shared = broadcaster.catch_up(seen)
+            if shared is not None:
+                for ev in shared:
                     seen = max(seen, ev.rev or 0)
                     yield ServerSentEvent(raw_data=ev.data, event=ev.event, id=str(ev.rev))
+            else:  # older than the feed: read what it has not seen from the database
+                while batch := await anyio.to_thread.run_sync(broadcaster.changes_since, seen):
+                    for ev in batch:
+                        seen = max(seen, ev.rev or 0)
+                        yield ServerSentEvent(raw_data=ev.data, event=ev.event, id=str(ev.rev))
         while not sub.overflowed and not broadcaster.closing:
             ev = await sub.queue.get()
             if ev is CLOSE:

@@ -4,17 +4,21 @@ from __future__ import annotations
 
 from typing import Annotated
 
+import anyio
 from fastapi import APIRouter, Query, Response
 
 from backend.api.deps import (
     BroadcasterDep,
     CodeVersionDep,
+    DatabaseDep,
     ReadSessionDep,
     SessionDep,
     SettingsDep,
 )
-from backend.api.responses import csv_response, json_response
+from backend.api.heavy import HeavyReadsDep, stream
+from backend.api.responses import CSV, csv_headers, json_response
 from backend.errors import Invalid
+from backend.schemas.common import Count, Int64, Text
 from backend.schemas.runs import (
     GridOut,
     GridsOut,
@@ -65,14 +69,14 @@ def create_runs(
 @router.get("/runs", response_model=RunPage)
 def list_runs(
     session: ReadSessionDep,
-    status: Annotated[str | None, Query(description="Comma-separated statuses.")] = None,
-    task: str | None = None,
-    critic: str | None = None,
-    sweep_id: int | None = None,
-    tag: str | None = None,
-    q: Annotated[str | None, Query(max_length=200, description="Substring of the name.")] = None,
+    status: Annotated[Text | None, Query(description="Comma-separated statuses.")] = None,
+    task: Text | None = None,
+    critic: Text | None = None,
+    sweep_id: Int64 | None = None,
+    tag: Text | None = None,
+    q: Annotated[Text | None, Query(max_length=200, description="Substring of the name.")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[Count, Query()] = 0,
 ) -> dict[str, object]:
     """Runs matching every filter, newest first, with the total count for paging."""
     statuses = [s for s in (status or "").split(",") if s]
@@ -96,19 +100,19 @@ def list_runs(
 
 
 @router.get("/runs/{run_id}", response_model=RunOut)
-def get_run(run_id: int, session: ReadSessionDep) -> dict[str, object]:
+def get_run(run_id: Int64, session: ReadSessionDep) -> dict[str, object]:
     return run_out(load_run(session, run_id))
 
 
 @router.post("/runs/{run_id}/cancel", response_model=RunOut)
-def cancel_run(run_id: int, session: SessionDep) -> dict[str, object]:
+def cancel_run(run_id: Int64, session: SessionDep) -> dict[str, object]:
     """Queued: cancelled at once. Running: the worker is told at its next heartbeat."""
     return run_out(runs.cancel_run(session, run_id))
 
 
 @router.post("/runs/{run_id}/retry", response_model=RunOut)
 def retry_run(
-    run_id: int, session: SessionDep, settings: SettingsDep, body: RetryIn | None = None
+    run_id: Int64, session: SessionDep, settings: SettingsDep, body: RetryIn | None = None
 ) -> dict[str, object]:
     """Failed or cancelled -> queued: ``{"from": "checkpoint"}`` (the default, also without
     a body) resumes from the stored checkpoint, ``{"from": "scratch"}`` starts over."""
@@ -118,7 +122,7 @@ def retry_run(
 
 @router.delete("/runs/{run_id}", status_code=204, response_class=Response)
 def delete_run(
-    run_id: int, session: SessionDep, settings: SettingsDep, events: BroadcasterDep
+    run_id: Int64, session: SessionDep, settings: SettingsDep, events: BroadcasterDep
 ) -> Response:
     """Delete a run with its rows and checkpoints (409 while running; cancel first)."""
     runs.delete_run(session, run_id, settings.data_dir)
@@ -127,40 +131,62 @@ def delete_run(
 
 
 @router.get("/runs/{run_id}/metrics", response_model=MetricsOut)
-def get_metrics(
-    run_id: int, session: ReadSessionDep, since: Annotated[int, Query(ge=0)] = 0
+async def get_metrics(
+    run_id: Int64, db: DatabaseDep, reads: HeavyReadsDep, since: Annotated[Count, Query()] = 0
 ) -> Response:
-    """Episode and evaluation rows with ``episode >= since``, in order, as stored."""
-    require_run(session, run_id)
-    return json_response(results.metrics_json(session, run_id, since))
+    """Episode and evaluation rows with ``episode >= since``, in order, as stored (streamed)."""
+
+    def pages() -> results.Pages:
+        with db.read() as s:
+            require_run(s, run_id)
+        return results.metrics_pages(db.read, run_id, since)
+
+    return await stream(reads, pages, "application/json")
 
 
 @router.get("/runs/{run_id}/metrics.csv", response_class=Response)
-def get_metrics_csv(
-    run_id: int, session: ReadSessionDep, kind: export.Kind = "episodes"
+async def get_metrics_csv(
+    run_id: Int64, db: DatabaseDep, reads: HeavyReadsDep, kind: export.Kind = "episodes"
 ) -> Response:
-    """One run's episode (or ``kind=evaluations``) rows as CSV."""
-    return csv_response(export.run_csv(session, run_id, kind), f"run-{run_id}-{kind}.csv")
+    """One run's episode (or ``kind=evaluations``) rows as CSV (streamed)."""
+    return await stream(
+        reads,
+        lambda: export.run_csv_pages(db.read, run_id, kind),
+        CSV,
+        csv_headers(f"run-{run_id}-{kind}.csv"),
+    )
 
 
 @router.get("/runs/{run_id}/grids", response_model=GridsOut)
-def list_grids(
-    run_id: int,
-    session: ReadSessionDep,
+async def list_grids(
+    run_id: Int64,
+    db: DatabaseDep,
+    reads: HeavyReadsDep,
     full: bool = False,
-    since: Annotated[int, Query(ge=0)] = 0,
+    since: Annotated[Count, Query()] = 0,
     encoding: results.GridEncoding = "list",
 ) -> Response:
-    """Grid index (episode, shape); ``full=1``: every grid record at once (UI cache)."""
-    require_run(session, run_id)
+    """Grid index (episode, shape); ``full=1``: every grid record (UI cache, streamed)."""
     if not full:
-        return json_response({"grids": results.grid_index(session, run_id, since)})
-    return json_response(results.grids_json(session, run_id, since, encoding))
+
+        def index() -> list[dict[str, object]]:
+            with db.read() as s:  # small: one indexed scan of three integer columns
+                require_run(s, run_id)
+                return results.grid_index(s, run_id, since)
+
+        return json_response({"grids": await anyio.to_thread.run_sync(index)})
+
+    def pages() -> results.Pages:
+        with db.read() as s:
+            require_run(s, run_id)
+        return results.grids_pages(db.read, run_id, since, encoding)
+
+    return await stream(reads, pages, "application/json")
 
 
 @router.get("/runs/{run_id}/grids/{episode}", response_model=GridOut)
 def get_grid(
-    run_id: int, episode: int, session: ReadSessionDep, encoding: results.GridEncoding = "list"
+    run_id: Int64, episode: Int64, session: ReadSessionDep, encoding: results.GridEncoding = "list"
 ) -> Response:
     """One grid record."""
     return json_response(results.one_grid_json(session, run_id, episode, encoding))

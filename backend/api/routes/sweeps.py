@@ -9,11 +9,14 @@ from fastapi import APIRouter, Response
 from backend.api.deps import (
     BroadcasterDep,
     CodeVersionDep,
+    DatabaseDep,
     ReadSessionDep,
     SessionDep,
     SettingsDep,
 )
-from backend.api.responses import csv_response
+from backend.api.heavy import HeavyReadsDep, stream
+from backend.api.responses import CSV, csv_headers
+from backend.schemas.common import Int64
 from backend.schemas.runs import RunsOut, run_out
 from backend.schemas.sweeps import (
     SweepCreate,
@@ -76,7 +79,7 @@ def list_sweeps(session: ReadSessionDep) -> dict[str, Any]:
 
 
 @router.get("/sweeps/{sweep_id}", response_model=SweepDetail)
-def get_sweep(sweep_id: int, session: ReadSessionDep) -> dict[str, Any]:
+def get_sweep(sweep_id: Int64, session: ReadSessionDep) -> dict[str, Any]:
     """The sweep with its runs (oldest first) and status counts."""
     sweep = sweeps.get_sweep(session, sweep_id)
     counts = sweeps.status_counts(session, [sweep_id])[sweep_id]
@@ -85,14 +88,14 @@ def get_sweep(sweep_id: int, session: ReadSessionDep) -> dict[str, Any]:
 
 
 @router.post("/sweeps/{sweep_id}/cancel", response_model=RunsOut)
-def cancel_sweep(sweep_id: int, session: SessionDep) -> dict[str, Any]:
+def cancel_sweep(sweep_id: Int64, session: SessionDep) -> dict[str, Any]:
     """Cancel every queued or running run of the sweep."""
     return {"runs": [run_out(r) for r in sweeps.cancel_sweep(session, sweep_id)]}
 
 
 @router.delete("/sweeps/{sweep_id}", status_code=204, response_class=Response)
 def delete_sweep(
-    sweep_id: int, session: SessionDep, settings: SettingsDep, events: BroadcasterDep
+    sweep_id: Int64, session: SessionDep, settings: SettingsDep, events: BroadcasterDep
 ) -> Response:
     """Delete the sweep and all its runs (409 while one runs; cancel first)."""
     for rid in sweeps.delete_sweep(session, sweep_id, settings.data_dir):
@@ -101,9 +104,13 @@ def delete_sweep(
 
 
 @router.get("/sweeps/{sweep_id}/metrics.csv", response_class=Response)
-def sweep_metrics_csv(
-    sweep_id: int, session: ReadSessionDep, kind: export.Kind = "episodes"
+async def sweep_metrics_csv(
+    sweep_id: Int64, db: DatabaseDep, reads: HeavyReadsDep, kind: export.Kind = "episodes"
 ) -> Response:
-    """Every run's rows, prefixed with run id, name, seed and the grid's fields."""
-    text = export.sweep_csv(session, sweep_id, kind)
-    return csv_response(text, f"sweep-{sweep_id}-{kind}.csv")
+    """Every run's rows, prefixed with run id, name, seed and the grid's fields (streamed)."""
+    return await stream(
+        reads,
+        lambda: export.sweep_csv_pages(db.read, sweep_id, kind),
+        CSV,
+        csv_headers(f"sweep-{sweep_id}-{kind}.csv"),
+    )

@@ -12,7 +12,7 @@ from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, InstanceDep, LeaseDep, SessionDep, SettingsDep
 from backend.api.uploads import receive_file
-from backend.schemas.common import WorkerName
+from backend.schemas.common import Count, Int64, WorkerName
 from backend.schemas.runs import RunOut, run_out
 from backend.schemas.worker import (
     CheckpointOut,
@@ -49,7 +49,7 @@ def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: I
 
 @router.post("/runs/{run_id}/heartbeat", response_model=HeartbeatOut)
 def heartbeat(
-    run_id: int,
+    run_id: Int64,
     body: HeartbeatIn,
     session: SessionDep,
     settings: SettingsDep,
@@ -66,7 +66,11 @@ def heartbeat(
 
 @router.post("/runs/{run_id}/results", response_model=ResultsOut)
 def upload_results(
-    run_id: int, body: ResultsIn, session: SessionDep, settings: SettingsDep, lease: LeaseDep = None
+    run_id: Int64,
+    body: ResultsIn,
+    session: SessionDep,
+    settings: SettingsDep,
+    lease: LeaseDep = None,
 ) -> dict[str, int]:
     """Idempotent upserts of episode, evaluation and grid records."""
     return results.upload_results(
@@ -76,11 +80,11 @@ def upload_results(
 
 @router.put("/runs/{run_id}/checkpoint", response_model=CheckpointOut)
 async def put_checkpoint(
-    run_id: int,
+    run_id: Int64,
     request: Request,
     db: DatabaseDep,
     settings: SettingsDep,
-    episode: Annotated[int, Query(ge=0, description="The checkpoint covers episodes < episode.")],
+    episode: Annotated[Count, Query(description="The checkpoint covers episodes < episode.")],
     worker: Annotated[
         WorkerName | None, Query(description="Checked against the lease holder.")
     ] = None,
@@ -116,7 +120,7 @@ async def put_checkpoint(
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
 def get_checkpoint(
-    run_id: int, db: DatabaseDep, settings: SettingsDep, lease: LeaseDep = None
+    run_id: Int64, db: DatabaseDep, settings: SettingsDep, lease: LeaseDep = None
 ) -> FileResponse:
     """The latest checkpoint's bytes with ``X-Checkpoint-Episode`` and ``X-Checkpoint-Sha256``.
 
@@ -139,7 +143,7 @@ def get_checkpoint(
 
 @router.post("/runs/{run_id}/finish", response_model=RunOut)
 def finish(
-    run_id: int, body: FinishIn, session: SessionDep, lease: LeaseDep = None
+    run_id: Int64, body: FinishIn, session: SessionDep, lease: LeaseDep = None
 ) -> dict[str, Any]:
     """Record the outcome of a held run (a repeated identical finish is a no-op)."""
     run = leases.finish(

@@ -18,7 +18,9 @@ from typing import Any
 
 import httpx
 import pytest
-from apitest import TINY, Server, episode_row, eval_row
+
+from tests.support.records import TINY, episode_row, eval_row
+from tests.support.server import LiveServer as Server
 
 BIG = 2**63
 HUGE = 10**30
@@ -214,13 +216,7 @@ def _raw(server: Server, method: str, path: str, head: bytes, body: bytes) -> tu
     url = httpx.URL(server.url)
     with socket.create_connection((url.host, url.port), timeout=30) as s:
         start = f"{method} {path} HTTP/1.1\r\nHost: {url.host}:{url.port}\r\n"
-        s.sendall(
-            start.encode()
-            + b"Connection: close\r\n"
-            + head
-            + b"\r\n"
-            + body
-        )
+        s.sendall(start.encode() + b"Connection: close\r\n" + head + b"\r\n" + body)
         data = b""
         while chunk := s.recv(65536):
             data += chunk

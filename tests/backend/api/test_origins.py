@@ -13,7 +13,10 @@ from typing import Any
 
 import httpx
 import pytest
-from apitest import TINY, TOKEN, Server
+
+from tests.support.records import TINY
+from tests.support.server import TOKEN
+from tests.support.server import LiveServer as Server
 
 StartServer = Callable[..., Server]
 

@@ -21,11 +21,12 @@ from typing import Any
 import httpx
 import pytest
 import uvicorn
-from apitest import TINY, Server, episode_row, eval_row
 from sqlalchemy import event
 
 from backend.app import create_app
 from backend.settings import Settings
+from tests.support.records import TINY, episode_row, eval_row
+from tests.support.server import LiveServer as Server
 
 
 def _drain(api: httpx.Client) -> None:

@@ -1,0 +1,141 @@
+"""Heavy reads (metrics, CSV, full grids, compare): bounded in number, streamed, never stalled.
+
+At most ``heavy_reads`` run at once; a further one queues up to
+``heavy_read_wait_seconds`` and then gets 503 with ``Retry-After``, so many
+readers cost queueing, not memory. A heavy response holds its slot until its
+last byte is sent, and is streamed from pages read in short transactions (one
+page in memory at a time). A reader that stops reading for ``stall_seconds``
+is cut off, so it cannot hold a slot (or a page) for ever.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncGenerator, Callable
+from typing import Annotated, Any
+
+import anyio
+from fastapi import Depends, Request
+from starlette.requests import ClientDisconnect
+from starlette.responses import StreamingResponse
+from starlette.types import Message, Receive, Scope, Send
+
+from backend.errors import Busy
+from backend.storage.results import Pages
+
+log = logging.getLogger("ugarl.backend")
+
+
+class HeavyReads:
+    """A counting semaphore with a bounded wait (created once per app)."""
+
+    def __init__(self, slots: int, wait_seconds: float, stall_seconds: float) -> None:
+        self.slots = slots
+        self.wait_seconds = wait_seconds
+        self.stall_seconds = stall_seconds
+        self._sem = asyncio.Semaphore(slots)
+
+    async def acquire(self) -> Slot:
+        """A slot, after queueing up to ``wait_seconds``; else :class:`Busy` (503)."""
+        try:
+            async with asyncio.timeout(self.wait_seconds):
+                await self._sem.acquire()
+        except TimeoutError:
+            raise Busy(
+                f"too many heavy reads at once (heavy_reads={self.slots}); retry shortly",
+                retry_after=max(1, round(self.wait_seconds)),
+            ) from None
+        return Slot(self._sem)
+
+
+class Slot:
+    """One acquired slot; ``release`` is idempotent."""
+
+    def __init__(self, sem: asyncio.Semaphore) -> None:
+        self._sem: asyncio.Semaphore | None = sem
+
+    def release(self) -> None:
+        if self._sem is not None:
+            self._sem.release()
+            self._sem = None
+
+
+def get_heavy_reads(request: Request) -> HeavyReads:
+    return request.app.state.heavy_reads
+
+
+HeavyReadsDep = Annotated[HeavyReads, Depends(get_heavy_reads)]
+
+
+async def pages_in_thread(pages: Pages) -> AsyncGenerator[bytes, None]:
+    """Each ``next(pages)`` in a worker thread (it reads the database), as bytes."""
+    try:
+        while (page := await anyio.to_thread.run_sync(next, pages, None)) is not None:
+            if page:
+                yield page.encode()
+    finally:
+        pages.close()
+
+
+class HeavyResponse(StreamingResponse):
+    """A streamed response that holds a heavy-read slot and cuts off a stalled reader."""
+
+    def __init__(
+        self,
+        pages: Pages,
+        slot: Slot,
+        stall_seconds: float,
+        media_type: str,
+        headers: dict[str, str] | None = None,
+    ) -> None:
+        self.pages = pages_in_thread(pages)
+        super().__init__(self.pages, media_type=media_type, headers=headers)
+        self.slot = slot
+        self.stall_seconds = stall_seconds
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        async def timed_send(message: Message) -> None:
+            # The server's send waits while the client's socket is full.
+            with anyio.fail_after(self.stall_seconds):
+                await send(message)
+
+        try:
+            await super().__call__(scope, receive, timed_send)
+        except TimeoutError:
+            log.warning(
+                "%s %s: reader stalled for %.0f s, cut off",
+                scope.get("method"),
+                scope.get("path"),
+                self.stall_seconds,
+            )
+        except ClientDisconnect:
+            pass  # the reader left; nothing to send it
+        finally:
+            self.slot.release()
+            await self.pages.aclose()
+
+
+async def heavy(reads: HeavyReads, work: Callable[[], Any]) -> Any:
+    """Run ``work`` (a blocking database read) in a thread while holding a slot."""
+    slot = await reads.acquire()
+    try:
+        return await anyio.to_thread.run_sync(work)
+    finally:
+        slot.release()
+
+
+async def stream(
+    reads: HeavyReads,
+    start: Callable[[], Pages],
+    media_type: str,
+    headers: dict[str, str] | None = None,
+) -> HeavyResponse:
+    """Take a slot, then ``start()`` in a thread (its checks may raise 404) -> the response."""
+    slot = await reads.acquire()
+    try:
+        pages = await anyio.to_thread.run_sync(start)
+    except BaseException:
+        slot.release()
+        raise
+    return HeavyResponse(pages, slot, reads.stall_seconds, media_type, headers)
