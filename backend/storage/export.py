@@ -72,7 +72,9 @@ def csv_pages(
             record_keys.update(dict.fromkeys(rec))
     keys.update(record_keys)
     out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
+    # RFC 4180 line ends: with "\n" alone the csv module leaves a "\r" in a cell unquoted,
+    # and that cell would end its row early in every reader.
+    writer = csv.writer(out, lineterminator="\r\n")
     writer.writerow(keys)
     for page in _record_pages(read, run_ids, kind):
         for rid, rec in page:

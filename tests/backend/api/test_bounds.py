@@ -303,7 +303,7 @@ def test_csv_exports_neutralise_formula_cells(api: httpx.Client) -> None:
     def rows(path: str, **params: Any) -> list[dict[str, str]]:
         resp = api.get(path, params=params)
         assert resp.status_code == 200, resp.text
-        return list(csv.DictReader(io.StringIO(resp.text)))
+        return list(csv.DictReader(io.StringIO(resp.text, newline="")))
 
     for table in (
         rows(f"/runs/{rid}/metrics.csv"),
