@@ -187,6 +187,34 @@ export function errorMessage(err) {
   return err.message || String(err);
 }
 
+/** `attachment; filename="run-1-episodes.csv"` -> the file name (or null). */
+function attachmentName(disposition) {
+  const m = /filename="?([^";]+)"?/i.exec(disposition || "");
+  return m ? m[1] : null;
+}
+
+/**
+ * Download links to the API (`<a href="/api/..." download>`) carry the token too:
+ * a plain link cannot send it, so with a token the file is fetched and saved from a blob.
+ */
+export function installDownloads(root = document) {
+  root.addEventListener("click", async (e) => {
+    const a = e.target instanceof Element ? e.target.closest("a[download][href^='/api/']") : null;
+    if (!a || !getToken() || e.button !== 0 || e.metaKey || e.ctrlKey || e.shiftKey) return;
+    e.preventDefault();
+    const href = a.getAttribute("href");
+    const res = await api(href, { raw: true }); // errors reach the page's error toast
+    const url = URL.createObjectURL(await res.blob());
+    const save = document.createElement("a");
+    save.href = url;
+    save.download = attachmentName(res.headers.get("content-disposition")) || href.split("/").pop();
+    document.body.appendChild(save);
+    save.click();
+    save.remove();
+    setTimeout(() => URL.revokeObjectURL(url), 60_000);
+  });
+}
+
 // --- tiny in-memory cache for GETs that never change (schema) ---------------
 const cache = new Map();
 export function cached(key, fn) {

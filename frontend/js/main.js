@@ -1,7 +1,7 @@
 // Entry point: hash router, navigation, settings dialog, live-status pill.
-import { errorMessage, getToken, setToken } from "./api.js";
+import { errorMessage, getToken, installDownloads, setToken } from "./api.js";
 import { loadContract } from "./contract.js";
-import { onStatus, startEvents } from "./sse.js";
+import { onStatus, restartEvents, startEvents } from "./sse.js";
 import { errorBox, esc, toast } from "./util.js";
 import * as compareView from "./views/compare/index.js";
 import * as detailView from "./views/detail/index.js";
@@ -125,6 +125,9 @@ function setupSettings() {
     if (e.submitter?.value !== "save") return;
     setToken(input.value.trim());
     btn.classList.toggle("has-token", !!getToken());
+    // With a token on the server every read needs it: reload what the old one could not.
+    restartEvents();
+    route();
   });
   btn.classList.toggle("has-token", !!getToken());
 }
@@ -158,6 +161,7 @@ function init() {
   started = true;
   setupSettings();
   setupLiveStatus();
+  installDownloads();
   startEvents();
   window.addEventListener("hashchange", route);
   route();

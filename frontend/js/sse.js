@@ -1,12 +1,15 @@
-// Live updates: one EventSource on /api/events shared by every view.
-// `event: run` carries a run object. Reconnects with backoff when the
-// connection is closed (EventSource retries on its own only while the
-// server answers; a CLOSED source is replaced here).
+// Live updates: one stream of /api/events shared by every view.
+// `event: run` carries a run object. Read with fetch rather than EventSource
+// because EventSource cannot send the API token, which every /api read needs
+// when the server has one; the stream sends the last event id back on
+// reconnect (Last-Event-ID), as EventSource would, and reconnects with backoff.
+import { getToken } from "./api.js";
 
 const listeners = new Set();
 const deleteListeners = new Set();
 const statusListeners = new Set();
-let source = null;
+let controller = null;
+let lastId = null;
 let retryMs = 1000;
 let retryTimer = null;
 let state = "connecting";
@@ -33,44 +36,16 @@ function dispatch(run) {
   }
 }
 
-function connect() {
-  clearTimeout(retryTimer);
-  if (source) {
-    try {
-      source.close();
-    } catch {
-      /* ignore */
-    }
-  }
-  setState("connecting");
-  let es;
+function fire(event, data) {
+  let msg;
   try {
-    es = new EventSource("/api/events");
-  } catch (_e) {
-    scheduleReconnect();
+    msg = JSON.parse(data);
+  } catch {
     return;
   }
-  source = es;
-  es.onopen = () => {
-    retryMs = 1000;
-    setState("live");
-  };
-  es.addEventListener("run", (ev) => {
-    let run;
-    try {
-      run = JSON.parse(ev.data);
-    } catch {
-      return;
-    }
-    if (run && typeof run === "object" && run.id !== undefined) dispatch(run);
-  });
-  es.addEventListener("run_deleted", (ev) => {
-    let msg;
-    try {
-      msg = JSON.parse(ev.data);
-    } catch {
-      return;
-    }
+  if (event === "run") {
+    if (msg && typeof msg === "object" && msg.id !== undefined) dispatch(msg);
+  } else if (event === "run_deleted") {
     for (const fn of deleteListeners) {
       try {
         fn(msg.id);
@@ -78,13 +53,68 @@ function connect() {
         console.error(e);
       }
     }
-  });
-  es.onerror = () => {
-    if (es.readyState === EventSource.CLOSED) {
-      setState("offline");
-      scheduleReconnect();
-    } else setState("connecting");
+  }
+}
+
+/** Parse a text/event-stream body (the WHATWG "server-sent events" rules) until it ends. */
+async function readEvents(body) {
+  const reader = body.pipeThrough(new TextDecoderStream()).getReader();
+  let buf = "";
+  let event = "message";
+  let data = [];
+  const line = (text) => {
+    if (text === "") {
+      if (data.length) fire(event, data.join("\n"));
+      event = "message";
+      data = [];
+      return;
+    }
+    if (text.startsWith(":")) return; // a comment (the server's "connected")
+    const colon = text.indexOf(":");
+    const field = colon < 0 ? text : text.slice(0, colon);
+    let value = colon < 0 ? "" : text.slice(colon + 1);
+    if (value.startsWith(" ")) value = value.slice(1);
+    if (field === "event") event = value;
+    else if (field === "data") data.push(value);
+    else if (field === "id" && !value.includes("\0")) lastId = value;
   };
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) return;
+    buf += value;
+    for (;;) {
+      const nl = buf.search(/[\r\n]/);
+      if (nl < 0 || (buf[nl] === "\r" && nl === buf.length - 1)) break; // "\r\n" may be split
+      const skip = buf[nl] === "\r" && buf[nl + 1] === "\n" ? 2 : 1;
+      line(buf.slice(0, nl));
+      buf = buf.slice(nl + skip);
+    }
+  }
+}
+
+async function connect() {
+  clearTimeout(retryTimer);
+  if (controller) controller.abort();
+  const ctl = new AbortController();
+  controller = ctl;
+  setState("connecting");
+  const headers = { Accept: "text/event-stream" };
+  const token = getToken();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  if (lastId !== null) headers["Last-Event-ID"] = lastId;
+  try {
+    const res = await fetch("/api/events", { headers, signal: ctl.signal, cache: "no-store" });
+    if (!res.ok || !res.body) throw new Error(`HTTP ${res.status}`);
+    retryMs = 1000;
+    setState("live");
+    await readEvents(res.body);
+  } catch {
+    /* dropped, refused or replaced: handled below */
+  }
+  if (controller !== ctl) return; // replaced by a newer connection
+  controller = null;
+  setState("offline");
+  scheduleReconnect();
 }
 
 function scheduleReconnect() {
@@ -93,18 +123,22 @@ function scheduleReconnect() {
   retryMs = Math.min(retryMs * 2, 15000);
 }
 
+let started = false;
+
 /** Start the shared connection (idempotent). */
 export function startEvents() {
-  if (!source) connect();
+  if (started) return;
+  started = true;
+  connect();
   // a page coming back from the background reconnects at once
   document.addEventListener("visibilitychange", () => {
-    if (
-      document.visibilityState === "visible" &&
-      source &&
-      source.readyState === EventSource.CLOSED
-    )
-      connect();
+    if (document.visibilityState === "visible" && state === "offline") connect();
   });
+}
+
+/** Reconnect now (the API token changed). */
+export function restartEvents() {
+  if (started) connect();
 }
 
 /** Subscribe to run updates; returns an unsubscribe function. */

@@ -590,23 +590,29 @@ def test_run_deleted_elsewhere_disappears_live(page, server) -> None:
 
 
 def test_api_token_from_the_settings_box(browser, tmp_path) -> None:
-    """With a token on the server, mutations fail readably until the token is set in Settings."""
+    """With a token on the server every API call but /api/health needs it (reads too): the
+    views say so until it is set in Settings; then the form, the live stream and the CSV
+    download all work with it."""
     srv = LiveServer(tmp_path, token="ui-secret").start()
     try:
-        ctx = browser.new_context(viewport={"width": 1440, "height": 900}, base_url=srv.url)
+        ctx = browser.new_context(
+            viewport={"width": 1440, "height": 900}, base_url=srv.url, accept_downloads=True
+        )
         page = ctx.new_page()
         page.set_default_timeout(20_000)
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
         try:
             page.goto("/#/new")
-            page.wait_for_selector("#run-form")
-            page.click("button[data-preset='tiny']")
-            page.click("#submit-btn")
-            page.wait_for_selector("#form-error:not([hidden])")
-            assert "API token in Settings" in page.inner_text("#form-error")
+            page.wait_for_selector("text=API token in Settings")
+            assert page.get_attribute("#live-status", "data-state") != "live"
             page.click("#settings-btn")
             page.fill("#token-input", "ui-secret")
             page.click("#token-save")
             assert page.evaluate("localStorage.getItem('ugarl.token')") == "ui-secret"
+            page.wait_for_selector("#run-form")  # the view reloaded with the token
+            page.wait_for_selector("#live-status[data-state='live']")
+            page.click("button[data-preset='tiny']")
             with page.expect_response(
                 lambda r: r.url.endswith("/api/runs") and r.request.method == "POST"
             ) as resp:
@@ -614,7 +620,17 @@ def test_api_token_from_the_settings_box(browser, tmp_path) -> None:
             assert resp.value.status == 201
             assert resp.value.request.headers["authorization"] == "Bearer ui-secret"
             page.wait_for_url(re.compile(r".*#/runs/\d+$"))
+            rid = int(page.url.rsplit("/", 1)[1])
             page.wait_for_selector("#d-title .badge[data-status='queued']")
+            # A change made elsewhere arrives over the token-authenticated event stream.
+            with srv.client() as api:
+                assert api.post(f"/runs/{rid}/cancel").status_code == 200
+            page.wait_for_selector("#d-title .badge[data-status='cancelled']")
+            with page.expect_download() as download:
+                page.click(f"a[download][href='/api/runs/{rid}/metrics.csv']")
+            assert download.value.suggested_filename == f"run-{rid}-episodes.csv"
+            assert download.value.failure() is None
+            assert not errors, errors
         finally:
             ctx.close()
     finally:
