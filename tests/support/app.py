@@ -42,7 +42,8 @@ def app_client(
     """
     app = create_app(settings_for(tmp, token=token, **overrides))
     headers = {"Authorization": f"Bearer {token}"} if token else {}
-    with TestClient(app, base_url="http://testserver/api", headers=headers) as client:
+    # A Host the server answers to (backend.security.HostGuard), as a browser's would be.
+    with TestClient(app, base_url="http://localhost/api", headers=headers) as client:
         yield keep_leases(client) if leases else client
 
 

@@ -1,5 +1,5 @@
-"""With a token: mutating and worker calls need ``Authorization: Bearer``; 401 changes nothing.
-Without one, a non-loopback bind is refused."""
+"""With a token: every ``/api`` call but ``/api/health`` needs ``Authorization: Bearer``, reads
+included; 401 changes nothing. Without one, a non-loopback bind is refused."""
 
 from __future__ import annotations
 
@@ -82,21 +82,41 @@ def test_unauthorised_calls_get_401_and_change_nothing(
     assert _state(server) == before
 
 
-def test_reads_are_open(server: LiveServer, run_id: int) -> None:
+def test_with_a_token_every_api_read_needs_it(server: LiveServer) -> None:
+    with server.client() as api:
+        (run,) = api.post("/runs", json={"config": TINY}).json()["runs"]
+        rid = run["id"]
+        sweep = api.post("/sweeps", json={"base": TINY, "grid": {"seed": [0]}}).json()["sweep"]
+    reads = [
+        "/runs",
+        f"/runs/{rid}",
+        f"/runs/{rid}/metrics",
+        f"/runs/{rid}/metrics.csv",
+        f"/runs/{rid}/grids",
+        f"/runs/{rid}/grids/0",
+        "/sweeps",
+        f"/sweeps/{sweep['id']}",
+        f"/sweeps/{sweep['id']}/metrics.csv",
+        f"/compare?runs={rid}",
+        "/schema",
+        "/events",
+        "/nonexistent",
+    ]
     with httpx.Client(base_url=server.url + "/api", timeout=30) as anon:
-        for path in (
-            "/runs",
-            f"/runs/{run_id}",
-            f"/runs/{run_id}/metrics",
-            f"/runs/{run_id}/grids",
-            "/sweeps",
-            "/schema",
-            "/health",
-            f"/compare?runs={run_id}",
-        ):
-            assert anon.get(path).status_code == 200, path
-        assert anon.get("/health").json()["auth"] is True
-    assert httpx.get(server.url + "/").status_code == 200
+        for path in reads:
+            resp = anon.get(path)
+            assert resp.status_code == 401, (path, resp.status_code)
+            assert resp.headers["www-authenticate"] == "Bearer"
+        wrong = anon.get("/runs", headers={"Authorization": "Bearer nope"})
+        assert wrong.status_code == 401
+        health = anon.get("/health")
+        assert health.status_code == 200 and health.json()["auth"] is True
+    assert httpx.get(server.url + "/").status_code == 200  # the UI itself is static
+    with server.client() as api:
+        for path in reads[:-2]:
+            assert api.get(path).status_code in (200, 404), path
+        with api.stream("GET", "/events") as resp:
+            assert resp.status_code == 200
 
 
 def test_the_token_works(server: LiveServer, run_id: int) -> None:

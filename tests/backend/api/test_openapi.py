@@ -20,7 +20,7 @@ NOT_JSON = {
 
 
 def test_every_json_route_declares_its_response_model(app: TestClient) -> None:
-    spec = app.get("http://testserver/openapi.json").json()
+    spec = app.get("http://localhost/openapi.json").json()
     missing = []
     for path, methods in spec["paths"].items():
         for method, op in methods.items():

@@ -2,8 +2,8 @@
 
 The Host header must name this server; a browser's mutating request must be
 same-origin (``Origin`` / ``Sec-Fetch-Site``); JSON endpoints take only
-``Content-Type: application/json``. With a token, every ``/api`` route but
-``/api/health`` needs it, reads included.
+``Content-Type: application/json``. (With a token every ``/api`` route but
+``/api/health`` needs it, reads included: ``test_auth.py``.)
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ import httpx
 import pytest
 
 from tests.support.records import TINY
-from tests.support.server import TOKEN
 from tests.support.server import LiveServer as Server
 
 StartServer = Callable[..., Server]
@@ -157,48 +156,3 @@ def test_json_content_type_with_parameters_and_bodyless_actions_work(open_server
         assert resp.status_code == 201, resp.text
         # curl -X POST .../cancel: no body, no content type
         assert c.post(f"/api/runs/{rid}/cancel").status_code == 200
-
-
-@pytest.fixture(scope="module")
-def token_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = Server(tmp_path_factory.mktemp("origins-token"), token=TOKEN)
-    s.start()
-    yield s
-    s.stop()
-
-
-def test_with_a_token_every_api_read_needs_it(token_server: Server) -> None:
-    with token_server.client() as api:
-        (run,) = api.post("/runs", json={"config": TINY}).json()["runs"]
-        rid = run["id"]
-        sweep = api.post("/sweeps", json={"base": TINY, "grid": {"seed": [0]}}).json()["sweep"]
-    reads = [
-        "/runs",
-        f"/runs/{rid}",
-        f"/runs/{rid}/metrics",
-        f"/runs/{rid}/metrics.csv",
-        f"/runs/{rid}/grids",
-        f"/runs/{rid}/grids/0",
-        "/sweeps",
-        f"/sweeps/{sweep['id']}",
-        f"/sweeps/{sweep['id']}/metrics.csv",
-        f"/compare?runs={rid}",
-        "/schema",
-        "/events",
-        "/nonexistent",
-    ]
-    with httpx.Client(base_url=token_server.url + "/api", timeout=30) as anon:
-        for path in reads:
-            resp = anon.get(path)
-            assert resp.status_code == 401, (path, resp.status_code)
-            assert resp.headers["www-authenticate"] == "Bearer"
-        wrong = anon.get("/runs", headers={"Authorization": "Bearer nope"})
-        assert wrong.status_code == 401
-        health = anon.get("/health")
-        assert health.status_code == 200 and health.json()["auth"] is True
-    assert httpx.get(token_server.url + "/").status_code == 200  # the UI itself is static
-    with token_server.client() as api:
-        for path in reads[:-2]:
-            assert api.get(path).status_code in (200, 404), path
-        with api.stream("GET", "/events") as resp:
-            assert resp.status_code == 200

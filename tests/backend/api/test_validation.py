@@ -85,11 +85,11 @@ def test_malformed_bodies_are_4xx(api: httpx.Client, body: bytes) -> None:
     assert _count(api) == before
 
 
-def test_wrong_content_type_is_422(api: httpx.Client) -> None:
+def test_wrong_content_type_is_415(api: httpx.Client) -> None:
     resp = api.post(
         "/runs", content=json.dumps({"config": TINY}), headers={"content-type": "text/plain"}
     )
-    assert resp.status_code == 422
+    assert resp.status_code == 415  # more cases in test_origins.py
 
 
 def test_unknown_top_level_field(api: httpx.Client) -> None:
