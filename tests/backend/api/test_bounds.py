@@ -124,7 +124,7 @@ def test_huge_query_integers_are_422_naming_the_parameter(api: httpx.Client, n: 
 
 @pytest.mark.parametrize("value", [str(BIG), str(HUGE), "-1", "12x"])
 def test_bad_last_event_id_is_422(server: Server, value: str) -> None:
-    resp = httpx.get(server.url + "/api/events", headers={"Last-Event-ID": value}, timeout=30)
+    resp = httpx.get(server.url + "/api/events", headers={"Last-Event-ID": value}, timeout=10)
     assert resp.status_code == 422, resp.text
     assert "last-event-id" in [n.lower() for n in _loc_names(resp)]
 
