@@ -609,7 +609,7 @@ def test_api_token_from_the_settings_box(browser, tmp_path) -> None:
             page.click("#settings-btn")
             page.fill("#token-input", "ui-secret")
             page.click("#token-save")
-            # The dialog's close event (which saves) is dispatched after the click returns.
+            # Saved by the form's submit handler; the assertion waits for it.
             page.wait_for_function("localStorage.getItem('ugarl.token') === 'ui-secret'")
             page.wait_for_selector("#run-form")  # the view reloaded with the token
             page.wait_for_selector("#live-status[data-state='live']")
