@@ -52,6 +52,12 @@ TARGETS = {"added_mib": 150.0, "p50_ms": 100.0, "p95_ms": 500.0}
 MARK = "<!-- bench_readers -->"
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of the process so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def rss_mib(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -215,6 +221,7 @@ async def streams_and_gets(
         write = asyncio.create_task(writer())
         await asyncio.sleep(2)
         sem = asyncio.Semaphore(concurrency)
+        cpu0 = cpu_seconds(server.proc.pid)
 
         async def get(k: int) -> None:
             nonlocal failures
@@ -227,6 +234,7 @@ async def streams_and_gets(
                 failures += resp.status_code != 200
 
         await asyncio.gather(*(get(k) for k in range(gets)))
+        cpu_ms = (cpu_seconds(server.proc.pid) - cpu0) * 1000 / gets
         stop.set()
         write.cancel()
         for t in tasks:
@@ -239,7 +247,8 @@ async def streams_and_gets(
         "max_ms": flat[-1],
         "per_path_p50_ms": {p: statistics.median(v) for p, v in latencies.items()},
         "failures": failures,
-        "events_per_stream": statistics.median(received),
+        "events_per_stream": statistics.median(received) if received else 0,
+        "server_cpu_ms_per_get": cpu_ms,
     }
 
 
@@ -254,6 +263,9 @@ def measure(src: Path, args: argparse.Namespace) -> dict[str, Any]:
                 fill_s = time.perf_counter() - t0
                 size = len(api.get(f"/runs/{worker.rid}/metrics").content)
                 stalled = stalled_readers(server, worker.rid, args.stalled, args.hold)
+                alone = asyncio.run(
+                    streams_and_gets(server, worker, args.episodes, 0, args.gets, args.concurrency)
+                )
                 mixed = asyncio.run(
                     streams_and_gets(
                         server, worker, args.episodes, args.streams, args.gets, args.concurrency
@@ -261,7 +273,8 @@ def measure(src: Path, args: argparse.Namespace) -> dict[str, Any]:
                 )
         finally:
             server.stop()
-    return {"fill_s": fill_s, "metrics_bytes": size, **stalled, **mixed}
+    alone = {f"alone_{k}": v for k, v in alone.items()}
+    return {"fill_s": fill_s, "metrics_bytes": size, **stalled, **mixed, **alone}
 
 
 def extract(rev: str, dest: Path) -> Path:
@@ -290,6 +303,15 @@ def report(results: dict[str, dict[str, Any]], args: argparse.Namespace, command
         ("**GET p50** (target < 100 ms)", lambda r: f"**{r['p50_ms']:.0f} ms**"),
         ("**GET p95** (target < 500 ms)", lambda r: f"**{r['p95_ms']:.0f} ms**"),
         ("GET max", lambda r: f"{r['max_ms']:.0f} ms"),
+        ("server CPU per GET (load-independent)", lambda r: f"{r['server_cpu_ms_per_get']:.1f} ms"),
+        (
+            "same GETs without streams: p50 / p95",
+            lambda r: f"{r['alone_p50_ms']:.0f} / {r['alone_p95_ms']:.0f} ms",
+        ),
+        (
+            "same GETs without streams: server CPU per GET",
+            lambda r: f"{r['alone_server_cpu_ms_per_get']:.1f} ms",
+        ),
         ("failed GETs", lambda r: str(r["failures"])),
         ("events received per stream (median)", lambda r: f"{r['events_per_stream']:.0f}"),
     ]
