@@ -24,6 +24,10 @@ from pydantic import TypeAdapter, ValidationError
 
 from worker.contract.config import TrainConfig
 
+#: Most values one range may stand for (``max_sweep_runs`` is at most 100,000): a range is
+#: counted before it is built, so ``0:10**20`` is an error, not a 100-exabyte list.
+MAX_RANGE_VALUES = 100_000
+
 
 class RangeError(ValueError):
     """A grid value that cannot be parsed; ``field`` names the config field."""
@@ -74,10 +78,13 @@ def int_range(name: str, spec: str) -> list[int]:
         raise RangeError(name, f"invalid range {spec!r}, expected start:stop[:step]") from None
     if len(bounds) not in (2, 3) or (len(bounds) == 3 and bounds[2] == 0):
         raise RangeError(name, f"invalid range {spec!r}, expected start:stop[:step]")
-    values = list(range(*bounds))
-    if not values:
+    start, stop, step = (*bounds, 1)[:3]
+    count = max(0, -((start - stop) // step))  # ceil((stop - start) / step), any int size
+    if count > MAX_RANGE_VALUES:
+        raise RangeError(name, f"range {spec!r} has {count} values; at most {MAX_RANGE_VALUES}")
+    if not count:
         raise RangeError(name, f"range {spec!r} is empty (stop is excluded)")
-    return values
+    return list(range(start, stop, step))
 
 
 def parse_values(name: str, text: str) -> list[Any]:

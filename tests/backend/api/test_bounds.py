@@ -318,3 +318,17 @@ def test_csv_exports_neutralise_formula_cells(api: httpx.Client) -> None:
     assert sweep_row["run_name"].startswith("'=")
     (ev,) = rows(f"/runs/{rid}/metrics.csv", kind="evaluations")
     assert ev["note"] == "'=2"
+
+
+@pytest.mark.parametrize("spec", [f"0:{HUGE}", "0:1000000000", f"{-BIG}:{BIG}:1"])
+def test_huge_ranges_are_422_before_they_are_built(api: httpx.Client, spec: str) -> None:
+    """A range is counted before it is expanded: ``0:10**30`` is no 500 and no 10^30-long list."""
+    before = _count(api)
+    for path in ("/sweeps/preview", "/sweeps"):
+        resp = api.post(path, json={"base": TINY, "grid": {"seed": spec}}, timeout=30)
+        assert resp.status_code == 422, (path, resp.status_code, resp.text[:300])
+        assert ["body", "grid", "seed"] in [e["loc"] for e in resp.json()["detail"]], resp.text
+    resp = api.get("/studies/smoke", params={"seeds": spec}, timeout=30)
+    assert resp.status_code == 422, resp.text[:300]
+    assert "seeds" in _loc_names(resp)
+    assert _count(api) == before
