@@ -205,16 +205,31 @@ export async function mount(el, ctx) {
   try {
     run = await api(`/api/runs/${runId}`);
   } catch (err) {
-    el.innerHTML = missingHtml(runId, err);
+    if (ctx.isCurrent()) el.innerHTML = missingHtml(runId, err);
     return () => {};
   }
+  if (!ctx.isCurrent()) return () => {}; // navigated away while loading
   const store = createStore(initialState(run));
   const obstacle = OBSTACLE_TASKS.has(run.config?.task);
   el.innerHTML = shellHtml(runId, obstacle).text;
+  const shell = [...el.children]; // this view's nodes (the next view may own `el` at dispose)
   const $ = (sel) => el.querySelector(sel);
   const v = { $, store, runId, obstacle, disposed: false };
   mountParts(v);
   const disposers = [v.heat.stopPlay, ...mountLive(v)];
+  const dispose = () => {
+    v.disposed = true;
+    for (const d of disposers) {
+      try {
+        d();
+      } catch {
+        // keep disposing the rest
+      }
+    }
+    if (!plotlyReady()) return;
+    for (const node of shell)
+      for (const d of node.querySelectorAll(".js-plotly-plot")) Plotly.purge(d);
+  };
 
   // first paint
   renderHeader($, run);
@@ -224,8 +239,11 @@ export async function mount(el, ctx) {
   } catch (err) {
     $("#curves-empty").innerHTML = errorBox(errorMessage(err));
   }
+  // Navigated away while loading: the router disposes; draw nothing into the next view.
+  if (!ctx.isCurrent()) return dispose;
   v.drawMetrics();
   await v.heat.init();
+  if (!ctx.isCurrent()) return dispose;
   v.risk.draw();
   fillOtherPicker($("#other-run"), run);
   const onResize = () => {
@@ -234,15 +252,5 @@ export async function mount(el, ctx) {
   window.addEventListener("resize", onResize);
   disposers.push(() => window.removeEventListener("resize", onResize));
 
-  return () => {
-    v.disposed = true;
-    for (const d of disposers) {
-      try {
-        d();
-      } catch {
-        // keep disposing the rest
-      }
-    }
-    if (plotlyReady()) for (const d of el.querySelectorAll(".js-plotly-plot")) Plotly.purge(d);
-  };
+  return dispose;
 }
