@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, LeaseDep, ReadSessionDep, SettingsDep
 from backend.api.uploads import receive_file
-from backend.schemas.common import WorkerName
+from backend.schemas.common import Count, Int64, WorkerName
 from backend.schemas.recordings import RecordingOut, ViewerOut
 from backend.signing import signed_query
 from backend.storage import checkpoints, recordings
@@ -24,11 +24,11 @@ RRD = "application/vnd.rerun.rrd"
 
 @router.put("/worker/runs/{run_id}/recording", response_model=RecordingOut)
 async def put_recording(
-    run_id: int,
+    run_id: Int64,
     request: Request,
     db: DatabaseDep,
     settings: SettingsDep,
-    episode: Annotated[int, Query(ge=0, description="The recording covers episodes < episode.")],
+    episode: Annotated[Count, Query(description="The recording covers episodes < episode.")],
     worker: Annotated[
         WorkerName | None, Query(description="Checked against the lease holder.")
     ] = None,
@@ -62,7 +62,7 @@ async def put_recording(
     responses={200: {"content": {RRD: {}}}},
 )
 def get_resume_recording(
-    run_id: int, session: ReadSessionDep, settings: SettingsDep, lease: LeaseDep = None
+    run_id: Int64, session: ReadSessionDep, settings: SettingsDep, lease: LeaseDep = None
 ) -> FileResponse:
     """The version a resumed run continues (it matches the checkpoint); 404 if none."""
     path, episode = recordings.resume_recording(session, settings.data_dir, run_id, lease)
@@ -87,7 +87,7 @@ def viewer_origins(request: Request, viewer: RerunViewer) -> set[str]:
     responses={200: {"content": {RRD: {}}}},
 )
 def get_recording(
-    run_id: int, request: Request, session: ReadSessionDep, settings: SettingsDep
+    run_id: Int64, request: Request, session: ReadSessionDep, settings: SettingsDep
 ) -> FileResponse:
     """The newest version of the run's recording (``rerun FILE`` opens it).
 
@@ -105,7 +105,7 @@ def get_recording(
 
 @router.post("/runs/{run_id}/viewer", response_model=ViewerOut)
 def open_viewer(
-    run_id: int, request: Request, session: ReadSessionDep, settings: SettingsDep
+    run_id: Int64, request: Request, session: ReadSessionDep, settings: SettingsDep
 ) -> dict[str, Any]:
     """Start the Rerun web viewer if needed and say where the run's recording opens."""
     require_run(session, run_id)

@@ -170,3 +170,18 @@ def test_non_loopback_bind_with_token_starts(tmp_path: Any) -> None:
         proc.send_signal(signal.SIGTERM)
         proc.communicate(timeout=30)
     assert proc.returncode == 0
+
+
+def test_a_signed_recording_url_stands_in_for_the_token(server: LiveServer, run_id: int) -> None:
+    """The Rerun viewer fetches the recording by URL; the signed query is its only credential."""
+    from backend.signing import signed_query
+
+    path = f"{server.url}/api/runs/{run_id}/recording.rrd"
+    good = signed_query(TOKEN, run_id)
+    assert httpx.get(f"{path}?{good}").status_code == 404  # past auth: no recording yet
+    for query in ("", good.replace("sig=", "sig=0"), signed_query(TOKEN, run_id + 1)):
+        assert httpx.get(f"{path}?{query}").status_code == 401, query
+    expired = signed_query(TOKEN, run_id, now=0)
+    assert httpx.get(f"{path}?{expired}").status_code == 401
+    other = f"{server.url}/api/runs/{run_id}/metrics?{good}"
+    assert httpx.get(other).status_code == 401  # signs this one read only

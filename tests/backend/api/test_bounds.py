@@ -78,6 +78,15 @@ def _path_calls(n: int) -> list[tuple[str, str, dict[str, Any], str]]:
         ("POST", f"/worker/runs/{n}/results", {"json": worker}, "run_id"),
         ("POST", f"/worker/runs/{n}/finish", {"json": {**worker, "status": "failed"}}, "run_id"),
         ("GET", f"/worker/runs/{n}/checkpoint", {}, "run_id"),
+        ("GET", f"/runs/{n}/recording.rrd", {}, "run_id"),
+        ("POST", f"/runs/{n}/viewer", {}, "run_id"),
+        ("GET", f"/worker/runs/{n}/recording", {}, "run_id"),
+        (
+            "PUT",
+            f"/worker/runs/{n}/recording",
+            {"params": {"episode": 1}, "content": b"x"},
+            "run_id",
+        ),
         (
             "PUT",
             f"/worker/runs/{n}/checkpoint",

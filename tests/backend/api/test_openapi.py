@@ -16,6 +16,8 @@ NOT_JSON = {
     ("get", "/api/worker/runs/{run_id}/recording"),
     ("get", "/api/runs/{run_id}/recording.rrd"),
     ("get", "/api/events"),
+    ("get", "/api/runs/{run_id}/recording.rrd"),
+    ("get", "/api/worker/runs/{run_id}/recording"),
 }
 
 
