@@ -138,6 +138,7 @@ class Settings(BaseModel):
 
         dialect_of(url)
         return url
+
     allowed_hosts: tuple[str, ...] = Field(
         (),
         description="Further Host header names the server answers to (comma-separated in the "
