@@ -30,6 +30,8 @@ services:
       UGARL_DATA_DIR: /data/checkpoints
       UGARL_LEASE_SECONDS: ${UGARL_LEASE_SECONDS:-60}
       UGARL_MAX_ATTEMPTS: ${UGARL_MAX_ATTEMPTS:-3}
+      # Host names the server answers to besides localhost (the workers call it "api").
+      UGARL_ALLOWED_HOSTS: ${UGARL_ALLOWED_HOSTS:-api}
     ports:
       - "${UGARL_PUBLISH:-127.0.0.1:8000}:8000"
     volumes:
@@ -67,6 +69,8 @@ services:
       UGARL_TOKEN: ${UGARL_TOKEN:?set UGARL_TOKEN in .env}
       UGARL_DATA_DIR: /data/checkpoints
       UGARL_RAY_ADDRESS: ${UGARL_RAY_ADDRESS:-}
+      # A cluster's tasks call this server by the name or address given here.
+      UGARL_ALLOWED_HOSTS: ${UGARL_ALLOWED_HOSTS:-ray-head}
     ports:
       - "${UGARL_PUBLISH:-127.0.0.1:8000}:8000"
     volumes:
