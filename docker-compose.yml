@@ -27,6 +27,7 @@ services:
     environment:
       DATABASE_URL: postgresql+psycopg://${POSTGRES_USER:-ugarl}:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}@postgres:5432/${POSTGRES_DB:-ugarl}
       UGARL_TOKEN: ${UGARL_TOKEN:?set UGARL_TOKEN in .env}
+      UGARL_WORKER_TOKEN: ${UGARL_WORKER_TOKEN:?set UGARL_WORKER_TOKEN in .env}
       UGARL_DATA_DIR: /data/checkpoints
       UGARL_LEASE_SECONDS: ${UGARL_LEASE_SECONDS:-60}
       UGARL_MAX_ATTEMPTS: ${UGARL_MAX_ATTEMPTS:-3}
@@ -47,7 +48,7 @@ services:
     image: ugarl:latest
     command: ["ugarl", "worker", "--api", "http://api:8000"]
     environment:
-      UGARL_TOKEN: ${UGARL_TOKEN:?set UGARL_TOKEN in .env}
+      UGARL_WORKER_TOKEN: ${UGARL_WORKER_TOKEN:?set UGARL_WORKER_TOKEN in .env}
     healthcheck:
       disable: true  # the image's check asks for the API, which runs in the api container
     depends_on:
@@ -67,6 +68,7 @@ services:
     environment:
       DATABASE_URL: postgresql+psycopg://${POSTGRES_USER:-ugarl}:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}@postgres:5432/${POSTGRES_DB:-ugarl}
       UGARL_TOKEN: ${UGARL_TOKEN:?set UGARL_TOKEN in .env}
+      UGARL_WORKER_TOKEN: ${UGARL_WORKER_TOKEN:?set UGARL_WORKER_TOKEN in .env}
       UGARL_DATA_DIR: /data/checkpoints
       UGARL_RAY_ADDRESS: ${UGARL_RAY_ADDRESS:-}
       # A cluster's tasks call this server by the name or address given here.

@@ -102,7 +102,14 @@ def test_ugarl_containers_get_only_real_settings_and_a_required_token() -> None:
         env = services[name]["environment"]
         unknown = sorted(set(env) - settings)
         assert not unknown, f"{name} sets {unknown}, which are not settings (backend/settings.py)"
-        assert env["UGARL_TOKEN"].startswith("${UGARL_TOKEN:?"), f"{name}: token not required"
+        # Workers hold only the worker credential; the server checks both kinds.
+        required = (
+            ("UGARL_WORKER_TOKEN",) if name == "worker" else ("UGARL_TOKEN", "UGARL_WORKER_TOKEN")
+        )
+        for var in required:
+            assert env[var].startswith(f"${{{var}:?"), f"{name}: {var} not required"
+        if name == "worker":
+            assert "UGARL_TOKEN" not in env, "workers must not hold the users' token"
     for name in ("api", "ray-head"):
         assert services[name]["environment"]["DATABASE_URL"].startswith("postgresql+psycopg://")
         assert services[name]["depends_on"]["postgres"]["condition"] == "service_healthy"
