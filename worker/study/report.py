@@ -529,7 +529,12 @@ def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
 def markdown(study: Study, result: dict[str, Any], api: str | None, extra: str = "") -> str:
     prog = result["progress"]
     now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
-    verdicts = {c["id"]: c["verdict"] for c in result["claims"]}
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    machine = (
+        f"Machine at report time: {os.cpu_count()} cores, load average (1, 5, 15 min) {load}; "
+        "the runs shared it with the session's other work, so wall times (Table I, "
+        "`fig4-ensemble-cost`) are upper bounds and their ratios noisier than a benchmark's."
+    )
     lines = [
         f"# Reproduction: {study.title}",
         "",
@@ -548,6 +553,8 @@ def markdown(study: Study, result: dict[str, Any], api: str | None, extra: str =
         "9,999 resamples; two groups resampled independently). With 5 seeds such intervals "
         "are narrow-ish (the percentile bootstrap under-covers at small n), so a verdict "
         "'holds' means the interval excludes the reference, not a 95% guarantee.",
+        "",
+        machine,
         "",
         "## Verdicts",
         "",
@@ -617,7 +624,6 @@ def markdown(study: Study, result: dict[str, Any], api: str | None, extra: str =
         "- `data/`: the runs, evaluations and grids the report read (input of `--from`).",
         "",
     ]
-    del verdicts
     return "\n".join(lines)
 
 
