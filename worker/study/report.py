@@ -231,7 +231,7 @@ def plot(fig: dict[str, Any]) -> go.Figure | None:
 
 def _size(fig: dict[str, Any]) -> tuple[int, int]:
     if fig["kind"] == "heatmaps":
-        return 230 * len(fig["episodes"]) + 80, 230 * len(fig["rows"]) + 150
+        return max(1000, 230 * len(fig["episodes"]) + 80), 230 * len(fig["rows"]) + 150
     n = len(fig.get("panels", []))
     return (1100, 420 * math.ceil(n / 2) + 120) if n > 1 else (760, 480)
 
