@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import hashlib
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import anyio
 from fastapi import Request
+from sqlalchemy.orm import Session
 
+from backend.db import Database
 from backend.errors import Invalid
+from backend.settings import Settings
+from backend.storage import checkpoints
 
 
 @dataclass
@@ -41,3 +47,34 @@ async def receive_file(request: Request, folder: Path, what: str) -> Upload:
         tmp.unlink(missing_ok=True)
         raise
     return Upload(tmp, size, digest.hexdigest())
+
+
+async def store_held_upload(
+    request: Request,
+    db: Database,
+    settings: Settings,
+    run_id: int,
+    worker: str | None,
+    lease: str | None,
+    episode: int,
+    what: str,
+    store: Callable[[Session, Upload], dict[str, Any]],
+) -> dict[str, Any]:
+    """A lease holder's file upload: refused before the body is read if the caller does not
+    hold the run, streamed to the run's folder, then ``store``d under the write lock."""
+
+    def check() -> None:
+        with db.read() as s:  # checked again under the write lock when storing
+            checkpoints.check_checkpoint_upload(s, run_id, worker, lease, episode)
+
+    await anyio.to_thread.run_sync(check)
+    upload = await receive_file(request, checkpoints.run_dir(settings.data_dir, run_id), what)
+
+    def write() -> dict[str, Any]:
+        with db.write() as s:
+            return store(s, upload)
+
+    try:
+        return await anyio.to_thread.run_sync(write)
+    finally:
+        upload.path.unlink(missing_ok=True)

@@ -5,16 +5,15 @@ from __future__ import annotations
 from typing import Annotated, Any
 from urllib.parse import quote, urlsplit
 
-import anyio
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, LeaseDep, ReadSessionDep, SettingsDep
-from backend.api.uploads import receive_file
+from backend.api.uploads import store_held_upload
 from backend.schemas.common import Count, Int64, WorkerName
 from backend.schemas.recordings import RecordingOut, ViewerOut
 from backend.signing import signed_query
-from backend.storage import checkpoints, recordings
+from backend.storage import recordings
 from backend.storage.common import require_run
 from backend.viewer import RerunViewer
 
@@ -35,25 +34,12 @@ async def put_recording(
     lease: LeaseDep = None,
 ) -> dict[str, Any]:
     """Store the body as the recording of episodes < ``episode`` (lease holder only)."""
-
-    def check() -> None:
-        with db.read() as s:  # checked again under the write lock when storing
-            checkpoints.check_checkpoint_upload(s, run_id, worker, lease, episode)
-
-    await anyio.to_thread.run_sync(check)
-    folder = checkpoints.run_dir(settings.data_dir, run_id)
-    upload = await receive_file(request, folder, "recording")
-
-    def store() -> dict[str, Any]:
-        with db.write() as s:
-            return recordings.store_recording(
-                s, settings.data_dir, run_id, worker, lease, episode, upload.path
-            )
-
-    try:
-        return await anyio.to_thread.run_sync(store)
-    finally:
-        upload.path.unlink(missing_ok=True)
+    return await store_held_upload(
+        request, db, settings, run_id, worker, lease, episode, "recording",
+        lambda s, up: recordings.store_recording(
+            s, settings.data_dir, run_id, worker, lease, episode, up.path
+        ),
+    )  # fmt: skip
 
 
 @router.get(

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import anyio
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, InstanceDep, LeaseDep, SessionDep, SettingsDep
-from backend.api.uploads import receive_file
+from backend.api.uploads import store_held_upload
 from backend.schemas.common import Count, Int64, WorkerName
 from backend.schemas.runs import RunOut, run_out
 from backend.schemas.worker import (
@@ -91,27 +90,12 @@ async def put_checkpoint(
     lease: LeaseDep = None,
 ) -> dict[str, Any]:
     """Store the raw body as the run's latest checkpoint (streamed to disk, size-limited)."""
-
-    def check() -> None:
-        with db.read() as s:  # checked again under the write lock when storing
-            checkpoints.check_checkpoint_upload(s, run_id, worker, lease, episode)
-
-    # Refuse before reading a large body for a run that cannot take it.
-    await anyio.to_thread.run_sync(check)
-    folder = checkpoints.run_dir(settings.data_dir, run_id)
-    upload = await receive_file(request, folder, "checkpoint")
-
-    def store() -> dict[str, Any]:
-        with db.write() as s:
-            return checkpoints.store_checkpoint(
-                s, settings.data_dir, run_id, worker, lease, episode, upload.path, upload.size,
-                upload.sha256,
-            )  # fmt: skip
-
-    try:
-        return await anyio.to_thread.run_sync(store)
-    finally:
-        upload.path.unlink(missing_ok=True)
+    return await store_held_upload(
+        request, db, settings, run_id, worker, lease, episode, "checkpoint",
+        lambda s, up: checkpoints.store_checkpoint(
+            s, settings.data_dir, run_id, worker, lease, episode, up.path, up.size, up.sha256
+        ),
+    )  # fmt: skip
 
 
 @router.get(
