@@ -68,3 +68,18 @@ def test_open_in_rerun_loads_the_recording_from_this_machine(page, server: LiveS
     link = page.get_by_role("link", name="Recording")
     assert link.get_attribute("download") == f"run-{run_id}.rrd"
     assert f"rerun run-{run_id}.rrd" in link.get_attribute("title")
+
+
+def test_compare_opens_two_recordings_side_by_side(page, server: LiveServer) -> None:
+    first, second = finished_run(server), finished_run(server)
+    page.goto(f"/#/compare?runs={first},{second}")
+    page.get_by_role("link", name="Open in Rerun").click()
+    page.wait_for_url(f"**/#/rerun?runs={first},{second}")
+    frames = page.locator("iframe.rerun-frame")
+    frames.first.wait_for()
+    assert frames.count() == 2
+    for frame, run_id in zip(frames.all(), (first, second), strict=True):
+        src = unquote(frame.get_attribute("src"))
+        assert re.match(r"^http://127\.0\.0\.1:\d+/\?url=", src), src
+        assert f"/api/runs/{run_id}/recording.rrd" in src
+    assert page.get_by_role("link", name=f"Run #{first}").is_visible()
