@@ -148,11 +148,12 @@ class Recorder:
         shutil.rmtree(self.segments, ignore_errors=True)
 
     # --- what is recorded ----------------------------------------------------------
-    def _time(self, episode: int, env_steps: int) -> rr.RecordingStream:
+    def _time(self, episode: int, env_steps: int | None = None) -> rr.RecordingStream:
         s = self.stream
         assert s is not None
         s.set_time("episode", sequence=episode)
-        s.set_time("env_steps", sequence=env_steps)
+        if env_steps is not None:
+            s.set_time("env_steps", sequence=env_steps)
         return s
 
     def training_episode(self, row: Record, ep: Episode, goals: GoalTrace | None) -> None:
@@ -187,7 +188,8 @@ class Recorder:
     def grid(self, grid: Record) -> None:
         if self.record != "all":
             return
-        s = self._time(grid["episode"], grid.get("env_steps", 0))
+        # A grid is scored at its episode's reset: it keeps the env_steps of the episode before.
+        s = self._time(grid["episode"])
         rows, cols = grid["shape"]
         sigma = decode_grid_values(grid["values_b64"], (rows, cols)).astype(np.float64)
         # Rows run along +y; an image's rows run downwards, so flip for a map view.
