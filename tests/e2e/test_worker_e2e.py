@@ -220,3 +220,18 @@ def test_sigterm_flushes_and_leaves_run_for_requeue(live_server, api, spawn_work
     assert "left for requeue (flushed)" in worker.log()
     # Nothing left behind: train() closed its collector process before the worker exited.
     wait_until(lambda: not worker.group_alive(), 10, 0.1, "the worker's children to exit")
+
+
+def test_worker_run_flag_trains_that_run_ahead_of_the_queue(live_server, api, spawn_worker):
+    """`ugarl worker --run ID` trains the queued run ID, not the queue's first, then exits."""
+    first, second = create_run(api, TINY), create_run(api, {**TINY, "seed": 1})
+    worker = spawn_worker("--run", str(second))
+    assert worker.wait(90) == 0, worker.log()
+    assert get_run(api, second)["status"] == "succeeded"
+    assert_complete(api, second, {**TINY, "seed": 1})
+    assert get_run(api, first)["status"] == "queued"
+    # A run that is not queued any more is refused without training anything.
+    again = spawn_worker("--run", str(second))
+    assert again.wait(60) == 1
+    assert f"run {second} is not queued any more" in again.log()
+    assert get_run(api, first)["status"] == "queued"

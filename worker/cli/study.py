@@ -1,6 +1,7 @@
 """``ugarl study``: run a paper's study through the API, follow it, and write its report.
 
     ugarl study run paper --api http://127.0.0.1:8000 [--only fig3b,fig5b] [--seeds 0:5]
+    ugarl study run paper --only fig4 --where task=push,critic=nn --seeds 0:3
     ugarl study status paper --api URL
     ugarl study report paper --api URL --out docs/reproduction/
 
@@ -22,8 +23,8 @@ import httpx
 
 from worker.client.http import make_client
 from worker.client.studies import ApiSource, missing, submit_missing
-from worker.study.model import Study, StudyError, load_study
-from worker.study.select import parse_seeds, wanted
+from worker.study.model import Filter, Study, StudyError, load_study
+from worker.study.select import parse_seeds, parse_where, wanted
 from worker.study.source import CsvSource, RecordingSource
 
 DESCRIPTION = "Run a study (studies/<name>.toml) through the API, follow it, write its report."
@@ -41,10 +42,15 @@ def _fmt_duration(seconds: float | None) -> str:
     return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
 
 
+def _where(text: str | None) -> Filter | None:
+    return parse_where(text) if text else None
+
+
 def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int:
     only, seeds = _only(args.only), parse_seeds(args.seeds) if args.seeds else None
+    where = _where(args.where)
     if args.dry_run:
-        subs = missing(client, study, only, seeds)
+        subs = missing(client, study, only, seeds, where)
         for sub in subs:
             c = sub.config
             p = f" p={c['dropout']}" if c["critic"] in ("mc_dropout", "concrete_dropout") else ""
@@ -53,7 +59,7 @@ def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int
             )
         print(f"{sum(len(s.seeds) for s in subs)} run(s) would be submitted (dry run)")
         return 0
-    created = submit_missing(client, study, only, seeds)
+    created = submit_missing(client, study, only, seeds, where)
     if not created:
         print(f"study {study.name}: every run is already there; nothing submitted")
     for run in created:
@@ -130,6 +136,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--only", default=None, help="comma-separated figure ids (default: all)")
     p.add_argument("--seeds", default=None, help="start:stop (stop excluded) or a,b,c")
     p.add_argument(
+        "--where",
+        default=None,
+        metavar="KEY=VALUE,...",
+        help="run: only the configs with these field values, e.g. task=push,critic=nn",
+    )
+    p.add_argument(
         "--dry-run", action="store_true", help="run: print what would be submitted, submit nothing"
     )
     p.add_argument("--out", default="docs/reproduction", help="report folder (report)")
@@ -148,7 +160,12 @@ def run_cli(args: argparse.Namespace) -> int:
     try:
         study = load_study(args.study)
         # Bad --only / --seeds are refused before any request.
-        wanted(study, _only(args.only), parse_seeds(args.seeds) if args.seeds else None)
+        wanted(
+            study,
+            _only(args.only),
+            parse_seeds(args.seeds) if args.seeds else None,
+            _where(args.where),
+        )
         with make_client(args.api, args.token) as client:
             return COMMANDS[args.action](args, study, client)
     except StudyError as exc:

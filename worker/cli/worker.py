@@ -1,6 +1,7 @@
 """``ugarl worker``: claim queued runs from the API, train them, stream the results back.
 
     ugarl worker --api http://127.0.0.1:8000 [--token T] [--once]
+    ugarl worker --api URL --run 42            (train queued run 42 now, then exit)
     python -m worker.cli.worker --api ...      (the same, without the ``ugarl`` script)
 
 The loop itself is :class:`worker.client.claim.Worker`.
@@ -9,6 +10,7 @@ The loop itself is :class:`worker.client.claim.Worker`.
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import os
 import signal
@@ -45,6 +47,13 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
         "--once",
         action="store_true",
         help="train at most one run, then exit (exit at once if none is queued)",
+    )
+    p.add_argument(
+        "--run",
+        type=int,
+        default=None,
+        metavar="ID",
+        help="train exactly the queued run ID (ahead of the queue's order), then exit",
     )
     p.add_argument(
         "--poll",
@@ -142,6 +151,12 @@ def _run_from_args(args: argparse.Namespace) -> int:
         )
     )
     worker.install_signal_handlers()
+    if args.run is not None:
+        # Load torch and MuJoCo before holding a lease (a plain import would rebind `worker`).
+        importlib.import_module("worker.core.train")
+        outcome = worker.claim_run(args.run)
+        logging.getLogger("ugarl").info("run %s: %s", args.run, outcome)
+        return 0 if outcome == "succeeded" else 1
     return worker.serve()
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from worker.client.sweeps import format_api_error
 from worker.contract.grids import decode_grid_values
-from worker.study.model import Study, StudyError
+from worker.study.model import Filter, Study, StudyError
 from worker.study.select import Submission, group_runs, plan, study_tag
 from worker.study.source import Record
 
@@ -67,19 +67,27 @@ class ApiSource:
 
 
 def missing(
-    client: httpx.Client, study: Study, only: list[str] | None, seeds: list[int] | None
+    client: httpx.Client,
+    study: Study,
+    only: list[str] | None,
+    seeds: list[int] | None,
+    where: Filter | None = None,
 ) -> list[Submission]:
     """What the study lacks on the server at ``client``."""
     stored = group_runs(study, ApiSource(client).runs(study_tag(study)))
-    return plan(study, stored, only, seeds)
+    return plan(study, stored, only, seeds, where)
 
 
 def submit_missing(
-    client: httpx.Client, study: Study, only: list[str] | None, seeds: list[int] | None
+    client: httpx.Client,
+    study: Study,
+    only: list[str] | None,
+    seeds: list[int] | None,
+    where: Filter | None = None,
 ) -> list[dict[str, Any]]:
     """Submit what the study lacks (nothing twice); returns the created run records."""
     created = []
-    for sub in missing(client, study, only, seeds):
+    for sub in missing(client, study, only, seeds, where):
         resp = client.post("/runs", json=sub.body())
         if resp.status_code == 401:
             raise StudyError("the API needs a token: pass --token or set UGARL_TOKEN")

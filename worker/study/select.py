@@ -122,9 +122,15 @@ class Wanted:
 
 
 def wanted(
-    study: Study, only: Iterable[str] | None = None, seeds: Iterable[int] | None = None
+    study: Study,
+    only: Iterable[str] | None = None,
+    seeds: Iterable[int] | None = None,
+    where: Filter | None = None,
 ) -> dict[str, Wanted]:
-    """Distinct configs of the (selected) figures, each with every figure that draws it."""
+    """Distinct configs of the (selected) figures, each with every figure that draws it.
+
+    ``where`` keeps the configs whose fields equal its values (``--where task=push``).
+    """
     chosen = set(only) if only else None
     if chosen:
         unknown = chosen - {f.id for f in study.figures}
@@ -135,8 +141,11 @@ def wanted(
     for fig in study.figures:
         for cfg in figure_configs(fig):
             key = config_key(cfg)
-            if chosen is None or fig.id in chosen:
+            if (chosen is None or fig.id in chosen) and (not where or matches(cfg, where)):
                 out.setdefault(key, Wanted(cfg, [], seed_list))
+    if where and not out:
+        shown = ",".join(f"{k}={v}" for k, v in where.items())
+        raise StudyError(f"--where {shown}: selects none of the chosen figures' configs")
     for fig in study.figures:  # tag a config with every figure that draws it
         for cfg in figure_configs(fig):
             w = out.get(config_key(cfg))
@@ -196,10 +205,11 @@ def plan(
     stored: StoredRuns,
     only: Iterable[str] | None = None,
     seeds: Iterable[int] | None = None,
+    where: Filter | None = None,
 ) -> list[Submission]:
     """What to submit so that every wanted config has a run for every wanted seed."""
     out = []
-    for w in wanted(study, only, seeds).values():
+    for w in wanted(study, only, seeds, where).values():
         have = stored.runs(w.config, w.seeds)
         missing = [s for s in w.seeds if s not in have]
         if missing:
@@ -217,3 +227,21 @@ def parse_seeds(text: str) -> list[int]:
     if len(set(seeds)) != len(seeds):
         raise StudyError(f"seeds: {text!r} repeats a seed")
     return seeds
+
+
+def parse_where(text: str) -> Filter:
+    """``task=push,critic=mc_dropout,dropout=0.2``: config fields and the values to keep."""
+    out: Filter = {}
+    for item in (part.strip() for part in text.split(",")):
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise StudyError(f"where: {item!r} is not key=value")
+        if key not in TrainConfig.model_fields or key == "seed":
+            raise StudyError(f"where: {key!r} is not a config field (seeds: use --seeds)")
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw.strip()
+        out[key] = value
+    return out

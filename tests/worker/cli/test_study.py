@@ -18,3 +18,7 @@ def test_bad_seeds_and_figures_are_refused(capsys: pytest.CaptureFixture[str]) -
     assert "seeds:" in capsys.readouterr().err
     assert main(["study", "run", "smoke", "--api", "http://127.0.0.1:9", "--only", "fig9"]) == 2
     assert "no figure fig9 in smoke" in capsys.readouterr().err
+    assert main(["study", "run", "smoke", "--api", "http://127.0.0.1:9", "--where", "task"]) == 2
+    assert "'task' is not key=value" in capsys.readouterr().err
+    assert main(["study", "run", "paper", "--api", "http://127.0.0.1:9", "--where", "task=x"]) == 2
+    assert "--where task=x: selects none" in capsys.readouterr().err

@@ -12,6 +12,7 @@ from worker.study.select import (
     group_runs,
     normalize,
     parse_seeds,
+    parse_where,
     plan,
     resolve,
     wanted,
@@ -99,6 +100,26 @@ def test_plan_skips_stored_seeds_and_tags_every_figure() -> None:
     assert "figure:ablation-goal-selection" in by_critic["mc_dropout"].tags
     assert by_critic["mc_dropout"].tags[0] == "study:paper"
     assert len(subs) == 3
+
+
+def test_where_keeps_the_configs_with_those_values() -> None:
+    study = load_study("paper")
+    push = wanted(study, ["fig4"], where=parse_where("task=push,critic=mc_dropout,dropout=0.2"))
+    (only,) = push.values()
+    assert (only.config["task"], only.config["critic"], only.config["dropout"]) == (
+        "push",
+        "mc_dropout",
+        0.2,
+    )
+    assert len(wanted(study, ["fig4"], where=parse_where("task=push"))) == 7
+    subs = plan(study, group_runs(study, []), ["fig4"], [0, 1, 2], parse_where("task=push"))
+    assert {s.config["task"] for s in subs} == {"push"} and all(s.seeds == [0, 1, 2] for s in subs)
+    with pytest.raises(StudyError, match="--where task=pussh: selects none"):
+        wanted(study, where=parse_where("task=pussh"))
+    with pytest.raises(StudyError, match="'colour' is not a config field"):
+        parse_where("colour=red")
+    with pytest.raises(StudyError, match="'task' is not key=value"):
+        parse_where("task")
 
 
 def test_seed_ranges() -> None:
