@@ -1,16 +1,19 @@
 """Our test-success curve against a reference DDPG+HER implementation's, step for step.
 
     python bench/reference_her.py --reference docs/reproduction/reference/push-her-pytorch-s0.csv \
-        --api http://127.0.0.1:8765 --run 91 --out docs/reproduction/reference
+        --api http://127.0.0.1:8765 --run 91:ugarl --run 112:"ugarl float32" \
+        --out docs/reproduction/reference
     python bench/reference_her.py --reference ... \
         --evaluations docs/reproduction/data/evaluations.csv --run 91 --out ...   (from data/)
 
 The reference CSV has one row per epoch (``epoch, env_steps, test_success, wall_seconds``): its
 test success after ``env_steps`` training steps, measured on its own ``n_test_rollouts`` test
-episodes. Ours is evaluated every ``eval_every`` training episodes; both are put on the
-reference's epoch grid: ours at the same step (one evaluation, the reference's protocol) and
-as the mean of our evaluations inside that epoch (less noisy). Writes ``<name>.csv`` and
-``<name>.png`` and prints a Markdown summary.
+episodes. Ours is evaluated every ``eval_every`` training episodes; each of our runs is put on
+the reference's epoch grid: at the same step (one evaluation, the reference's protocol) and
+as the mean of its evaluations inside that epoch (less noisy). Writes ``<name>.csv`` and
+``<name>.png`` and prints a Markdown summary: test success over each half of the reference's
+budget with a Wilson interval over test episodes, the first step where 5 epochs average 0.2
+and 0.5, and the wall time.
 """
 
 from __future__ import annotations
@@ -83,9 +86,29 @@ def align(
 def first_step(steps: np.ndarray, success: np.ndarray, level: float, k: int = 5) -> int | None:
     """First step where the moving average over ``k`` epochs reaches ``level``."""
     for i in range(k - 1, len(success)):
-        if np.nanmean(success[i - k + 1 : i + 1]) >= level:
+        w = success[i - k + 1 : i + 1]
+        if np.isfinite(w).any() and np.nanmean(w) >= level:
             return int(steps[i])
     return None
+
+
+def window_rate(
+    steps: np.ndarray, success: np.ndarray, episodes: int, lo: int, hi: int
+) -> tuple[float, float, float]:
+    """Test success over evaluations in (lo, hi] with a Wilson 95% interval over test episodes.
+
+    The interval covers the test-episode noise of this one run (its policies fixed), not
+    the spread over seeds.
+    """
+    from scipy.stats import binomtest
+
+    k = (steps > lo) & (steps <= hi)
+    n = int(k.sum()) * episodes
+    wins = round(float(success[k].sum()) * episodes)
+    if n == 0:
+        return float("nan"), float("nan"), float("nan")
+    ci = binomtest(wins, n).proportion_ci(method="wilson")
+    return wins / n, ci.low, ci.high
 
 
 def main() -> int:
@@ -95,60 +118,72 @@ def main() -> int:
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--api")
     src.add_argument("--evaluations", type=Path)
-    ap.add_argument("--run", type=int, required=True)
+    ap.add_argument(
+        "--run", action="append", required=True, metavar="ID[:LABEL]", help="repeatable"
+    )
+    ap.add_argument("--episodes", type=int, default=10, help="test episodes per evaluation")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--name", default=None, help="file stem (default: <reference stem>-vs-ours)")
     args = ap.parse_args()
 
     ref_steps, ref_success, ref_wall = read_reference(args.reference)
-    if args.api:
-        our_steps, our_success, our_wall = ours_from_api(args.api, args.run)
-    else:
-        our_steps, our_success, our_wall = ours_from_csv(args.evaluations, args.run)
-    n = int(np.searchsorted(ref_steps, our_steps.max(), side="right")) if our_steps.size else 0
-    ref_steps, ref_success, ref_wall = ref_steps[:n], ref_success[:n], ref_wall[:n]
-    at, window = align(ref_steps, our_steps, our_success)
+    runs = []
+    for spec in args.run:
+        rid, _, label = spec.partition(":")
+        curve = (
+            ours_from_api(args.api, int(rid))
+            if args.api
+            else ours_from_csv(args.evaluations, int(rid))
+        )
+        runs.append((label or f"ugarl run {rid}", curve))
+    at_win = [align(ref_steps, c[0], c[1]) for _, c in runs]
 
     args.out.mkdir(parents=True, exist_ok=True)
     stem = args.name or f"{args.reference.stem}-vs-ours"
     with (args.out / f"{stem}.csv").open("w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
-        w.writerow(["env_steps", "reference", "ours_same_step", "ours_epoch_mean"])
-        for row in zip(ref_steps, ref_success, at, window, strict=True):
-            w.writerow([int(row[0]), *(("" if np.isnan(v) else f"{v:.4f}") for v in row[1:])])
+        head = ["env_steps", "reference"]
+        for label, _ in runs:
+            head += [f"{label} (same step)", f"{label} (epoch mean)"]
+        w.writerow(head)
+        for i, step in enumerate(ref_steps):
+            cells = [ref_success[i], *(v[i] for at, win in at_win for v in (at, win))]
+            w.writerow([int(step), *("" if np.isnan(v) else f"{v:.4f}" for v in cells)])
 
     import plotly.graph_objects as go
     import plotly.io as pio
 
     fig = go.Figure()
     fig.add_scatter(x=ref_steps, y=ref_success, name=args.label, mode="lines+markers")
-    fig.add_scatter(x=our_steps, y=our_success, name="ugarl (each evaluation)", opacity=0.35)
-    fig.add_scatter(x=ref_steps, y=window, name="ugarl (mean per reference epoch)")
+    for (label, _), (_, win) in zip(runs, at_win, strict=True):
+        fig.add_scatter(x=ref_steps, y=win, name=f"{label} (mean per reference epoch)")
     fig.update_layout(
         xaxis_title="env steps", yaxis_title="test success", yaxis_range=[0, 1], width=900
     )
     pio.write_images([fig], [str(args.out / f"{stem}.png")])
 
-    last = ref_steps > ref_steps[-1] - 100_000 if n else np.zeros(0, bool)
+    last = int(ref_steps[-1])
     print(f"machine: {machine()}; load {load()}")
-    print(f"steps compared: {int(ref_steps[-1]) if n else 0:,} ({n} reference epochs)")
-    print("| | reference | ugarl (same step) | ugarl (epoch mean) |")
-    print("| --- | ---: | ---: | ---: |")
-    print(
-        f"| mean test success, last 100k steps | {np.nanmean(ref_success[last]):.3f} | "
-        f"{np.nanmean(at[last]):.3f} | {np.nanmean(window[last]):.3f} |"
-    )
-    print(
-        f"| mean test success, whole budget | {np.nanmean(ref_success):.3f} | "
-        f"{np.nanmean(at):.3f} | {np.nanmean(window):.3f} |"
-    )
+    print(f"reference: {len(ref_steps)} epochs, {last:,} steps")
+    curves = [(args.label, ref_steps, ref_success)]
+    curves += [(label, c[0], c[1]) for label, c in runs]
+    print("| steps | " + " | ".join(c[0] for c in curves) + " |")
+    print("| --- |" + " ---: |" * len(curves))
+    for lo, hi in ((0, last // 2), (last // 2, last)):
+        cells = []
+        for _, st, y in curves:
+            rate, low, high = window_rate(st, y, args.episodes, lo, hi)
+            reached = st.size and st.max() >= hi
+            cells.append(f"{rate:.3f} [{low:.3f}, {high:.3f}]" + ("" if reached else " (partial)"))
+        print(f"| test success over ({lo:,}, {hi:,}] | " + " | ".join(cells) + " |")
     for level in (0.2, 0.5):
-        cells = [first_step(ref_steps, y, level) for y in (ref_success, at, window)]
+        cells = [first_step(ref_steps, ref_success, level)]
+        cells += [first_step(ref_steps, win, level) for _, win in at_win]
         shown = " | ".join("not reached" if c is None else f"{c:,}" for c in cells)
         print(f"| first step with 5-epoch mean >= {level} | {shown} |")
-    ours_at = our_wall.get(int(ref_steps[-1])) if n else None
-    walls = (f"{ref_wall[-1]:.0f} s" if n else "-", f"{ours_at:.0f} s" if ours_at else "-")
-    print(f"| wall time to the last compared step | {walls[0]} | {walls[1]} | |")
+    walls = [f"{ref_wall[-1]:.0f} s"]
+    walls += [f"{c[2][last]:.0f} s" if last in c[2] else "-" for _, c in runs]
+    print(f"| wall time at {last:,} steps | " + " | ".join(walls) + " |")
     return 0
 
 
