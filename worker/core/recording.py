@@ -113,13 +113,17 @@ class Recorder:
         if resume_episode == 0:
             self.path.unlink(missing_ok=True)
         self.recording_id = name
-        self.stream: rr.RecordingStream | None = None
+        # One stream per run, its file sink moved to each new segment: Python streams are
+        # never freed (rerun-io/rerun#2116), so a stream per segment leaked two threads per
+        # checkpoint in a long-lived worker.
+        self.stream: rr.RecordingStream | None = rr.RecordingStream("ugarl", recording_id=name)
         self._open(resume_episode, static=not self.path.exists())
 
     # --- segments ---------------------------------------------------------------
     def _open(self, first_episode: int, static: bool = False) -> None:
+        """Point the stream's file sink at a new segment (the previous one is closed)."""
+        assert self.stream is not None
         self.segment = self.segments / f"{first_episode:09d}.rrd"
-        self.stream = rr.RecordingStream("ugarl", recording_id=self.recording_id)
         self.stream.save(str(self.segment))
         if static and self.cfg.has_obstacle:
             lo, hi = _obstacle_box(self.cfg)
@@ -133,11 +137,11 @@ class Recorder:
         """Close the segment, merge it into ``recording.rrd``, open the next one."""
         assert self.stream is not None
         self.stream.flush()
-        self.stream.disconnect()
-        sources = ([self.path] if self.path.exists() else []) + [self.segment]
+        done = self.segment
+        self._open(episode)  # closes the sink of `done` before it is read
+        sources = ([self.path] if self.path.exists() else []) + [done]
         merge(sources, self.path)
-        self.segment.unlink()
-        self._open(episode)
+        done.unlink()
         return self.path
 
     def close(self) -> None:

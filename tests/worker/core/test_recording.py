@@ -126,3 +126,22 @@ def test_colours_span_viridis() -> None:
 def test_off_writes_no_recording(tmp_path: Path) -> None:
     train(cfg(steps=200, record="off"), tmp_path)
     assert not (tmp_path / "recording.rrd").exists()
+
+
+def test_checkpoints_do_not_leak_threads(tmp_path: Path) -> None:
+    """A 300k-step run checkpoints ~120 times in one long-lived worker: threads stay bounded."""
+    import os
+
+    def threads() -> int:
+        return len(os.listdir("/proc/self/task"))
+
+    rec = Recorder(cfg(), tmp_path, "many-checkpoints")
+    before = threads()
+    for episode in range(12):
+        rec.evaluation({"episode": episode, "env_steps": 100 * episode, "test_success": 0.5})
+        rec.checkpoint(episode + 1)
+    grown = threads() - before
+    rec.close()
+    assert grown <= 2, f"{grown} threads more after 12 checkpoints"
+    rows = read(tmp_path / "recording.rrd", "/metrics/test_success", "episode")
+    assert column(rows, "episode") == list(range(12))
