@@ -487,6 +487,19 @@ def _table_md(fig: dict[str, Any]) -> list[str]:
 def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
     prog = result["progress"]
     lines = ["## What did not run here, and what it would cost", ""]
+    if prog["unfinished"]:
+        lines += [
+            "Submitted but not finished when the report was written (their figures use the "
+            "seeds that did finish; statistics only finished runs):",
+            "",
+            "| task | line | status | seeds |",
+            "| --- | --- | --- | --- |",
+            *(
+                f"| {u['task']} | {u['line']} | {u['status']} | {', '.join(map(str, u['seeds']))} |"
+                for u in prog["unfinished"]
+            ),
+            "",
+        ]
     if not prog["missing"]:
         return [*lines, "Every run of the study was submitted.", ""]
     cost = study.cost

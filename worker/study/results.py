@@ -55,6 +55,18 @@ def label(flt: Filter) -> str:
     return " ".join(parts) or str(flt.get("task", "all"))
 
 
+def _config_label(cfg: Mapping[str, Any]) -> str:
+    """The label of a config by the fields a study varies (critic, rate, rho, goal rule)."""
+    flt: dict[str, Any] = {"critic": cfg["critic"]}
+    if cfg["critic"] in ("mc_dropout", "concrete_dropout"):
+        flt["dropout"] = cfg["dropout"]
+        if cfg.get("ucb_rho"):
+            flt["ucb_rho"] = cfg["ucb_rho"]
+        if cfg.get("goal_selection") != "argmax":
+            flt["goal_selection"] = cfg["goal_selection"]
+    return label(flt)
+
+
 def _seconds(run: Mapping[str, Any]) -> float | None:
     a, b = run.get("started_at"), run.get("finished_at")
     if not a or not b:
@@ -166,6 +178,7 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
     missing: list[dict[str, Any]] = []
     submitted: list[dict[str, Any]] = []
     finished: list[dict[str, Any]] = []
+    unfinished: dict[tuple[str, str, str], list[int]] = {}
     for w in wants.values():
         have = runs.of(w.config)
         for seed in w.seeds:
@@ -175,6 +188,9 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
                 continue
             counts[run["status"]] = counts.get(run["status"], 0) + 1
             (submitted if run["status"] in ("queued", "running") else finished).append(run)
+            if run["status"] != "succeeded":
+                key = (w.config["task"], _config_label(w.config), run["status"])
+                unfinished.setdefault(key, []).append(seed)
     total = len(wants) * len(runs.seeds)
     figures = {}
     for fig in study.figures:
@@ -207,6 +223,10 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
         else missing_seconds * cost.cores / 3600,
         "missing_wall_hours": None if missing_seconds is None else missing_seconds / 3600,
         "missing_by_task": by_task,
+        "unfinished": [
+            {"task": t, "line": line, "status": st, "seeds": seeds}
+            for (t, line, st), seeds in sorted(unfinished.items())
+        ],
         "eta_seconds": _eta(submitted, finished, counts["running"]),
         "figures": figures,
     }

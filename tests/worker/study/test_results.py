@@ -1,0 +1,53 @@
+"""The study's progress names every submitted run that has not finished, by line and status."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from worker.study.model import load_study
+from worker.study.report import markdown
+from worker.study.results import StudyRuns, compute, progress
+from worker.study.select import resolve
+
+
+class Stored:
+    """A Source of stored run records only (no run has results yet)."""
+
+    def __init__(self, runs: list[dict[str, Any]]) -> None:
+        self._runs = runs
+
+    def runs(self, tag: str) -> list[dict[str, Any]]:
+        return [r for r in self._runs if tag in r["tags"]]
+
+    def evaluations(self, run_id: int) -> list[dict[str, Any]]:
+        return []
+
+    def wall_time(self, run_id: int) -> float | None:
+        return None
+
+    def grid_episodes(self, run_id: int) -> list[int]:
+        return []
+
+    def grid(self, run_id: int, episode: int) -> None:
+        return None
+
+
+def test_unfinished_runs_are_listed_by_line_status_and_seeds() -> None:
+    study = load_study("paper")
+    uniform = resolve(study.figure("ablation-goal-selection"), {"goal_selection": "uniform"})
+    rho3 = resolve(study.figure("ablation-ucb-rho"), {"ucb_rho": 3.0}, "reach_obstacle")
+    runs = [
+        {"id": 1, "status": "cancelled", "tags": ["study:paper"], "config": {**rho3, "seed": 2}},
+        {"id": 2, "status": "queued", "tags": ["study:paper"], "config": {**uniform, "seed": 0}},
+        {"id": 3, "status": "queued", "tags": ["study:paper"], "config": {**uniform, "seed": 4}},
+    ]
+    source = Stored(runs)
+    p = progress(study, StudyRuns(study, source, [0, 1, 2, 3, 4]))
+    rows = [(u["task"], u["line"], u["status"], u["seeds"]) for u in p["unfinished"]]
+    assert rows == [
+        ("reach_2d", "MC Dropout p=0.1 uniform", "queued", [0, 4]),
+        ("reach_obstacle", "MC Dropout p=0.2 ρ=3", "cancelled", [2]),
+    ]
+    assert p["counts"]["cancelled"] == 1 and p["missing"] == p["total"] - 3
+    md = markdown(study, compute(study, source), api=None)
+    assert "| reach_obstacle | MC Dropout p=0.2 ρ=3 | cancelled | 2 |" in md
