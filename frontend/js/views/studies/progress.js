@@ -19,7 +19,8 @@ export function progressHtml(r) {
   );
   return html`<h2>Progress</h2>
     <p class="study-count"><strong data-done>${p.done} / ${p.total}</strong> runs done ·
-      ${c.running} running · ${c.queued} queued · ${c.failed} failed · ETA ${eta}</p>
+      ${c.running} running · ${c.queued} queued · ${c.failed} failed · ${c.cancelled} cancelled ·
+      ETA ${eta}</p>
     <div class="progress" role="progressbar" aria-valuemin="0" aria-valuemax="100"
       aria-valuenow="${pct}"><span style="width:${pct}%"></span></div>
     ${when(p.missing, () => missingHtml(p))}
