@@ -155,7 +155,6 @@ def _run_from_args(args: argparse.Namespace) -> int:
         # Load torch and MuJoCo before holding a lease (a plain import would rebind `worker`).
         importlib.import_module("worker.core.train")
         outcome = worker.claim_run(args.run)
-        logging.getLogger("ugarl").info("run %s: %s", args.run, outcome)
         return 0 if outcome == "succeeded" else 1
     return worker.serve()
 
