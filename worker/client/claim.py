@@ -181,6 +181,7 @@ class Worker:
                         raise
                     self.shutdown.wait(delay)
         if resp.status_code == 204:
+            log.info("run %s is not queued any more; nothing to train", run_id)
             return f"run {run_id} is not queued any more"
         resp.raise_for_status()
         return self.run_claim(resp.json())
