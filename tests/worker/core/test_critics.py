@@ -231,14 +231,17 @@ def test_shared_masks_are_per_row_masks_broadcast(
     expanded = [m.expand(s, b, m.shape[2]).contiguous() for m in shared]
     torch.testing.assert_close(q, c(x, s, noise=expanded), rtol=1e-12, atol=1e-12)
     assert torch.equal(q, c(x, s, generator=gen(9), shared_masks=True))
-    assert torch.equal(q[:, 5], q[:, 2])  # same network theta_n for every row
-    assert not torch.equal(q[:, 0], q[:, 1])
+    # Same network theta_n for every row: identical rows agree to rounding (a BLAS may sum
+    # rows in different register blocks in another order, so not bit for bit on every CPU).
+    torch.testing.assert_close(q[:, 5], q[:, 2], rtol=1e-12, atol=1e-12)
+    assert not torch.allclose(q[:, 0], q[:, 1])
     per_row = c(x, s, generator=gen(9))
-    assert not torch.equal(per_row[:, 5], per_row[:, 2])
+    assert not torch.allclose(per_row[:, 5], per_row[:, 2], rtol=1e-6, atol=1e-6)
     # Chunked inference keeps the same S networks across chunks.
     monkeypatch.setattr(critics_base, "MAX_ROWS", s * 3)
     _, var = c.mean_var(x, s, gen(1), shared_masks=True)
-    assert var[5] == var[2] and (var > 0).all()
+    torch.testing.assert_close(var[5], var[2], rtol=1e-10, atol=1e-12)
+    assert (var > 0).all()
 
 
 def _grads(c: torch.nn.Module, q: torch.Tensor) -> list[torch.Tensor]:
