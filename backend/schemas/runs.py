@@ -42,6 +42,20 @@ class RetryIn(BaseModel):
     )
 
 
+class ContinueIn(BaseModel):
+    """``POST /api/runs/{id}/continue``: a new run trained on from a succeeded run's end."""
+
+    model_config = STRICT
+
+    steps: int = Field(description="The new budget in env steps; more than the source's.")
+    name: Name | None = Field(None, description="Default: the source's name and the budget.")
+    tags: list[Tag] = Field(
+        default_factory=list,
+        max_length=32,
+        description="The new run's tags (none are copied: the source keeps its study tags).",
+    )
+
+
 class RunOut(BaseModel):
     """The run object of the API."""
 
@@ -68,6 +82,9 @@ class RunOut(BaseModel):
     finished_at: Timestamp | None
     updated_at: Timestamp
     code_version: str | None = Field(description="The server's at creation, the worker's at claim.")
+    continued_from: int | None = Field(
+        None, description="The run whose final checkpoint this one continued."
+    )
     cancel_requested: bool
     checkpoint_episode: int | None = Field(
         description="The stored checkpoint covers episodes < this (null: none)."
@@ -139,6 +156,7 @@ def run_out(run: Run) -> dict[str, Any]:
         "finished_at": iso(run.finished_at),
         "updated_at": iso(run.updated_at),
         "code_version": run.code_version,
+        "continued_from": run.continued_from,
         "cancel_requested": run.cancel_requested,
         "checkpoint_episode": run.checkpoint_episode,
     }

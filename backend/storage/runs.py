@@ -1,19 +1,23 @@
-"""Runs: create, list, cancel, retry and delete; the user's side of the state machine."""
+"""Runs: create, list, cancel, retry, continue and delete; the user's side of the state machine."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, func, insert, literal, select
 from sqlalchemy.orm import Session
 
-from backend.errors import Conflict
+from backend.errors import Conflict, Invalid
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, Sweep, utcnow
-from backend.storage.checkpoints import checkpoint_problem, remove_run_files
+from backend.storage.checkpoints import checkpoint_problem, remove_run_files, run_dir, safe_path
 from backend.storage.common import get_run, has_tag, next_rev, touch
-from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES
+from backend.storage.recordings import copy_recording, recording_name, recordings
+from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES, SUCCEEDED
 
 #: Statuses from which ``cancel_run`` / ``retry_run`` move a run.
 CANCELLABLE: frozenset[str] = ACTIVE_STATUSES
@@ -144,6 +148,97 @@ def retry_run(session: Session, run_id: int, data_dir: Path, start: str = "check
     if scratch:
         remove_run_files(data_dir, run_id)
     return run
+
+
+def continue_run(
+    session: Session,
+    run_id: int,
+    config: dict[str, Any],
+    name: str,
+    tags: list[str],
+    data_dir: Path,
+    code_version: str | None,
+) -> Run:
+    """A new queued run that trains on from a succeeded run's final checkpoint to a larger
+    budget (``config`` is the source's with only ``steps`` raised, validated by the caller).
+
+    The source stays as it is (a study keeps the run it asked for). The new run starts
+    with copies of the source's rows and of the checkpoint and recording they end at, so
+    its worker resumes exactly where the source stopped: since training is deterministic
+    and only the budget differs, its rows are those of a run trained to ``steps`` at once
+    (``tests/e2e/test_continue.py``). 409 when the source is not succeeded, or has no
+    intact checkpoint; 422 (``body.steps``) when the budget is not larger.
+    """
+    src = get_run(session, run_id, lock=True)
+    if src.status != SUCCEEDED:
+        raise Conflict(
+            f"run {run_id} is {src.status}; only succeeded runs can be continued "
+            "(retry a failed or cancelled one)"
+        )
+    if config["steps"] <= src.config["steps"]:
+        raise Invalid.at(
+            ["body", "steps"],
+            f"{config['steps']} steps is not more than run {run_id}'s {src.config['steps']}",
+        )
+    if src.checkpoint_path is None or src.checkpoint_episode is None:
+        raise Conflict(f"run {run_id} has no checkpoint to continue from")
+    if (problem := checkpoint_problem(src, data_dir)) is not None:
+        raise Conflict(f"run {run_id}: {problem}")
+    source_file = safe_path(data_dir, src.checkpoint_path)
+    assert source_file is not None  # checkpoint_problem checked it
+    now = utcnow()
+    run = Run(
+        name=name,
+        tags=list(tags),
+        config=config,
+        task=config["task"],
+        critic=config["critic"],
+        seed=config["seed"],
+        status="queued",
+        attempts=0,
+        env_steps=src.env_steps,
+        total_steps=config["steps"],
+        episodes=src.episodes,
+        latest_test_success=src.latest_test_success,
+        cancel_requested=False,
+        code_version=code_version,
+        continued_from=src.id,
+        checkpoint_episode=src.checkpoint_episode,
+        checkpoint_bytes=src.checkpoint_bytes,
+        checkpoint_sha256=src.checkpoint_sha256,
+        created_at=now,
+        updated_at=now,
+        rev=next_rev(session),
+    )
+    session.add(run)
+    session.flush()  # the new id names its folder
+    for model in (EpisodeMetric, EvalMetric, Grid):
+        columns = [c for c in model.__table__.columns if c.name != "run_id"]
+        # Every row: the claim keeps what the checkpoint covers, as for any resumed run.
+        rows = select(literal(run.id), *columns).where(model.run_id == src.id)
+        session.execute(insert(model).from_select(["run_id", *(c.name for c in columns)], rows))
+    folder = run_dir(data_dir, run.id)
+    folder.mkdir(parents=True, exist_ok=True)
+    relative = f"{folder.name}/ckpt-{src.checkpoint_episode:09d}-{uuid.uuid4().hex[:12]}.bin"
+    run.checkpoint_path = relative
+    try:
+        _link_or_copy(source_file, data_dir / relative)
+        if (rec := recordings(data_dir, src.id).get(src.checkpoint_episode)) is not None:
+            copy_recording(rec, folder / recording_name(src.checkpoint_episode), run.id)
+        session.commit()
+    except BaseException:
+        session.rollback()
+        remove_run_files(data_dir, run.id)
+        raise
+    return run
+
+
+def _link_or_copy(source: Path, target: Path) -> None:
+    """A hard link (stored files are replaced, never written in place), else a copy."""
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copyfile(source, target)
 
 
 def delete_run(session: Session, run_id: int, data_dir: Path) -> None:

@@ -751,3 +751,26 @@ def test_retry_from_the_checkpoint_or_from_scratch(page, server) -> None:
     assert not page.locator(".toast-error").count()
     with server.client() as api:
         api.post(f"/runs/{rid}/cancel")
+
+
+def test_continue_a_finished_run_to_a_larger_budget(page, server) -> None:
+    """Continue… asks for the budget, opens the new run, which trains on from the old one's end."""
+    with server.client() as api:
+        made = api.post("/runs", json={"config": TINY, "tags": ["ui-continue"]}).json()
+    rid = made["runs"][0]["id"]
+    page.goto(f"/#/runs/{rid}")
+    page.wait_for_selector("#d-title .badge[data-status='succeeded']", timeout=RUN_TIMEOUT_MS)
+    page.once("dialog", lambda d: d.accept("600"))
+    with page.expect_response(f"**/api/runs/{rid}/continue") as got:
+        page.click("#d-actions button[data-act='continue']")
+    new = got.value.json()
+    assert json.loads(got.value.request.post_data) == {"steps": 600}
+    assert new["continued_from"] == rid and new["env_steps"] == TINY["steps"]
+    page.wait_for_function(f"location.hash === '#/runs/{new['id']}'")
+    page.wait_for_selector("#d-title .badge[data-status='succeeded']", timeout=RUN_TIMEOUT_MS)
+    assert f"continues #{rid}" in page.inner_text("#d-meta")
+    assert "600 / 600 env steps" in page.inner_text("#d-progress").replace(",", "")
+    assert not page.locator(".toast-error").count()
+    page.click(f"#d-meta a[href='#/runs/{rid}']")
+    page.wait_for_function(f"location.hash === '#/runs/{rid}'")
+    assert "300 / 300 env steps" in page.inner_text("#d-progress").replace(",", "")

@@ -27,6 +27,7 @@ import httpx
 from worker.client.http import Aborted, make_client, worker_id
 from worker.client.lease import DEFAULT_HEARTBEAT
 from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter
+from worker.contract.naming import recording_id
 from worker.contract.records import (
     CHECKPOINT_EPISODE_HEADER,
     CHECKPOINT_SHA256_HEADER,
@@ -245,7 +246,7 @@ class Worker:
             if resume is not None and cfg.record != "off":
                 self._download_recording(rep, work / "out")
             if not rep.stopping:
-                out, name = work / "out", f"run-{rep.run_id}"
+                out, name = work / "out", recording_id(rep.run_id)
                 result = train(cfg, out=out, reporter=rep, resume=resume, recording_id=name)
         except Aborted:
             pass

@@ -39,3 +39,18 @@ def folder_name(name: str) -> str:
     Safe on Linux, macOS and Windows file systems and in shells.
     """
     return _UNSAFE.sub("_", name.replace("/", "-")).strip(".") or "run"
+
+
+def continued_name(name: str, seed: int, steps: int) -> str:
+    """The name of a run that continues ``name`` to ``steps``: its ``steps=`` part says so.
+
+    ``push/nn/s0`` -> ``push/nn/steps=1000000/s0``; an existing ``steps=`` part is replaced.
+    """
+    parts = [p for p in name.split("/") if not p.startswith("steps=")]
+    at = len(parts) - 1 if parts and parts[-1] == f"s{seed}" else len(parts)
+    return "/".join([*parts[:at], f"steps={steps}", *parts[at:]])
+
+
+def recording_id(run_id: int) -> str:
+    """The Rerun recording id of a run's recording (one recording per run, however resumed)."""
+    return f"run-{int(run_id)}"

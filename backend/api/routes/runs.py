@@ -1,4 +1,5 @@
-"""Runs: create (one per seed), list/filter, cancel, retry, delete, metrics, grids, CSV."""
+"""Runs: create (one per seed), list/filter, cancel, retry, continue, delete, metrics, grids,
+CSV."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from backend.api.responses import CSV, csv_headers, json_response
 from backend.errors import Invalid
 from backend.schemas.common import Count, Int64, Text
 from backend.schemas.runs import (
+    ContinueIn,
     GridOut,
     GridsOut,
     MetricsOut,
@@ -34,7 +36,7 @@ from backend.storage import export, results, runs
 from backend.storage.common import get_run as load_run
 from backend.storage.common import require_run
 from backend.validation import validate_config
-from worker.contract.naming import run_name
+from worker.contract.naming import continued_name, run_name
 from worker.contract.statuses import RUN_STATUSES
 
 router = APIRouter(tags=["runs"])
@@ -118,6 +120,26 @@ def retry_run(
     a body) resumes from the stored checkpoint, ``{"from": "scratch"}`` starts over."""
     start = body.start if body is not None else "checkpoint"
     return run_out(runs.retry_run(session, run_id, settings.data_dir, start))
+
+
+@router.post("/runs/{run_id}/continue", status_code=201, response_model=RunOut)
+def continue_run(
+    run_id: Int64,
+    body: ContinueIn,
+    session: SessionDep,
+    settings: SettingsDep,
+    code_version: CodeVersionDep,
+) -> dict[str, object]:
+    """A new run that trains on from a succeeded run's final checkpoint to ``steps``.
+
+    Only the budget changes, so the new run's rows equal those of one trained to
+    ``steps`` from the start; the source run is left as it is.
+    """
+    src = load_run(session, run_id)
+    cfg = validate_config({**src.config, "steps": body.steps}, prefix=("body",))
+    name = body.name or continued_name(src.name, cfg["seed"], body.steps)
+    run = runs.continue_run(session, run_id, cfg, name, body.tags, settings.data_dir, code_version)
+    return run_out(run)
 
 
 @router.delete("/runs/{run_id}", status_code=204, response_class=Response)

@@ -1,11 +1,13 @@
-"""Creating, listing, cancelling, retrying and deleting runs (the user's side)."""
+"""Creating, listing, cancelling, retrying, continuing and deleting runs (the user's side)."""
 
 from __future__ import annotations
+
+import hashlib
 
 import pytest
 
 from backend.db import Database
-from backend.errors import Conflict, NotFound
+from backend.errors import Conflict, Invalid, NotFound
 from backend.settings import Settings
 from backend.storage import checkpoints, leases, runs
 from backend.storage.common import get_run
@@ -84,3 +86,60 @@ def test_delete_removes_rows_and_files_but_not_while_running(
     assert not folder.exists()
     with db.read() as s, pytest.raises(NotFound):
         get_run(s, rid)
+
+
+def _succeeded_with_checkpoint(db: Database, settings: Settings, data: bytes) -> int:
+    (rid,) = queue(db, steps=300)
+    with db.write() as s:
+        _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
+    tmp = settings.data_dir / "upload.tmp"
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    tmp.write_bytes(data)
+    digest = hashlib.sha256(data).hexdigest()
+    with db.write() as s:
+        checkpoints.store_checkpoint(
+            s, settings.data_dir, rid, "w:1", lease, 6, tmp, len(data), digest
+        )
+    with db.write() as s:
+        leases.finish(s, rid, "w:1", lease, "succeeded", None, None)
+    return rid
+
+
+def test_continue_copies_the_final_checkpoint_into_a_new_queued_run(
+    db: Database, settings: Settings
+) -> None:
+    src = _succeeded_with_checkpoint(db, settings, b"state")
+    longer = {**load(db, src).config, "steps": 600}
+    with db.write() as s, pytest.raises(Invalid, match="not more than"):
+        runs.continue_run(s, src, {**longer, "steps": 300}, "n", [], settings.data_dir, "v")
+    with db.write() as s:
+        new = runs.continue_run(s, src, longer, "n", ["x"], settings.data_dir, "v").id
+    run, old = load(db, new), load(db, src)
+    assert (run.status, run.continued_from, run.total_steps, run.tags) == (
+        "queued",
+        src,
+        600,
+        ["x"],
+    )
+    assert (run.checkpoint_episode, run.checkpoint_sha256) == (6, old.checkpoint_sha256)
+    assert run.checkpoint_path != old.checkpoint_path and run.checkpoint_path.startswith(
+        f"run-{new}/"
+    )
+    assert old.status == "succeeded" and old.config["steps"] == 300  # the source is left alone
+    with db.write() as s:
+        runs.delete_run(s, src, settings.data_dir)
+    with db.read() as s:  # the new run's copy outlives the source
+        assert checkpoints.checkpoint_problem(get_run(s, new), settings.data_dir) is None
+
+
+def test_continue_refuses_an_altered_checkpoint_and_leaves_nothing(
+    db: Database, settings: Settings
+) -> None:
+    src = _succeeded_with_checkpoint(db, settings, b"state")
+    (settings.data_dir / load(db, src).checkpoint_path).write_bytes(b"st8te")
+    longer = {**load(db, src).config, "steps": 600}
+    with db.write() as s, pytest.raises(Conflict, match="does not match the checksum"):
+        runs.continue_run(s, src, longer, "n", [], settings.data_dir, "v")
+    with db.read() as s:
+        assert runs.list_runs(s)[1] == 1
+    assert sorted(p.name for p in settings.data_dir.iterdir()) == [f"run-{src}"]

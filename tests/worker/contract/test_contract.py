@@ -90,3 +90,9 @@ def test_run_name_and_folder() -> None:
     odd = naming.folder_name("x/obstacle_pos=[1.3, 0.9]/s1")
     assert odd == "x-obstacle_pos=_1.3__0.9_-s1" and "/" not in odd
     assert naming.folder_name("..") == "run"
+
+
+def test_a_continued_run_is_named_by_its_new_budget() -> None:
+    assert naming.continued_name("push/nn/s0", 0, 1_000_000) == "push/nn/steps=1000000/s0"
+    assert naming.continued_name("reach/mc/steps=300/s2", 2, 600) == "reach/mc/steps=600/s2"
+    assert naming.continued_name("my label", 0, 600) == "my label/steps=600"

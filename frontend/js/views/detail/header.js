@@ -1,5 +1,6 @@
-// Run header: title, meta line, progress bar, actions (cancel/retry/clone/CSV/delete), error.
-// Retry has two buttons: resume from the stored checkpoint, or start over from scratch.
+// Run header: title, meta line, progress bar, actions (cancel/retry/continue/clone/CSV/delete),
+// error. Retry has two buttons: resume from the stored checkpoint, or start over from scratch.
+// Continue asks for a larger budget and opens the new run, which trains on from this one's end.
 import { api, errorMessage } from "../../api.js";
 import { canCancel, canRetry } from "../../contract.js";
 import { html, raw, setHtml, when } from "../../html.js";
@@ -34,6 +35,9 @@ function metaHtml(r) {
     r.node_id ? placementHtml(r) : null,
     r.attempts ? html`attempt ${r.attempts}` : null,
     r.code_version ? html`code ${String(r.code_version).slice(0, 10)}` : null,
+    r.continued_from != null
+      ? html`continues <a href="#/runs/${r.continued_from}">#${r.continued_from}</a>`
+      : null,
     (r.tags || []).length ? r.tags.map((t) => html`<span class="tag">${t}</span>`) : null,
   ];
   return items.filter(Boolean).map((x) => html`<span>${x}</span>`);
@@ -57,6 +61,7 @@ function actionsHtml(r) {
     ${cancelLabel}</button>`;
   return html`${when(canCancel(r.status), () => cancel)}
     ${when(canRetry(r.status), () => retryHtml(r))}
+    ${when(canContinue(r), () => continueHtml())}
     <a class="btn" href="#/new?from=${r.id}">Clone…</a>
     <a class="btn" href="/api/runs/${r.id}/metrics.csv" download>CSV</a>
     ${when(records(r) && r.episodes > 0, () => rerunHtml(r))}
@@ -74,6 +79,28 @@ function retryHtml(r) {
       title="Keep the rows the stored checkpoint covers and resume from it">${label}</button>
     <button type="button" class="btn" data-act="retry-scratch"
       title="Delete this run's metrics and checkpoint, then train it again">Retry from scratch</button>`;
+}
+
+/** A succeeded run with its final checkpoint can be trained on to a larger budget. */
+const canContinue = (r) => r.status === "succeeded" && r.checkpoint_episode != null;
+
+function continueHtml() {
+  return html`<button type="button" class="btn" data-act="continue"
+      title="A new run that trains on from this run's final checkpoint to a larger budget">Continue…</button>`;
+}
+
+/** Ask for the new budget; POST it and open the new run. */
+async function continueRun(r) {
+  const now = r.config?.steps ?? r.total_steps;
+  const text = prompt(
+    `Continue run #${r.id} to how many env steps (more than ${now})?`,
+    String(now * 2),
+  );
+  if (text === null) return;
+  const steps = Number(text.replaceAll(/[\s,_]/g, ""));
+  const res = await api(`/api/runs/${r.id}/continue`, { method: "POST", body: { steps } });
+  toast(`Run #${res.id} queued: continues #${r.id} to ${fmtSteps(steps)} env steps`, "ok");
+  location.hash = `#/runs/${res.id}`;
 }
 
 /** POST body and success message of each action button. */
@@ -134,6 +161,12 @@ export function mountActions($, store, { onRetried }) {
     if (act === "delete" && !confirm(`Delete run #${runId} and all its metrics?`)) return;
     const scratch = `Delete the metrics and checkpoint of run #${runId} and train it again?`;
     if (act === "retry-scratch" && !confirm(scratch)) return;
+    if (act === "continue") {
+      continueRun(store.get("run")).catch((err) =>
+        toast(`continue: ${errorMessage(err)}`, "error", 8000),
+      );
+      return;
+    }
     if (act === "rerun") {
       openInRerun(runId).catch((err) => toast(`Rerun: ${errorMessage(err)}`, "error", 8000));
       return;
