@@ -111,6 +111,8 @@ def test_report_writes_every_figure_and_a_verdict_per_claim(
     assert res.returncode == 0, res.stderr
     assert (again / "claims.csv").read_text() == (out / "claims.csv").read_text()
     assert (again / "curves.csv").read_text() == (out / "curves.csv").read_text()
+    code = next(ln for ln in md.splitlines() if ln.startswith("Code that trained"))
+    assert code in (again / "report.md").read_text()  # the snapshot keeps each run's version
     # The service computes the same claims from its database.
     with server.client() as api:
         body = api.get("/studies/smoke").json()

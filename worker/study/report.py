@@ -539,6 +539,20 @@ def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _versions_md(versions: dict[str, int]) -> str:
+    """Which code trained the finished runs (``git describe`` at each run's claim)."""
+    if not versions:
+        return "Code: no finished run yet."
+    listed = ", ".join(f"`{v}` ({n} run{'s' if n != 1 else ''})" for v, n in versions.items())
+    more = (
+        " Runs of different versions are pooled; `git diff` between them shows whether the "
+        "learning core (`worker/core/`) changed."
+        if len(versions) > 1
+        else ""
+    )
+    return f"Code that trained the finished runs: {listed}.{more}"
+
+
 def markdown(study: Study, result: dict[str, Any], api: str | None, extra: str = "") -> str:
     prog = result["progress"]
     now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -566,6 +580,8 @@ def markdown(study: Study, result: dict[str, Any], api: str | None, extra: str =
         "9,999 resamples; two groups resampled independently). With 5 seeds such intervals "
         "are narrow-ish (the percentile bootstrap under-covers at small n), so a verdict "
         "'holds' means the interval excludes the reference, not a 95% guarantee.",
+        "",
+        _versions_md(prog["code_versions"]),
         "",
         machine,
         "",

@@ -179,6 +179,7 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
     submitted: list[dict[str, Any]] = []
     finished: list[dict[str, Any]] = []
     unfinished: dict[tuple[str, str, str], list[int]] = {}
+    versions: dict[str, int] = {}  # code version -> finished runs it trained
     for w in wants.values():
         have = runs.of(w.config)
         for seed in w.seeds:
@@ -191,6 +192,9 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
             if run["status"] != "succeeded":
                 key = (w.config["task"], _config_label(w.config), run["status"])
                 unfinished.setdefault(key, []).append(seed)
+            else:
+                version = run.get("code_version") or "unknown"
+                versions[version] = versions.get(version, 0) + 1
     total = len(wants) * len(runs.seeds)
     figures = {}
     for fig in study.figures:
@@ -228,6 +232,7 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
             for (t, line, st), seeds in sorted(unfinished.items())
         ],
         "eta_seconds": _eta(submitted, finished, counts["running"]),
+        "code_versions": dict(sorted(versions.items(), key=lambda kv: -kv[1])),
         "figures": figures,
     }
 

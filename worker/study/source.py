@@ -49,6 +49,7 @@ RUN_COLUMNS = (
     "env_steps",
     "total_steps",
     "wall_time",
+    "code_version",
 )
 EVAL_COLUMNS = (
     "run_id",
@@ -192,6 +193,8 @@ class CsvSource:
                     "finished_at": r["finished_at"] or None,
                     "env_steps": int(float(r["env_steps"] or 0)),
                     "total_steps": int(float(r["total_steps"] or 0)),
+                    # Snapshots before this column have none.
+                    "code_version": r.get("code_version") or None,
                 }
             )
         self._evals: dict[int, list[Record]] = {}

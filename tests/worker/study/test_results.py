@@ -51,3 +51,18 @@ def test_unfinished_runs_are_listed_by_line_status_and_seeds() -> None:
     assert p["counts"]["cancelled"] == 1 and p["missing"] == p["total"] - 3
     md = markdown(study, compute(study, source), api=None)
     assert "| reach_obstacle | MC Dropout p=0.2 ρ=3 | cancelled | 2 |" in md
+
+
+def test_the_report_says_which_code_trained_the_finished_runs() -> None:
+    study = load_study("paper")
+    uniform = resolve(study.figure("ablation-goal-selection"), {"goal_selection": "uniform"})
+    runs = [
+        {"id": i, "status": st, "tags": ["study:paper"], "config": {**uniform, "seed": i},
+         "code_version": v}
+        for i, st, v in [(0, "succeeded", "aaa"), (1, "succeeded", "bbb"), (2, "succeeded", "aaa"),
+                         (3, "succeeded", None), (4, "queued", "ccc")]
+    ]  # fmt: skip
+    p = progress(study, StudyRuns(study, Stored(runs), [0, 1, 2, 3, 4]))
+    assert p["code_versions"] == {"aaa": 2, "bbb": 1, "unknown": 1}  # queued runs not counted
+    md = markdown(study, compute(study, Stored(runs)), api=None)
+    assert "finished runs: `aaa` (2 runs), `bbb` (1 run), `unknown` (1 run)." in md
