@@ -9,7 +9,6 @@ that dies between the two uploads never leaves a recording ahead of its checkpoi
 from __future__ import annotations
 
 import re
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +17,6 @@ from sqlalchemy.orm import Session
 from backend.errors import NotFound
 from backend.storage.checkpoints import check_checkpoint_upload, run_dir
 from backend.storage.common import get_run, held
-from backend.viewer import rerun_binary
-from worker.contract.naming import recording_id
 
 _NAME = re.compile(r"^recording-(\d{9})\.rrd$")
 
@@ -58,24 +55,6 @@ def store_recording(
         if ep not in keep:
             path.unlink(missing_ok=True)
     return {"episode": episode, "bytes": final.stat().st_size}
-
-
-def copy_recording(source: Path, target: Path, run_id: int) -> None:
-    """Copy another run's recording as this run's: the same data under this run's recording
-    id, so the segments its worker appends merge into one recording (``rerun rrd route``
-    rewrites the id without decoding the data)."""
-    tmp = target.with_suffix(".rrd.tmp")
-    try:
-        subprocess.run(
-            [str(rerun_binary()), "rrd", "route", "--recording-id", recording_id(run_id),
-             str(source), "-o", str(tmp)],
-            check=True,
-            capture_output=True,
-            timeout=300,
-        )  # fmt: skip
-        tmp.replace(target)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def latest_recording(data_dir: Path, run_id: int) -> tuple[Path, int]:

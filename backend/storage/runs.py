@@ -16,7 +16,7 @@ from backend.errors import Conflict, Invalid
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, Sweep, utcnow
 from backend.storage.checkpoints import checkpoint_problem, remove_run_files, run_dir, safe_path
 from backend.storage.common import get_run, has_tag, next_rev, touch
-from backend.storage.recordings import copy_recording, recording_name, recordings
+from backend.storage.recordings import recording_name, recordings
 from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES, SUCCEEDED
 
 #: Statuses from which ``cancel_run`` / ``retry_run`` move a run.
@@ -208,7 +208,6 @@ def continue_run(
         checkpoint_sha256=src.checkpoint_sha256,
         created_at=now,
         updated_at=now,
-        rev=next_rev(session),
     )
     session.add(run)
     session.flush()  # the new id names its folder
@@ -224,7 +223,8 @@ def continue_run(
     try:
         _link_or_copy(source_file, data_dir / relative)
         if (rec := recordings(data_dir, src.id).get(src.checkpoint_episode)) is not None:
-            copy_recording(rec, folder / recording_name(src.checkpoint_episode), run.id)
+            _link_or_copy(rec, folder / recording_name(src.checkpoint_episode))
+        touch(session, run, now)  # the change counter last (see common.get_run)
         session.commit()
     except BaseException:
         session.rollback()

@@ -77,22 +77,33 @@ def colours(values: np.ndarray) -> np.ndarray:
     return ((1 - f) * VIRIDIS[i] + f * VIRIDIS[i + 1]).round().astype(np.uint8)
 
 
+def _rrd(*args: str) -> None:
+    """``rerun rrd ...`` with the binary that ships with rerun-sdk."""
+    import rerun_cli
+
+    binary = Path(rerun_cli.__file__).with_name("rerun")
+    subprocess.run(
+        [str(binary), "rrd", *args], check=True, capture_output=True, env={"RERUN_ANALYTICS": "0"}
+    )
+
+
 def merge(sources: list[Path], dest: Path) -> None:
     """Merge .rrd files into ``dest`` (written to a temporary file, then renamed)."""
     tmp = dest.with_suffix(".rrd.tmp")
     if len(sources) == 1:
         shutil.copyfile(sources[0], tmp)
     else:
-        import rerun_cli
-
-        binary = Path(rerun_cli.__file__).with_name("rerun")
-        subprocess.run(
-            [str(binary), "rrd", "merge", *map(str, sources), "-o", str(tmp)],
-            check=True,
-            capture_output=True,
-            env={"RERUN_ANALYTICS": "0"},
-        )
+        _rrd("merge", *map(str, sources), "-o", str(tmp))
     tmp.replace(dest)
+
+
+def adopt(path: Path, recording_id: str) -> None:
+    """Rewrite ``path`` in place as recording ``recording_id`` (``rrd route``: the payloads are
+    not decoded). A run continued from another run's checkpoint resumes that run's recording,
+    and its own segments must merge into the same recording."""
+    tmp = path.with_suffix(".rrd.tmp")
+    _rrd("route", "--recording-id", recording_id, str(path), "-o", str(tmp))
+    tmp.replace(path)
 
 
 class Recorder:
@@ -112,6 +123,8 @@ class Recorder:
         self.segments.mkdir(parents=True)
         if resume_episode == 0:
             self.path.unlink(missing_ok=True)
+        elif self.path.exists():
+            adopt(self.path, name)
         self.recording_id = name
         # One stream per run, its file sink moved to each new segment: Python streams are
         # never freed (rerun-io/rerun#2116), so a stream per segment leaked two threads per
