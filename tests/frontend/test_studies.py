@@ -131,6 +131,8 @@ def test_studies_page_draws_the_finished_study(page, server: LiveServer, smoke) 
     page.click('[data-study="smoke"]')
     page.wait_for_selector("[data-done]")
     assert page.inner_text("[data-done]").strip() == "8 / 8"
+    (version,) = body["progress"]["code_versions"]  # one server trained them all
+    assert f"{version} (8 runs)" in page.inner_text("[data-versions]")
     # Heatmaps: one row (MC Dropout) x three episodes, all drawn.
     page.wait_for_function(
         "document.querySelectorAll('#fig-heat .heat-cell[data-drawn=\"1\"] .main-svg').length >= 3"

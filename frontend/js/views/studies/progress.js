@@ -1,4 +1,5 @@
-// The study's progress: runs done / total, per figure, ETA, and what is not submitted.
+// The study's progress: runs done / total, per figure, ETA, what is not submitted, and which
+// code trained the finished runs (the report's "Code that trained" line).
 import { html, when } from "../../html.js";
 import { fmtDuration } from "../../util.js";
 
@@ -6,6 +7,15 @@ function missingHtml(p) {
   const cost =
     p.missing_cpu_hours === null ? "" : ` (about ${p.missing_cpu_hours.toFixed(1)} CPU-hours)`;
   return html`<p class="muted" data-missing="${p.missing}">${p.missing} run(s) not submitted${cost}.</p>`;
+}
+
+function versionsHtml(versions) {
+  const items = Object.entries(versions || {}).map(
+    ([v, n]) => html`<code>${v}</code> (${n} run${n === 1 ? "" : "s"})`,
+  );
+  if (!items.length) return "";
+  const listed = items.flatMap((x, i) => (i ? [", ", x] : [x]));
+  return html`<p class="muted" data-versions>Code that trained the finished runs: ${listed}.</p>`;
 }
 
 export function progressHtml(r) {
@@ -24,5 +34,6 @@ export function progressHtml(r) {
     <div class="progress" role="progressbar" aria-valuemin="0" aria-valuemax="100"
       aria-valuenow="${pct}"><span style="width:${pct}%"></span></div>
     ${when(p.missing, () => missingHtml(p))}
+    ${versionsHtml(p.code_versions)}
     <ul class="study-fig-progress">${figures}</ul>`;
 }
