@@ -17,6 +17,7 @@ from backend.models import EpisodeMetric, EvalMetric, Grid, Run, Sweep, utcnow
 from backend.storage.checkpoints import checkpoint_problem, remove_run_files, run_dir, safe_path
 from backend.storage.common import get_run, has_tag, next_rev, touch
 from backend.storage.recordings import recording_name, recordings
+from worker.contract.config import TrainConfig
 from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES, SUCCEEDED
 
 #: Statuses from which ``cancel_run`` / ``retry_run`` move a run.
@@ -160,7 +161,8 @@ def continue_run(
     code_version: str | None,
 ) -> Run:
     """A new queued run that trains on from a succeeded run's final checkpoint to a larger
-    budget (``config`` is the source's with only ``steps`` raised, validated by the caller).
+    budget (``config``: the source's with only ``steps`` raised, validated by the caller;
+    409 naming the fields if anything else differs).
 
     The source stays as it is (a study keeps the run it asked for). The new run starts
     with copies of the source's rows and of the checkpoint and recording they end at, so
@@ -174,6 +176,12 @@ def continue_run(
         raise Conflict(
             f"run {run_id} is {src.status}; only succeeded runs can be continued "
             "(retry a failed or cancelled one)"
+        )
+    mine = TrainConfig.model_validate(src.config).model_dump(mode="json")
+    if changed := sorted(k for k in mine if k != "steps" and config.get(k) != mine[k]):
+        raise Conflict(
+            f"run {run_id} cannot be continued with another config (changed: "
+            f"{', '.join(changed)}); only steps may change"
         )
     if config["steps"] <= src.config["steps"]:
         raise Invalid.at(

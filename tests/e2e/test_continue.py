@@ -2,19 +2,23 @@
 
 The continued run resumes from the source's final checkpoint, so its rows and its
 recording equal those of a run trained to the larger budget from the start, while the
-source run is left as it was.
+source run is left as it was. A study whose budget is raised continues its shorter runs.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
 from tests.support.recordings import column, read
+from tests.support.server import ugarl_command
 
-from .support import HORIZON, TINY, create_run, get_run, metrics, wait_status
+from .support import HORIZON, TINY, TOKEN, create_run, get_run, metrics, wait_status
 
 pytestmark = pytest.mark.slow
 
@@ -82,3 +86,79 @@ def test_continue_refuses_what_it_cannot_continue(live_server, api, spawn_worker
     assert unknown.status_code == 422 and unknown.json()["detail"][0]["loc"] == ["body", "seed"]
     missing = api.post("/runs/999999/continue", json={"steps": 600})
     assert missing.status_code == 404
+
+
+STUDY = """
+name = "budget"
+title = "One line whose budget is raised"
+seeds = [0, 1]
+
+[[figures]]
+id = "curve"
+title = "Test success on 2-D Reach, MC Dropout"
+kind = "curves"
+task = "reach_2d"
+steps = {steps}
+metric = "test_success"
+lines = [{{ critic = "mc_dropout" }}]
+sweeps = [{{ base = {base} }}]
+"""
+
+
+@pytest.fixture
+def server_env(tmp_path: Path) -> dict[str, str]:
+    """The server reads study files from a folder of the test's (the launch endpoint)."""
+    (tmp_path / "studies").mkdir()
+    return {"UGARL_STUDIES_DIR": str(tmp_path / "studies")}
+
+
+def _study(folder: Path, steps: int) -> str:
+    base = {**TINY, "steps": steps}
+    inline = "{ " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in base.items()) + " }"
+    path = folder / "studies" / "budget.toml"
+    path.write_text(STUDY.format(steps=steps, base=inline))
+    return str(path)
+
+
+def _ugarl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*ugarl_command(), *args], capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def test_raising_a_study_budget_continues_its_shorter_runs(
+    live_server, api, spawn_worker, tmp_path
+) -> None:
+    """After the study's budget went from 300 to 600 steps, the 300-step runs are continued
+    (seed 0 by `ugarl study run`, seed 1 by the page's launch endpoint), not started over."""
+    spawn_worker()
+    auth = ["--api", live_server.url, "--token", TOKEN]
+    first = _ugarl("study", "run", _study(tmp_path, 300), *auth)
+    assert first.returncode == 0 and "2 run(s) submitted" in first.stdout, first.stderr
+    listed = api.get("/runs", params={"tag": "study:budget"}).json()["runs"]
+    short = {r["config"]["seed"]: r["id"] for r in listed}
+    for rid in short.values():
+        assert wait_status(api, rid, FINISHED, timeout=180)["status"] == "succeeded"
+
+    raised = _study(tmp_path, 600)
+    dry = _ugarl("study", "run", raised, "--seeds", "0", "--dry-run", *auth)
+    line = "reach_2d/mc_dropout p=0.1 (600 steps), seed 0"
+    assert f"would continue #{short[0]} to {line}" in dry.stdout, dry.stdout + dry.stderr
+    done = _ugarl("study", "run", raised, "--seeds", "0", *auth)
+    assert done.returncode == 0, done.stderr
+    assert f"(continues #{short[0]})" in done.stdout and "1 run(s) submitted" in done.stdout
+    launched = api.post("/studies/budget/launch")
+    assert launched.status_code == 201, launched.text
+    (by_page,) = launched.json()["runs"]
+    assert by_page["continued_from"] == short[1]
+    assert by_page["tags"] == ["study:budget", "figure:curve"]
+    assert by_page["name"] == "reach_2d/mc_dropout/steps=600/s1"
+    longer = [r for r in api.get("/runs", params={"tag": "study:budget"}).json()["runs"]
+              if r["config"]["steps"] == 600]  # fmt: skip
+    assert sorted(r["continued_from"] for r in longer) == sorted(short.values())
+    for r in longer:
+        assert wait_status(api, r["id"], FINISHED, timeout=180)["status"] == "succeeded"
+    again = _ugarl("study", "run", raised, *auth)
+    assert "nothing submitted" in again.stdout
+    status = _ugarl("study", "status", raised, *auth)
+    assert "2/2 runs done" in status.stdout, status.stdout

@@ -7,8 +7,10 @@
 
 ``run`` submits, per distinct config of the selected figures, the seeds that have no run yet
 (``POST /api/runs`` with the tags ``study:<name>`` and ``figure:<id>``); a second ``run``
-submits nothing. ``status`` prints runs done / total per figure and an ETA. ``report`` reads
-the finished runs and writes ``report.md``, PNG figures and the curves as CSV.
+submits nothing. After a figure's budget is raised in the study file, a seed with a succeeded
+run at the smaller budget continues that run (``--fresh``: start over). ``status`` prints
+runs done / total per figure and an ETA. ``report`` reads the finished runs and writes
+``report.md``, PNG figures and the curves as CSV.
 """
 
 from __future__ import annotations
@@ -50,20 +52,24 @@ def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int
     only, seeds = _only(args.only), parse_seeds(args.seeds) if args.seeds else None
     where = _where(args.where)
     if args.dry_run:
-        subs = missing(client, study, only, seeds, where)
+        subs = missing(client, study, only, seeds, where, args.fresh)
         for sub in subs:
             c = sub.config
             p = f" p={c['dropout']}" if c["critic"] in ("mc_dropout", "concrete_dropout") else ""
-            print(
-                f"would queue {c['task']}/{c['critic']}{p} ({c['steps']} steps), seeds {sub.seeds}"
-            )
-        print(f"{sum(len(s.seeds) for s in subs)} run(s) would be submitted (dry run)")
+            line = f"{c['task']}/{c['critic']}{p} ({c['steps']} steps)"
+            if sub.seeds:
+                print(f"would queue {line}, seeds {sub.seeds}")
+            for seed, run_id in sub.continues.items():
+                print(f"would continue #{run_id} to {line}, seed {seed}")
+        n = sum(len(s.seeds) + len(s.continues) for s in subs)
+        print(f"{n} run(s) would be submitted (dry run)")
         return 0
-    created = submit_missing(client, study, only, seeds, where)
+    created = submit_missing(client, study, only, seeds, where, args.fresh)
     if not created:
         print(f"study {study.name}: every run is already there; nothing submitted")
     for run in created:
-        print(f"queued #{run['id']} {run['name']}")
+        src = run.get("continued_from")
+        print(f"queued #{run['id']} {run['name']}" + (f" (continues #{src})" if src else ""))
     print(f"{len(created)} run(s) submitted")
     return 0
 
@@ -143,6 +149,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--dry-run", action="store_true", help="run: print what would be submitted, submit nothing"
+    )
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="run: train every missing run from scratch, even where a succeeded run at a "
+        "smaller budget could be continued (the default after a budget is raised)",
     )
     p.add_argument("--out", default="docs/reproduction", help="report folder (report)")
     p.add_argument(

@@ -2,7 +2,8 @@
 
 :class:`ApiSource` is ``worker.study.source.Source`` over the public read endpoints;
 :func:`submit_missing` posts, per distinct config, the seeds the study lacks
-(``POST /api/runs`` with the tags ``study:<name>`` and ``figure:<id>``).
+(``POST /api/runs`` with the tags ``study:<name>`` and ``figure:<id>``), or continues a
+seed's shorter run when the study's budget was raised (``POST /api/runs/{id}/continue``).
 """
 
 from __future__ import annotations
@@ -72,10 +73,20 @@ def missing(
     only: list[str] | None,
     seeds: list[int] | None,
     where: Filter | None = None,
+    fresh: bool = False,
 ) -> list[Submission]:
     """What the study lacks on the server at ``client``."""
     stored = group_runs(study, ApiSource(client).runs(study_tag(study)))
-    return plan(study, stored, only, seeds, where)
+    return plan(study, stored, only, seeds, where, fresh)
+
+
+def _post(client: httpx.Client, path: str, body: dict[str, Any], what: str) -> Any:
+    resp = client.post(path, json=body)
+    if resp.status_code == 401:
+        raise StudyError("the API needs a token: pass --token or set UGARL_TOKEN")
+    if resp.status_code >= 400:
+        raise StudyError(f"the API refused {what} ({resp.status_code}):\n{format_api_error(resp)}")
+    return resp.json()
 
 
 def submit_missing(
@@ -84,17 +95,17 @@ def submit_missing(
     only: list[str] | None,
     seeds: list[int] | None,
     where: Filter | None = None,
+    fresh: bool = False,
 ) -> list[dict[str, Any]]:
-    """Submit what the study lacks (nothing twice); returns the created run records."""
+    """Submit what the study lacks (nothing twice); returns the created run records.
+
+    Seeds with a shorter succeeded run are continued from it (``select.plan``)."""
     created = []
-    for sub in missing(client, study, only, seeds, where):
-        resp = client.post("/runs", json=sub.body())
-        if resp.status_code == 401:
-            raise StudyError("the API needs a token: pass --token or set UGARL_TOKEN")
-        if resp.status_code >= 400:
-            raise StudyError(
-                f"the API refused {sub.config['task']}/{sub.config['critic']} "
-                f"({resp.status_code}):\n{format_api_error(resp)}"
-            )
-        created.extend(resp.json()["runs"])
+    for sub in missing(client, study, only, seeds, where, fresh):
+        what = f"{sub.config['task']}/{sub.config['critic']}"
+        if sub.seeds:
+            created.extend(_post(client, "/runs", sub.body(), what)["runs"])
+        for seed, run_id in sub.continues.items():
+            path = f"/runs/{run_id}/continue"
+            created.append(_post(client, path, sub.continue_body(), f"{what} seed {seed}"))
     return created

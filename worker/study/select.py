@@ -154,15 +154,31 @@ def wanted(
     return out
 
 
+def budget_key(cfg: Mapping[str, Any]) -> str:
+    """The config key without the budget: runs that differ only in ``steps``."""
+    return config_key({k: v for k, v in cfg.items() if k != "steps"})
+
+
 @dataclass
 class StoredRuns:
-    """The study's stored runs, by config key and seed (the preferred run per seed)."""
+    """The study's stored runs, by config key and seed (the preferred run per seed), and the
+    succeeded runs with a checkpoint by config-without-steps and seed (what can be continued)."""
 
     by_config: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
+    continuable: dict[str, dict[int, list[dict[str, Any]]]] = field(default_factory=dict)
 
     def runs(self, cfg: Mapping[str, Any], seeds: Iterable[int]) -> dict[int, dict[str, Any]]:
         got = self.by_config.get(config_key(cfg), {})
         return {s: got[s] for s in seeds if s in got}
+
+    def shorter(self, cfg: Mapping[str, Any], seed: int) -> dict[str, Any] | None:
+        """The longest succeeded run of ``cfg`` and ``seed`` at a smaller budget, if any."""
+        found = [
+            r
+            for r in self.continuable.get(budget_key(cfg), {}).get(seed, [])
+            if r["config"]["steps"] < cfg["steps"]
+        ]
+        return max(found, key=lambda r: (r["config"]["steps"], r["id"]), default=None)
 
 
 def group_runs(study: Study, runs: Iterable[Mapping[str, Any]]) -> StoredRuns:
@@ -180,6 +196,9 @@ def group_runs(study: Study, runs: Iterable[Mapping[str, Any]]) -> StoredRuns:
         old = slot.get(seed)
         if old is None or _better(run, old):
             slot[seed] = dict(run)
+        if run["status"] == "succeeded" and run.get("checkpoint_episode") is not None:
+            base = out.continuable.setdefault(budget_key(cfg), {})
+            base.setdefault(seed, []).append({**run, "config": {**cfg, "seed": seed}})
     return out
 
 
@@ -190,14 +209,20 @@ def _better(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
 
 @dataclass
 class Submission:
-    """One ``POST /api/runs`` body: a config, the seeds it lacks, the study's tags."""
+    """What a config lacks: the seeds to queue (one ``POST /api/runs`` body) and, per seed,
+    the shorter run to continue to the config's budget instead (``POST /api/runs/{id}/continue``).
+    """
 
     config: dict[str, Any]
     seeds: list[int]
     tags: list[str]
+    continues: dict[int, int] = field(default_factory=dict)
 
     def body(self) -> dict[str, Any]:
         return {"config": self.config, "seeds": self.seeds, "tags": self.tags}
+
+    def continue_body(self) -> dict[str, Any]:
+        return {"steps": self.config["steps"], "tags": self.tags}
 
 
 def plan(
@@ -206,15 +231,29 @@ def plan(
     only: Iterable[str] | None = None,
     seeds: Iterable[int] | None = None,
     where: Filter | None = None,
+    fresh: bool = False,
 ) -> list[Submission]:
-    """What to submit so that every wanted config has a run for every wanted seed."""
+    """What to submit so that every wanted config has a run for every wanted seed.
+
+    A seed whose config has a succeeded run at a smaller budget (the study's budget was
+    raised) continues that run rather than starting over: the continued run equals a run
+    trained to the new budget from the start. ``fresh``: start over anyway.
+    """
     out = []
     for w in wanted(study, only, seeds, where).values():
         have = stored.runs(w.config, w.seeds)
         missing = [s for s in w.seeds if s not in have]
-        if missing:
-            tags = [study_tag(study), *(f"figure:{f}" for f in w.figures)]
-            out.append(Submission(w.config, missing, tags))
+        if not missing:
+            continue
+        tags = [study_tag(study), *(f"figure:{f}" for f in w.figures)]
+        sub = Submission(w.config, [], tags)
+        for seed in missing:
+            shorter = None if fresh else stored.shorter(w.config, seed)
+            if shorter is None:
+                sub.seeds.append(seed)
+            else:
+                sub.continues[seed] = int(shorter["id"])
+        out.append(sub)
     return out
 
 

@@ -17,9 +17,10 @@ from backend.errors import Invalid, NotFound
 from backend.schemas.runs import RunsOut, run_out
 from backend.schemas.studies import StudyDetail, StudyList
 from backend.storage import runs as run_store
+from backend.storage.common import get_run as load_run
 from backend.storage.studies import DbSource
 from backend.validation import validate_config
-from worker.contract.naming import run_name
+from worker.contract.naming import continued_name, run_name
 from worker.study.model import Study, StudyError, list_studies, load_study
 from worker.study.results import StudyRuns, compute, progress
 from worker.study.select import group_runs, parse_seeds, plan, study_tag
@@ -102,12 +103,16 @@ def launch(
     code_version: CodeVersionDep,
     seeds: Annotated[str | None, Query(description="start:stop or a,b,c")] = None,
     only: Annotated[str | None, Query(description="Comma-separated figure ids.")] = None,
+    fresh: Annotated[
+        bool, Query(description="Start over even where a shorter run could be continued.")
+    ] = False,
 ) -> dict[str, Any]:
-    """Queue every run the study (or ``only`` its figures) lacks; nothing twice."""
+    """Queue every run the study (or ``only`` its figures) lacks; nothing twice. A seed with
+    a succeeded run at a smaller budget continues it (``storage.runs.continue_run``)."""
     study = _load(name, settings)
     stored = group_runs(study, DbSource(session).runs(study_tag(study)))
     try:
-        subs = plan(study, stored, _only(only), _seeds(seeds))
+        subs = plan(study, stored, _only(only), _seeds(seeds), fresh=fresh)
     except StudyError as exc:
         raise Invalid.at(["query", "only"], str(exc)) from None
     created = []
@@ -116,5 +121,14 @@ def launch(
         for seed in sub.seeds:
             cfg = validate_config({**sub.config, "seed": seed})
             items.append((cfg, run_name(cfg)))
-        created += run_store.create_runs(session, items, sub.tags, code_version)
+        if items:
+            created += run_store.create_runs(session, items, sub.tags, code_version)
+        for seed, run_id in sub.continues.items():
+            cfg = validate_config({**sub.config, "seed": seed})
+            name = continued_name(load_run(session, run_id).name, seed, cfg["steps"])
+            created.append(
+                run_store.continue_run(
+                    session, run_id, cfg, name, sub.tags, settings.data_dir, code_version
+                )
+            )
     return {"runs": [run_out(r) for r in created]}

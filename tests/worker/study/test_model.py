@@ -102,6 +102,33 @@ def test_plan_skips_stored_seeds_and_tags_every_figure() -> None:
     assert len(subs) == 3
 
 
+def test_plan_continues_a_succeeded_run_at_a_smaller_budget() -> None:
+    """Raising a figure's budget continues each seed's shorter run instead of starting over."""
+    study = load_study("paper")
+    push = resolve(study.figure("fig4"), {"critic": "nn"}, "push")
+    short = {**push, "steps": push["steps"] // 2}
+    tags = ["study:paper"]
+    runs = [
+        {"id": 1, "status": "succeeded", "checkpoint_episode": 60, "config": {**short, "seed": 0}},
+        {"id": 2, "status": "succeeded", "checkpoint_episode": 90,
+         "config": {**short, "steps": short["steps"] + 5000, "seed": 0}},  # the longest wins
+        {"id": 3, "status": "failed", "checkpoint_episode": 60, "config": {**short, "seed": 1}},
+        {"id": 4, "status": "succeeded", "checkpoint_episode": None,
+         "config": {**short, "seed": 2}},
+        {"id": 5, "status": "succeeded", "checkpoint_episode": 60,
+         "config": {**short, "steps": push["steps"] * 2, "seed": 3}},  # longer: not a shorter run
+        {"id": 6, "status": "succeeded", "checkpoint_episode": 60,
+         "config": {**short, "dropout": 0.3, "critic": "mc_dropout", "seed": 4}},
+    ]  # fmt: skip
+    runs = [{**r, "tags": tags} for r in runs]
+    where = parse_where("task=push,critic=nn")
+    (sub,) = plan(study, group_runs(study, runs), ["fig4"], [0, 1, 2, 3, 4], where)
+    assert sub.continues == {0: 2} and sub.seeds == [1, 2, 3, 4]
+    assert sub.continue_body() == {"steps": push["steps"], "tags": sub.tags}
+    (fresh,) = plan(study, group_runs(study, runs), ["fig4"], [0, 1], where, fresh=True)
+    assert fresh.continues == {} and fresh.seeds == [0, 1]
+
+
 def test_where_keeps_the_configs_with_those_values() -> None:
     study = load_study("paper")
     push = wanted(study, ["fig4"], where=parse_where("task=push,critic=mc_dropout,dropout=0.2"))
