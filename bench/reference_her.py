@@ -12,8 +12,10 @@ episodes. Ours is evaluated every ``eval_every`` training episodes; each of our 
 the reference's epoch grid: at the same step (one evaluation, the reference's protocol) and
 as the mean of its evaluations inside that epoch (less noisy). Writes ``<name>.csv`` and
 ``<name>.png`` and prints a Markdown summary: test success over each half of the reference's
-budget with a Wilson interval over test episodes, the first step where 5 epochs average 0.2
-and 0.5, and the wall time.
+budget with a Wilson interval over test episodes, the first step where 5 epochs average 0.2,
+0.5 and 0.9, and the wall time. ``--window STEPS``: success over windows of that many steps
+up to the longest run, the grid extended past the reference's budget (a run continued
+further than the reference was run).
 """
 
 from __future__ import annotations
@@ -124,6 +126,14 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=10, help="test episodes per evaluation")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--name", default=None, help="file stem (default: <reference stem>-vs-ours)")
+    ap.add_argument(
+        "--window",
+        type=int,
+        default=None,
+        metavar="STEPS",
+        help="success over windows of STEPS up to the longest run (default: the two halves of "
+        "the reference's budget); runs longer than the reference extend the grid beyond it",
+    )
     args = ap.parse_args()
 
     ref_steps, ref_success, ref_wall = read_reference(args.reference)
@@ -136,7 +146,14 @@ def main() -> int:
             else ours_from_csv(args.evaluations, int(rid))
         )
         runs.append((label or f"ugarl run {rid}", curve))
-    at_win = [align(ref_steps, c[0], c[1]) for _, c in runs]
+    # The reference's epoch grid, extended past its budget when one of our runs is longer.
+    last = int(ref_steps[-1])
+    epoch = int(ref_steps[1] - ref_steps[0]) if len(ref_steps) > 1 else last
+    top = max([last, *(int(c[0].max()) for _, c in runs if c[0].size)])
+    grid = np.concatenate([ref_steps, np.arange(last + epoch, top + 1, epoch)]).astype(int)
+    ref_on_grid = np.full(len(grid), np.nan)
+    ref_on_grid[: len(ref_steps)] = ref_success
+    at_win = [align(grid, c[0], c[1]) for _, c in runs]
 
     args.out.mkdir(parents=True, exist_ok=True)
     stem = args.name or f"{args.reference.stem}-vs-ours"
@@ -146,8 +163,8 @@ def main() -> int:
         for label, _ in runs:
             head += [f"{label} (same step)", f"{label} (epoch mean)"]
         w.writerow(head)
-        for i, step in enumerate(ref_steps):
-            cells = [ref_success[i], *(v[i] for at, win in at_win for v in (at, win))]
+        for i, step in enumerate(grid):
+            cells = [ref_on_grid[i], *(v[i] for at, win in at_win for v in (at, win))]
             w.writerow([int(step), *("" if np.isnan(v) else f"{v:.4f}" for v in cells)])
 
     import plotly.graph_objects as go
@@ -156,34 +173,50 @@ def main() -> int:
     fig = go.Figure()
     fig.add_scatter(x=ref_steps, y=ref_success, name=args.label, mode="lines+markers")
     for (label, _), (_, win) in zip(runs, at_win, strict=True):
-        fig.add_scatter(x=ref_steps, y=win, name=f"{label} (mean per reference epoch)")
+        fig.add_scatter(x=grid, y=win, name=f"{label} (mean per reference epoch)")
     fig.update_layout(
         xaxis_title="env steps", yaxis_title="test success", yaxis_range=[0, 1], width=900
     )
     pio.write_images([fig], [str(args.out / f"{stem}.png")])
 
-    last = int(ref_steps[-1])
     print(f"machine: {machine()}; load {load()}")
     print(f"reference: {len(ref_steps)} epochs, {last:,} steps")
     curves = [(args.label, ref_steps, ref_success)]
     curves += [(label, c[0], c[1]) for label, c in runs]
     print("| steps | " + " | ".join(c[0] for c in curves) + " |")
     print("| --- |" + " ---: |" * len(curves))
-    for lo, hi in ((0, last // 2), (last // 2, last)):
+    if args.window:
+        edges = list(range(0, top + 1, args.window))
+        windows = list(zip(edges, [*edges[1:], top][: len(edges)], strict=True))
+        windows = [(lo, hi) for lo, hi in windows if hi > lo]
+    else:
+        windows = [(0, last // 2), (last // 2, last)]
+    for lo, hi in windows:
         cells = []
         for _, st, y in curves:
+            if not st.size or st.max() <= lo:
+                cells.append("not run")
+                continue
             rate, low, high = window_rate(st, y, args.episodes, lo, hi)
-            reached = st.size and st.max() >= hi
+            reached = st.max() >= hi
             cells.append(f"{rate:.3f} [{low:.3f}, {high:.3f}]" + ("" if reached else " (partial)"))
         print(f"| test success over ({lo:,}, {hi:,}] | " + " | ".join(cells) + " |")
-    for level in (0.2, 0.5):
+    for level in (0.2, 0.5, 0.9):
         cells = [first_step(ref_steps, ref_success, level)]
-        cells += [first_step(ref_steps, win, level) for _, win in at_win]
+        cells += [first_step(grid, win, level) for _, win in at_win]
         shown = " | ".join("not reached" if c is None else f"{c:,}" for c in cells)
         print(f"| first step with 5-epoch mean >= {level} | {shown} |")
     walls = [f"{ref_wall[-1]:.0f} s"]
     walls += [f"{c[2][last]:.0f} s" if last in c[2] else "-" for _, c in runs]
     print(f"| wall time at {last:,} steps | " + " | ".join(walls) + " |")
+    if top > last:
+        ends = ["not run"] + [
+            f"{c[2][int(c[0].max())]:.0f} s at {int(c[0].max()):,}"
+            if int(c[0].max()) in c[2]
+            else "-"
+            for _, c in runs
+        ]
+        print("| wall time at the run's end | " + " | ".join(ends) + " |")
     return 0
 
 
