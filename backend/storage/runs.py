@@ -25,6 +25,31 @@ CANCELLABLE: frozenset[str] = ACTIVE_STATUSES
 RETRYABLE: frozenset[str] = RETRYABLE_STATUSES
 
 
+def _queued(
+    cfg: dict[str, Any], name: str, tags: list[str], code_version: str | None, **fields: Any
+) -> Run:
+    """A new queued run of a validated config (``fields``: any column to set besides)."""
+    now = utcnow()
+    values: dict[str, Any] = {
+        "name": name,
+        "tags": list(tags),
+        "config": cfg,
+        "task": cfg["task"],
+        "critic": cfg["critic"],
+        "seed": cfg["seed"],
+        "status": "queued",
+        "attempts": 0,
+        "env_steps": 0,
+        "total_steps": cfg["steps"],
+        "episodes": 0,
+        "cancel_requested": False,
+        "code_version": code_version,
+        "created_at": now,
+        "updated_at": now,
+    }
+    return Run(**{**values, **fields})
+
+
 def create_runs(
     session: Session,
     items: Sequence[tuple[dict[str, Any], str]],
@@ -36,29 +61,7 @@ def create_runs(
     if sweep is not None:
         session.add(sweep)
     rev = next_rev(session)
-    now = utcnow()
-    runs = [
-        Run(
-            sweep=sweep,
-            name=name,
-            tags=list(tags),
-            config=cfg,
-            task=cfg["task"],
-            critic=cfg["critic"],
-            seed=cfg["seed"],
-            status="queued",
-            attempts=0,
-            env_steps=0,
-            total_steps=cfg["steps"],
-            episodes=0,
-            cancel_requested=False,
-            code_version=code_version,
-            created_at=now,
-            updated_at=now,
-            rev=rev,
-        )
-        for cfg, name in items
-    ]
+    runs = [_queued(cfg, name, tags, code_version, sweep=sweep, rev=rev) for cfg, name in items]
     session.add_all(runs)
     session.commit()
     return runs
@@ -195,27 +198,18 @@ def continue_run(
     source_file = safe_path(data_dir, src.checkpoint_path)
     assert source_file is not None  # checkpoint_problem checked it
     now = utcnow()
-    run = Run(
-        name=name,
-        tags=list(tags),
-        config=config,
-        task=config["task"],
-        critic=config["critic"],
-        seed=config["seed"],
-        status="queued",
-        attempts=0,
+    run = _queued(
+        config,
+        name,
+        tags,
+        code_version,
         env_steps=src.env_steps,
-        total_steps=config["steps"],
         episodes=src.episodes,
         latest_test_success=src.latest_test_success,
-        cancel_requested=False,
-        code_version=code_version,
         continued_from=src.id,
         checkpoint_episode=src.checkpoint_episode,
         checkpoint_bytes=src.checkpoint_bytes,
         checkpoint_sha256=src.checkpoint_sha256,
-        created_at=now,
-        updated_at=now,
     )
     session.add(run)
     session.flush()  # the new id names its folder

@@ -146,3 +146,14 @@ def cancel_log_episodes(log: str, run_id: int) -> int:
     m = re.search(rf"run {run_id}: cancellation received after (\d+) episodes", log)
     assert m, f"no cancellation acknowledgement in the worker log:\n{log}"
     return int(m.group(1))
+
+
+def stored_rows(api: httpx.Client, run_id: int) -> dict[str, Any]:
+    """Everything a run stored, without wall-clock times (to compare two runs row for row)."""
+    m = metrics(api, run_id)
+    grids = api.get(f"/runs/{run_id}/grids").json()["grids"]
+    return {
+        "episodes": [{k: v for k, v in r.items() if k != "wall_time"} for r in m["episodes"]],
+        "evaluations": m["evaluations"],
+        "grids": [api.get(f"/runs/{run_id}/grids/{g['episode']}").json()["values"] for g in grids],
+    }

@@ -12,30 +12,18 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
 
 from tests.support.recordings import column, read
 from tests.support.server import ugarl_command
 
-from .support import HORIZON, TINY, TOKEN, create_run, get_run, metrics, wait_status
+from .support import HORIZON, TINY, TOKEN, create_run, get_run, stored_rows, wait_status
 
 pytestmark = pytest.mark.slow
 
 FINISHED = {"succeeded", "failed", "cancelled"}
 SHORT: dict[str, Any] = {**TINY, "steps": 300}
 LONG: dict[str, Any] = {**TINY, "steps": 600}
-
-
-def rows(api: httpx.Client, run_id: int) -> dict[str, Any]:
-    """Everything a run stored, without wall-clock times."""
-    m = metrics(api, run_id)
-    grids = api.get(f"/runs/{run_id}/grids").json()["grids"]
-    return {
-        "episodes": [{k: v for k, v in r.items() if k != "wall_time"} for r in m["episodes"]],
-        "evaluations": m["evaluations"],
-        "grids": [api.get(f"/runs/{run_id}/grids/{g['episode']}").json()["values"] for g in grids],
-    }
 
 
 def test_a_continued_run_equals_one_trained_to_the_larger_budget(
@@ -46,7 +34,7 @@ def test_a_continued_run_equals_one_trained_to_the_larger_budget(
     source = create_run(api, SHORT)
     assert wait_status(api, direct, FINISHED, timeout=180)["status"] == "succeeded"
     assert wait_status(api, source, FINISHED, timeout=180)["status"] == "succeeded"
-    before = rows(api, source)
+    before = stored_rows(api, source)
 
     resp = api.post(f"/runs/{source}/continue", json={"steps": 600, "tags": ["longer"]})
     assert resp.status_code == 201, resp.text
@@ -60,8 +48,8 @@ def test_a_continued_run_equals_one_trained_to_the_larger_budget(
     final = wait_status(api, cont["id"], FINISHED, timeout=180)
     assert final["status"] == "succeeded", final
     assert final["attempts"] == 1 and final["env_steps"] == 600
-    assert rows(api, cont["id"]) == rows(api, direct)
-    assert rows(api, source) == before and get_run(api, source)["status"] == "succeeded"
+    assert stored_rows(api, cont["id"]) == stored_rows(api, direct)
+    assert stored_rows(api, source) == before and get_run(api, source)["status"] == "succeeded"
 
     # The recording goes on from the source's: every episode once, in order.
     rec = api.get(f"/runs/{cont['id']}/recording.rrd")

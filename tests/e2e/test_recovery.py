@@ -30,7 +30,7 @@ from .support import (
     checkpoint_episode,
     create_run,
     get_run,
-    metrics,
+    stored_rows,
     wait_status,
     wait_until,
 )
@@ -61,22 +61,11 @@ class Payload:
         return (os.system, (f"touch {self.marker}",))
 
 
-def rows(api: httpx.Client, run_id: int) -> dict[str, Any]:
-    """Everything a run stored, without wall-clock times."""
-    m = metrics(api, run_id)
-    grids = api.get(f"/runs/{run_id}/grids").json()["grids"]
-    return {
-        "episodes": [{k: v for k, v in r.items() if k != "wall_time"} for r in m["episodes"]],
-        "evaluations": m["evaluations"],
-        "grids": [api.get(f"/runs/{run_id}/grids/{g['episode']}").json()["values"] for g in grids],
-    }
-
-
 def reference_rows(api: httpx.Client) -> dict[str, Any]:
     if not _REFERENCE:
         run_id = create_run(api, CFG)
         assert wait_status(api, run_id, FINISHED, timeout=180)["status"] == "succeeded"
-        _REFERENCE.append(rows(api, run_id))
+        _REFERENCE.append(stored_rows(api, run_id))
     return _REFERENCE[0]
 
 
@@ -127,7 +116,7 @@ def test_a_stopped_worker_resumes_exactly_like_an_uninterrupted_run(
     final = wait_status(api, run_id, FINISHED, timeout=180)
     assert final["status"] == "succeeded", (final, second.log())
     assert final["attempts"] == 2
-    assert rows(api, run_id) == reference
+    assert stored_rows(api, run_id) == reference
 
 
 def _pid(worker: str) -> int:
@@ -170,7 +159,7 @@ def test_serve_restart_takes_back_its_local_workers_run_at_once(tmp_path: Path, 
             final = wait_status(api, run_id, FINISHED, timeout=180)
             assert final["status"] == "succeeded", (final, server.log())
             assert final["attempts"] == 1  # the server's own stop is not the run's fault
-            assert rows(api, run_id) == reference
+            assert stored_rows(api, run_id) == reference
         wait_until(lambda: _gone(holder), 40, 0.2, "the previous server's worker to exit")
     finally:
         server.stop()
