@@ -42,6 +42,15 @@ class RetryIn(BaseModel):
     )
 
 
+class RunPatch(BaseModel):
+    """``PATCH /api/runs/{id}``: rename or retag a run (its config and results never change)."""
+
+    model_config = STRICT
+
+    name: Name | None = None
+    tags: list[Tag] | None = Field(None, max_length=32, description="Replaces the run's tags.")
+
+
 class ContinueIn(BaseModel):
     """``POST /api/runs/{id}/continue``: a new run trained on from a succeeded run's end."""
 

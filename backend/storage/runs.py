@@ -154,6 +154,20 @@ def retry_run(session: Session, run_id: int, data_dir: Path, start: str = "check
     return run
 
 
+def update_run(
+    session: Session, run_id: int, name: str | None = None, tags: list[str] | None = None
+) -> Run:
+    """Rename and/or retag a run in any state (a study counts a run by its tag and config)."""
+    run = get_run(session, run_id, lock=True)
+    if name is not None:
+        run.name = name
+    if tags is not None:
+        run.tags = list(tags)
+    touch(session, run)
+    session.commit()
+    return run
+
+
 def continue_run(
     session: Session,
     run_id: int,

@@ -29,6 +29,7 @@ from backend.schemas.runs import (
     RunCreate,
     RunOut,
     RunPage,
+    RunPatch,
     RunsOut,
     run_out,
 )
@@ -104,6 +105,12 @@ def list_runs(
 @router.get("/runs/{run_id}", response_model=RunOut)
 def get_run(run_id: Int64, session: ReadSessionDep) -> dict[str, object]:
     return run_out(load_run(session, run_id))
+
+
+@router.patch("/runs/{run_id}", response_model=RunOut)
+def patch_run(run_id: Int64, body: RunPatch, session: SessionDep) -> dict[str, object]:
+    """Rename or retag a run; fields left out stay as they are."""
+    return run_out(runs.update_run(session, run_id, body.name, body.tags))
 
 
 @router.post("/runs/{run_id}/cancel", response_model=RunOut)

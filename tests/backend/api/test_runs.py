@@ -156,3 +156,22 @@ def test_openapi_and_docs_render(shared_server) -> None:
     ):
         assert path in paths
     assert httpx.get(shared_server.url + "/docs").status_code == 200
+
+
+def test_patch_renames_and_retags_and_names_bad_fields(api: httpx.Client) -> None:
+    (run,) = api.post("/runs", json={"config": TINY, "tags": ["old"]}).json()["runs"]
+    resp = api.patch(f"/runs/{run['id']}", json={"tags": ["study:x", "figure:y"]})
+    assert resp.status_code == 200, resp.text
+    assert resp.json()["tags"] == ["study:x", "figure:y"] and resp.json()["name"] == run["name"]
+    assert api.get("/runs", params={"tag": "study:x"}).json()["total"] >= 1
+    renamed = api.patch(f"/runs/{run['id']}", json={"name": "mine"}).json()
+    assert renamed["name"] == "mine" and renamed["tags"] == ["study:x", "figure:y"]
+    assert renamed["config"] == run["config"]
+    for body, loc in (
+        ({"tags": ["x" * 65]}, ["body", "tags", 0]),
+        ({"name": ""}, ["body", "name"]),
+        ({"config": {"steps": 5}}, ["body", "config"]),
+    ):
+        bad = api.patch(f"/runs/{run['id']}", json=body)
+        assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == loc, bad.text
+    assert api.patch("/runs/999999999", json={"name": "x"}).status_code == 404
