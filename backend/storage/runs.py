@@ -18,6 +18,7 @@ from backend.storage.checkpoints import checkpoint_problem, remove_run_files, ru
 from backend.storage.common import get_run, has_tag, next_rev, touch
 from backend.storage.recordings import recording_name, recordings
 from worker.contract.config import TrainConfig
+from worker.contract.naming import continued_name
 from worker.contract.statuses import ACTIVE_STATUSES, RETRYABLE_STATUSES, SUCCEEDED
 
 #: Statuses from which ``cancel_run`` / ``retry_run`` move a run.
@@ -172,14 +173,15 @@ def continue_run(
     session: Session,
     run_id: int,
     config: dict[str, Any],
-    name: str,
+    name: str | None,
     tags: list[str],
     data_dir: Path,
     code_version: str | None,
 ) -> Run:
     """A new queued run that trains on from a succeeded run's final checkpoint to a larger
     budget (``config``: the source's with only ``steps`` raised, validated by the caller;
-    409 naming the fields if anything else differs).
+    409 naming the fields if anything else differs). ``name`` None: the source's name with
+    the new budget (``naming.continued_name``).
 
     The source stays as it is (a study keeps the run it asked for). The new run starts
     with copies of the source's rows and of the checkpoint and recording they end at, so
@@ -211,10 +213,9 @@ def continue_run(
         raise Conflict(f"run {run_id}: {problem}")
     source_file = safe_path(data_dir, src.checkpoint_path)
     assert source_file is not None  # checkpoint_problem checked it
-    now = utcnow()
     run = _queued(
         config,
-        name,
+        name or continued_name(src.name, config["seed"], config["steps"]),
         tags,
         code_version,
         env_steps=src.env_steps,
@@ -240,7 +241,7 @@ def continue_run(
         _link_or_copy(source_file, data_dir / relative)
         if (rec := recordings(data_dir, src.id).get(src.checkpoint_episode)) is not None:
             _link_or_copy(rec, folder / recording_name(src.checkpoint_episode))
-        touch(session, run, now)  # the change counter last (see common.get_run)
+        touch(session, run)  # the change counter last (see common.get_run)
         session.commit()
     except BaseException:
         session.rollback()

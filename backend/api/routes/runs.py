@@ -37,7 +37,7 @@ from backend.storage import export, results, runs
 from backend.storage.common import get_run as load_run
 from backend.storage.common import require_run
 from backend.validation import validate_config
-from worker.contract.naming import continued_name, run_name
+from worker.contract.naming import run_name
 from worker.contract.statuses import RUN_STATUSES
 
 router = APIRouter(tags=["runs"])
@@ -144,8 +144,9 @@ def continue_run(
     """
     src = load_run(session, run_id)
     cfg = validate_config({**src.config, "steps": body.steps}, prefix=("body",))
-    name = body.name or continued_name(src.name, cfg["seed"], body.steps)
-    run = runs.continue_run(session, run_id, cfg, name, body.tags, settings.data_dir, code_version)
+    run = runs.continue_run(
+        session, run_id, cfg, body.name, body.tags, settings.data_dir, code_version
+    )
     return run_out(run)
 
 

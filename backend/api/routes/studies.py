@@ -17,10 +17,9 @@ from backend.errors import Invalid, NotFound
 from backend.schemas.runs import RunsOut, run_out
 from backend.schemas.studies import StudyDetail, StudyList
 from backend.storage import runs as run_store
-from backend.storage.common import get_run as load_run
 from backend.storage.studies import DbSource
 from backend.validation import validate_config
-from worker.contract.naming import continued_name, run_name
+from worker.contract.naming import run_name
 from worker.study.model import Study, StudyError, list_studies, load_study
 from worker.study.results import StudyRuns, compute, progress
 from worker.study.select import group_runs, parse_seeds, plan, study_tag
@@ -125,10 +124,9 @@ def launch(
             created += run_store.create_runs(session, items, sub.tags, code_version)
         for seed, run_id in sub.continues.items():
             cfg = validate_config({**sub.config, "seed": seed})
-            name = continued_name(load_run(session, run_id).name, seed, cfg["steps"])
             created.append(
                 run_store.continue_run(
-                    session, run_id, cfg, name, sub.tags, settings.data_dir, code_version
+                    session, run_id, cfg, None, sub.tags, settings.data_dir, code_version
                 )
             )
     return {"runs": [run_out(r) for r in created]}
