@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.support.server import LiveServer, ugarl_command
-from worker.study.model import load_study
+from worker.study.load import load_study
 
 from .conftest import screenshot
 

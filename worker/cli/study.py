@@ -25,7 +25,8 @@ import httpx
 
 from worker.client.http import make_client
 from worker.client.studies import ApiSource, missing, submit_missing
-from worker.study.model import Filter, Study, StudyError, load_study, study_path
+from worker.study.load import load_study, study_path
+from worker.study.model import Filter, Study, StudyError
 from worker.study.select import parse_seeds, parse_where, wanted
 from worker.study.source import CsvSource, RecordingSource
 

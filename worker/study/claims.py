@@ -38,7 +38,7 @@ from worker.study.model import (
     Filter,
     Measure,
 )
-from worker.study.results import StudyRuns, label
+from worker.study.runs import StudyRuns, label
 from worker.study.select import claim_task, resolve
 
 PHASES = ("confirmatory", "post_hoc")

@@ -4,18 +4,17 @@ A study lists figures (and tables); each figure names the sweeps that produce it
 config + grid, as ``POST /api/sweeps`` takes them), the budget they run with, the metric it
 draws, what it draws (lines, panels, heatmap rows) and the claims it tests. A claim names a
 statistic over seeds, which runs it compares, and its decision rule, written before any
-number is in. :func:`load_study` also checks that every line, row and claim picks exactly
-one config of its figure, so an ambiguous or empty selection fails at load time.
+number is in. Reading a study file (and checking that every line, row and claim picks exactly one
+config of its figure) is :mod:`worker.study.load`'s.
 """
 
 from __future__ import annotations
 
 import itertools
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from worker.contract.config import TASKS, TrainConfig
 
@@ -394,42 +393,3 @@ class Study(_Strict):
         if self.registration is not None:
             return list(self.registration.seeds)
         return list(self.seeds)
-
-
-def parse_study(data: dict[str, Any], where: str = "study") -> Study:
-    """Validate a parsed study document, then check every selection against its configs."""
-    from worker.study.select import check_selections  # select imports this module
-
-    try:
-        study = Study.model_validate(data)
-    except ValidationError as exc:
-        lines = []
-        for err in exc.errors(include_url=False):
-            loc = ".".join(str(p) for p in err["loc"])
-            lines.append(f"{where}: {loc}: {err['msg']}" if loc else f"{where}: {err['msg']}")
-        raise StudyError("\n".join(lines)) from None
-    check_selections(study)
-    return study
-
-
-def study_path(name_or_path: str | Path, directory: Path = STUDIES_DIR) -> Path:
-    """A study's file: a path as given, or ``<directory>/<name>.toml`` for a bare name."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.parent != Path("."):
-        return p
-    return directory / f"{name_or_path}.toml"
-
-
-def load_study(name_or_path: str | Path, directory: Path = STUDIES_DIR) -> Study:
-    path = study_path(name_or_path, directory)
-    if not path.is_file():
-        raise StudyError(f"no study file {path}")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: {exc}") from None
-    return parse_study(data, str(path))
-
-
-def list_studies(directory: Path = STUDIES_DIR) -> list[Path]:
-    return sorted(directory.glob("*.toml")) if directory.is_dir() else []

@@ -26,7 +26,8 @@ from backend.storage import runs as run_store
 from backend.storage.studies import DbSource
 from backend.validation import validate_config
 from worker.contract.naming import run_name
-from worker.study.model import Study, StudyError, list_studies, load_study
+from worker.study.load import list_studies, load_study
+from worker.study.model import Study, StudyError
 from worker.study.results import StudyRuns, compute, progress
 from worker.study.select import group_runs, parse_seeds, plan, study_tag
 

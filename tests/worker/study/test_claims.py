@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import stats as ss
 
-from worker.study.model import parse_study
+from worker.study.load import parse_study
 from worker.study.registration import RegistrationCommit
 from worker.study.results import compute
 from worker.study.select import resolve

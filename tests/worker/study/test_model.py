@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from worker.study.model import STUDIES_DIR, StudyError, load_study, parse_study
+from worker.study.load import load_study, parse_study
+from worker.study.model import STUDIES_DIR, StudyError
 from worker.study.select import (
     group_runs,
     normalize,

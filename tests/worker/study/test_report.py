@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from worker.study import figures
-from worker.study.model import load_study
+from worker.study.load import load_study
 from worker.study.registration import RegistrationCommit
 from worker.study.results import compute
 from worker.study.source import CsvSource

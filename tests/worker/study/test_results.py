@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from worker.study.model import load_study
+from worker.study.load import load_study
 from worker.study.report import markdown
 from worker.study.results import StudyRuns, compute, progress
 from worker.study.select import resolve
