@@ -33,7 +33,7 @@ from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-from worker.contract.statuses import RUN_STATUSES
+from worker.contract.statuses import RUN_STATUSES, SUCCEEDED
 
 
 def utcnow() -> datetime:
@@ -169,6 +169,16 @@ class Run(Base):
     rev: Mapped[int] = mapped_column(Integer, default=0, index=True)
 
     sweep: Mapped[Sweep | None] = relationship(back_populates="runs")
+
+    @property
+    def continuable(self) -> bool:
+        """Whether ``POST /runs/{id}/continue`` can train it on: succeeded, with its final
+        checkpoint (``storage.runs.continue_run`` also checks the file is intact)."""
+        return (
+            self.status == SUCCEEDED
+            and self.checkpoint_path is not None
+            and self.checkpoint_episode is not None
+        )
 
 
 #: The real metric columns of ``episode_metrics``, in the covering index's order.

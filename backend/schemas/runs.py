@@ -98,6 +98,9 @@ class RunOut(BaseModel):
     checkpoint_episode: int | None = Field(
         description="The stored checkpoint covers episodes < this (null: none)."
     )
+    can_continue: bool = Field(
+        description="POST /runs/{id}/continue accepts it: succeeded, with its final checkpoint."
+    )
 
 
 class RunsOut(BaseModel):
@@ -168,4 +171,5 @@ def run_out(run: Run) -> dict[str, Any]:
         "continued_from": run.continued_from,
         "cancel_requested": run.cancel_requested,
         "checkpoint_episode": run.checkpoint_episode,
+        "can_continue": run.continuable,
     }

@@ -246,8 +246,6 @@ export const CONFIG_GROUP_FIELDS = [
   "seed",
 ];
 
-export const OBSTACLE_TASKS = new Set(["reach_obstacle", "reach_obstacle_2d"]);
-
 export function plotlyReady() {
   return typeof window.Plotly !== "undefined";
 }

@@ -62,10 +62,12 @@ def test_a_continued_run_equals_one_trained_to_the_larger_budget(
 
 def test_continue_refuses_what_it_cannot_continue(live_server, api, spawn_worker) -> None:
     queued = create_run(api, SHORT)  # no worker yet: it stays queued
+    assert get_run(api, queued)["can_continue"] is False  # what the UI's Continue… button reads
     resp = api.post(f"/runs/{queued}/continue", json={"steps": 600})
     assert resp.status_code == 409 and "only succeeded runs" in resp.json()["detail"]
     spawn_worker()
     assert wait_status(api, queued, FINISHED, timeout=180)["status"] == "succeeded"
+    assert get_run(api, queued)["can_continue"] is True
     for steps, field in ((300, "steps"), (100, "steps"), (10**12, "steps")):
         bad = api.post(f"/runs/{queued}/continue", json={"steps": steps})
         assert bad.status_code == 422, bad.text

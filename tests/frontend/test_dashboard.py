@@ -348,6 +348,42 @@ def test_sweep_of_two_seeds_and_compare_band(page, server) -> None:
     )
 
 
+def test_form_sections_and_relevance_come_from_the_schema(page, server) -> None:
+    """Every field sits in the section its schema names; a critic-only field is marked as not
+    applying when another critic is picked, with the critics the schema lists, and back."""
+    with server.client() as api:
+        schema = api.get("/schema").json()
+    page.goto("/#/new")
+    page.wait_for_selector("#run-form")
+    titles = page.eval_on_selector_all(
+        "details.group .group-title", "els => els.map((e) => e.textContent)"
+    )
+    assert titles == [g["title"] for g in schema["x-groups"]]  # no "Other": every field is placed
+    for name, prop in schema["properties"].items():
+        title = next(g["title"] for g in schema["x-groups"] if g["id"] == prop["x-group"])
+        box = page.locator(
+            f"details.group:has(.group-title:text-is('{title}')) .field[data-name='{name}']"
+        )
+        assert box.count() == 1, name
+    ens = schema["properties"]["ensemble_size"]["x-critics"]
+    drop = schema["properties"]["dropout"]["x-critics"]
+    box = {f: page.locator(f".field[data-name='{f}']") for f in ("ensemble_size", "dropout")}
+    disabled = "(el) => el.classList.contains('disabled')"
+    page.select_option("#f-critic", "mc_dropout")
+    assert box["ensemble_size"].evaluate(disabled) and not box["dropout"].evaluate(disabled)
+    assert box["ensemble_size"].locator(".relevance").inner_text() == f"(used by {' / '.join(ens)})"
+    page.select_option("#f-critic", "ensemble")
+    assert not box["ensemble_size"].evaluate(disabled) and box["dropout"].evaluate(disabled)
+    assert box["dropout"].locator(".relevance").inner_text() == f"(used by {' / '.join(drop)})"
+    assert box["ensemble_size"].locator(".relevance").inner_text() == ""
+    # a task-only field follows the task the same way
+    height = page.locator(".field[data-name='planar_height']")
+    page.select_option("#f-task", "reach")
+    assert height.evaluate(disabled)
+    page.select_option("#f-task", "reach_2d")
+    assert not height.evaluate(disabled)
+
+
 def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
     page.goto("/#/new")
     page.wait_for_selector("#run-form")

@@ -5,7 +5,15 @@ import math
 import pytest
 from pydantic import ValidationError
 
-from worker.contract.config import TrainConfig
+from worker.contract.config import (
+    CRITICS,
+    OBSTACLE_TASKS,
+    PLANAR_TASKS,
+    TASKS,
+    UCB_CRITICS,
+    UNCERTAIN_CRITICS,
+    TrainConfig,
+)
 
 
 @pytest.mark.parametrize(
@@ -52,3 +60,21 @@ def test_schema_documents_every_field() -> None:
     props = TrainConfig.model_json_schema()["properties"]
     assert set(props) == set(TrainConfig.model_fields)
     assert all(p.get("description") for p in props.values())
+
+
+def test_every_field_names_a_form_group_and_real_critics_and_tasks() -> None:
+    """The run form's sections and relevance hints come from this metadata (GET /api/schema)."""
+    schema = TrainConfig.model_json_schema()
+    groups = [g["id"] for g in schema["x-groups"]]
+    assert len(groups) == len(set(groups))
+    for name, prop in schema["properties"].items():
+        assert prop.get("x-group") in groups, f"{name} names no form group"
+        assert set(prop.get("x-critics", CRITICS)) <= set(CRITICS), name
+        assert set(prop.get("x-tasks", TASKS)) <= set(TASKS), name
+    # every section holds a field
+    assert {p["x-group"] for p in schema["properties"].values()} == set(groups)
+    assert schema["properties"]["ucb_rho"]["x-critics"] == sorted(UCB_CRITICS, key=CRITICS.index)
+    assert schema["properties"]["alpha1"]["x-tasks"] == sorted(OBSTACLE_TASKS, key=TASKS.index)
+    assert schema["x-task-sets"]["planar"] == sorted(PLANAR_TASKS, key=TASKS.index)
+    uncertain = schema["x-critic-sets"]["uncertain"]
+    assert uncertain == sorted(UNCERTAIN_CRITICS, key=CRITICS.index)

@@ -4,18 +4,11 @@
 // per task. Seed statistics come from the server; nothing is recomputed here.
 // Components: controls.js, plot.js (traces), tables.js, pick.js (no runs yet).
 import { api, errorMessage } from "../../api.js";
-import { isActive } from "../../contract.js";
+import { isActive, isObstacleTask } from "../../contract.js";
 import { html } from "../../html.js";
 import { onRun } from "../../sse.js";
 import { createStore } from "../../store.js";
-import {
-  emptyState,
-  errorBox,
-  OBSTACLE_TASKS,
-  PLOT_CONFIG,
-  plotlyReady,
-  throttle,
-} from "../../util.js";
+import { emptyState, errorBox, PLOT_CONFIG, plotlyReady, throttle } from "../../util.js";
 import { controlsHtml, defaultGroupBy, mountControls, renderGroupBy } from "./controls.js";
 import { mountPicker } from "./pick.js";
 import { buildLayout, buildTraces, METRICS, taskOf } from "./plot.js";
@@ -216,7 +209,7 @@ async function load(view) {
     store.set({ data, safe: null });
     view.draw();
     // obstacle tasks: safe success drawn dashed in the same panels
-    const obstacle = (data?.groups || []).some((g) => OBSTACLE_TASKS.has(taskOf(g)));
+    const obstacle = (data?.groups || []).some((g) => isObstacleTask(taskOf(g)));
     if (store.get("metric") === "test_success" && obstacle) {
       const safe = await fetchCompare(view, "safe_success", abort.signal).catch(() => null);
       if (view.disposed || store.get("data") !== data) return;
@@ -249,7 +242,7 @@ function draw(view) {
   const st = store.get();
   const groups = (st.data?.groups || []).filter((g) => (g.env_steps || []).length);
   const safeGroups = (st.safe?.groups || []).filter(
-    (g) => (g.env_steps || []).length && OBSTACLE_TASKS.has(taskOf(g)),
+    (g) => (g.env_steps || []).length && isObstacleTask(taskOf(g)),
   );
   if (!groups.length) {
     hidePlot(view);

@@ -1,6 +1,7 @@
 // Plotly traces and layout of the compare view: per group a mean line, a std or CI
 // band and faint per-seed lines; one panel (x/y axis pair) per task.
-import { esc, hexToRgba, OBSTACLE_TASKS, PALETTE } from "../../util.js";
+import { isObstacleTask } from "../../contract.js";
+import { esc, hexToRgba, PALETTE } from "../../util.js";
 
 export const METRICS = [
   { value: "test_success", label: "Test success", rate: true },
@@ -122,7 +123,7 @@ export function buildLayout(tasks, { metric, smooth, safeShown, revision }) {
   const w = (1 - gap * (tasks.length - 1)) / tasks.length;
   const dashedNote = " <span style='color:#6b7280'>(dashed: safe success)</span>";
   const title = (t, i) => ({
-    text: `<b>${esc(t)}</b>${OBSTACLE_TASKS.has(t) && safeShown ? dashedNote : ""}`,
+    text: `<b>${esc(t)}</b>${isObstacleTask(t) && safeShown ? dashedNote : ""}`,
     x: i * (w + gap) + w / 2,
     y: 1.0,
     xref: "paper",

@@ -61,7 +61,7 @@ function actionsHtml(r) {
     ${cancelLabel}</button>`;
   return html`${when(canCancel(r.status), () => cancel)}
     ${when(canRetry(r.status), () => retryHtml(r))}
-    ${when(canContinue(r), () => continueHtml())}
+    ${when(r.can_continue, () => continueHtml())}
     <a class="btn" href="#/new?from=${r.id}">Clone…</a>
     <a class="btn" href="/api/runs/${r.id}/metrics.csv" download>CSV</a>
     ${when(records(r) && r.episodes > 0, () => rerunHtml(r))}
@@ -80,9 +80,6 @@ function retryHtml(r) {
     <button type="button" class="btn" data-act="retry-scratch"
       title="Delete this run's metrics and checkpoint, then train it again">Retry from scratch</button>`;
 }
-
-/** A succeeded run with its final checkpoint can be trained on to a larger budget. */
-const canContinue = (r) => r.status === "succeeded" && r.checkpoint_episode != null;
 
 function continueHtml() {
   return html`<button type="button" class="btn" data-act="continue"

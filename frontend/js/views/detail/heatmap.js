@@ -1,5 +1,6 @@
 // The uncertainty heatmap with its episode player, and the second run side by side.
 import { api, errorMessage } from "../../api.js";
+import { hasUncertainty, isPlanarTask, uncertainCritics } from "../../contract.js";
 import { frameAtEpisode, loadGrids, updateGrids } from "../../grids.js";
 import { html, raw, s, when } from "../../html.js";
 import { emptyState, errorBox, fmtNum, PLOT_CONFIG, plotlyReady, toast } from "../../util.js";
@@ -15,12 +16,12 @@ import {
 
 function noGridsHtml(run) {
   const c = run.config || {};
-  const planar = String(c.task).endsWith("_2d");
-  if (c.critic === "nn") {
+  const planar = isPlanarTask(c.task);
+  if (!hasUncertainty(c.critic)) {
     return emptyState(
-      "No uncertainty for the nn critic",
-      html`<p>A plain MLP critic has no predictive variance, so this run records no σ grids. Launch the same
-        config with <code>mc_dropout</code>, <code>ensemble</code>, <code>concrete_dropout</code> or <code>svi</code>
+      `No uncertainty for the ${c.critic} critic`,
+      html`<p>This critic has no predictive variance, so this run records no σ grids. Launch the same
+        config with one of ${uncertainCritics().map((k) => html`<code>${k}</code> `)}
         (<a href="#/new?from=${run.id}">clone it</a>) to see the map.</p>`.text,
     );
   }
@@ -49,10 +50,9 @@ function shellHtml(set, { frame, run }) {
   const same = set.finite
     ? `σ is the same everywhere in these grids (${fmtNum(set.zmin)}).`
     : "These grids hold no finite σ values.";
-  const nnHint =
-    run.config?.critic === "nn"
-      ? "The plain nn critic has no predictive variance; use mc_dropout, ensemble, concrete_dropout or svi."
-      : "";
+  const nnHint = hasUncertainty(run.config?.critic)
+    ? ""
+    : `The ${run.config?.critic} critic has no predictive variance; use ${uncertainCritics().join(", ")}.`;
   const width = heatWidth(set.grids[0]);
   const n = set.grids.length;
   const obstacle = set.grids.some((g) => g.obstacle) ? "; black: obstacle" : "";

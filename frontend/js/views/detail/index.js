@@ -3,12 +3,12 @@
 // (paper Fig. 3a / 5a), a second run side by side, and Table II as a map.
 // Components share one store; this file loads the run and keeps it live.
 import { api, errorMessage, getSchema } from "../../api.js";
-import { isActive } from "../../contract.js";
+import { isActive, isObstacleTask } from "../../contract.js";
 import { forgetGrids } from "../../grids.js";
 import { html } from "../../html.js";
 import { eventsState, onRun, onRunDeleted } from "../../sse.js";
 import { createStore } from "../../store.js";
-import { emptyState, errorBox, OBSTACLE_TASKS, plotlyReady, throttle } from "../../util.js";
+import { emptyState, errorBox, plotlyReady, throttle } from "../../util.js";
 import { curvesHtml, drawCurves } from "./curves.js";
 import { mountActions, renderDeleted, renderHeader } from "./header.js";
 import { mountHeatmap } from "./heatmap.js";
@@ -210,7 +210,7 @@ export async function mount(el, ctx) {
   }
   if (!ctx.isCurrent()) return () => {}; // navigated away while loading
   const store = createStore(initialState(run));
-  const obstacle = OBSTACLE_TASKS.has(run.config?.task);
+  const obstacle = isObstacleTask(run.config?.task);
   el.innerHTML = shellHtml(runId, obstacle).text;
   const shell = [...el.children]; // this view's nodes (the next view may own `el` at dispose)
   const $ = (sel) => el.querySelector(sel);

@@ -1,14 +1,8 @@
 // The paper's Table II as a map: σ split at the median × collision rate per cell.
+import { isObstacleTask } from "../../contract.js";
 import { html, raw } from "../../html.js";
 import { autoBlock, computeRiskMap, QUADRANTS } from "../../riskmap.js";
-import {
-  emptyState,
-  fmtNum,
-  fmtPct,
-  OBSTACLE_TASKS,
-  PLOT_CONFIG,
-  plotlyReady,
-} from "../../util.js";
+import { emptyState, fmtNum, fmtPct, PLOT_CONFIG, plotlyReady } from "../../util.js";
 import { heatLayout, heatWidth, markerTraces } from "./heat-plot.js";
 
 const LIGHT = ["#bbf7d0", "#fde68a", "#bfdbfe", "#fecaca"];
@@ -141,7 +135,7 @@ export function mountRisk($, store) {
     }
     $("#risk-legend").innerHTML = legendHtml(rm.counts).text;
     $("#risk-ep").textContent = String(g.episode);
-    const noObstacle = OBSTACLE_TASKS.has(run.config?.task)
+    const noObstacle = isObstacleTask(run.config?.task)
       ? ""
       : " This task has no obstacle, so no cell is risky.";
     $("#risk-summary").textContent =

@@ -1,6 +1,7 @@
 // The stat cards under the header and the config table (non-defaults highlighted).
+import { isObstacleTask } from "../../contract.js";
 import { html, setHtml } from "../../html.js";
-import { fmtNum, fmtPct, fmtSteps, OBSTACLE_TASKS } from "../../util.js";
+import { fmtNum, fmtPct, fmtSteps } from "../../util.js";
 
 export function lastValue(arr, key) {
   for (let i = arr.length - 1; i >= 0; i--) {
@@ -15,7 +16,7 @@ export function renderStats(node, { run, episodes, evals }) {
   const evs = [...evals.values()];
   const recent = eps.slice(-50);
   const share = (f) => (recent.length ? recent.filter(f).length / recent.length : null);
-  const obstacle = OBSTACLE_TASKS.has(run.config?.task);
+  const obstacle = isObstacleTask(run.config?.task);
   const items = [
     ["Env steps", fmtSteps(run.env_steps ?? 0)],
     ["Episodes", fmtNum(run.episodes ?? eps.length)],

@@ -3,83 +3,20 @@
 import { attr, html, raw, when } from "../../html.js";
 import { fmtNum } from "../../util.js";
 
-// Presentation only: which section a field sits in. Unknown fields land in "Other",
-// so the form still shows every property of the schema.
-const GROUPS = [
-  { title: "What to train", open: true, fields: ["task", "critic", "seed", "steps"] },
-  {
-    title: "Bayesian critics",
-    open: true,
-    desc: "MC Dropout (eqs. 5–7), Deep Ensemble (eqs. 8–9), Concrete Dropout, UCB term (eq. 11).",
-    fields: [
-      "dropout",
-      "mc_samples",
-      "target_samples",
-      "ensemble_size",
-      "concrete_weight_reg",
-      "concrete_dropout_reg",
-      "ucb_rho",
-    ],
-  },
-  {
-    title: "Uncertainty-based sampling",
-    open: true,
-    desc: "Paper IV-A: candidate goals scored by the critic's predictive σ.",
-    fields: ["goal_selection", "n_candidates"],
-  },
-  {
-    title: "Evaluation, grids, checkpoints",
-    open: true,
-    fields: ["eval_every", "eval_episodes", "grid_size", "grid_every", "checkpoint_every"],
-  },
-  { title: "Networks", open: false, fields: ["hidden", "layers", "lr_actor", "lr_critic"] },
-  {
-    title: "DDPG + HER",
-    open: false,
-    fields: [
-      "batch_size",
-      "buffer_size",
-      "gamma",
-      "tau",
-      "action_l2",
-      "noise_eps",
-      "random_eps",
-      "her_k",
-      "clip_obs",
-      "episodes_per_cycle",
-      "updates_per_cycle",
-      "norm_clip",
-    ],
-  },
-  {
-    title: "Safety (obstacle tasks)",
-    open: false,
-    desc: "Paper IV-B, reward of eq. 10.",
-    fields: ["alpha1", "alpha2", "delta", "obstacle_pos", "obstacle_size", "planar_height"],
-  },
-  { title: "System", open: false, fields: ["torch_threads", "device", "pipeline"] },
-];
+// Which section a field sits in and which critics or tasks it applies to come from the
+// schema (TrainConfig's `x-groups`, and each field's `x-group`, `x-critics`, `x-tasks`).
+// Fields naming no known section land in "Other", so the form still shows every property.
 
-const UNCERTAIN = new Set(["mc_dropout", "ensemble", "concrete_dropout", "svi"]);
-const DROPOUT = new Set(["mc_dropout", "concrete_dropout"]);
-const obstacleOnly = (c) => String(c.task).startsWith("reach_obstacle") || "obstacle tasks only";
-/** Whether a field matters for the current values: true, or why not. */
-export const RELEVANCE = {
-  dropout: (c) => DROPOUT.has(c.critic) || "used by mc_dropout / concrete_dropout",
-  mc_samples: (c) =>
-    (UNCERTAIN.has(c.critic) && c.critic !== "ensemble") || "used by dropout and svi critics",
-  target_samples: (c) => DROPOUT.has(c.critic) || "used by dropout critics",
-  ensemble_size: (c) => c.critic === "ensemble" || "used by the ensemble critic",
-  concrete_weight_reg: (c) => c.critic === "concrete_dropout" || "used by concrete_dropout",
-  concrete_dropout_reg: (c) => c.critic === "concrete_dropout" || "used by concrete_dropout",
-  ucb_rho: (c) => DROPOUT.has(c.critic) || "eq. 11: dropout critics only",
-  goal_selection: (c) => UNCERTAIN.has(c.critic) || "critic nn has no σ: goals are uniform",
-  alpha1: obstacleOnly,
-  alpha2: obstacleOnly,
-  obstacle_pos: obstacleOnly,
-  obstacle_size: obstacleOnly,
-  planar_height: (c) => String(c.task).endsWith("_2d") || "2-D tasks only",
-};
+const list = (xs) => xs.join(" / ");
+
+/** Whether a field matters for the current values by its schema metadata: true, or why not. */
+export function relevance(prop, current) {
+  const critics = prop["x-critics"];
+  if (critics && !critics.includes(current.critic)) return `used by ${list(critics)}`;
+  const tasks = prop["x-tasks"];
+  if (tasks && !tasks.includes(current.task)) return `tasks ${list(tasks)} only`;
+  return true;
+}
 
 function kindOf(p) {
   if (p.enum) return "enum";
@@ -179,14 +116,13 @@ function fieldHtml(name, prop) {
   </div>`;
 }
 
-/** Sections of fields: the known groups, then "Other" for fields no group names. */
-export function groupsHtml(props) {
-  const known = new Set(Object.keys(props));
-  const placed = new Set();
-  const groups = GROUPS.map((g) => ({
+/** Sections of fields: the schema's groups in order, then "Other" for fields naming none. */
+export function groupsHtml(props, sections) {
+  const groups = (sections || []).map((g) => ({
     ...g,
-    fields: g.fields.filter((f) => known.has(f) && !placed.has(f) && placed.add(f)),
+    fields: Object.keys(props).filter((f) => props[f]["x-group"] === g.id),
   }));
+  const placed = new Set(groups.flatMap((g) => g.fields));
   const rest = Object.keys(props).filter((f) => !placed.has(f));
   if (rest.length) groups.push({ title: "Other", open: true, fields: rest });
   return groups

@@ -7,7 +7,7 @@ import { html, setHtml } from "../../html.js";
 import { createStore } from "../../store.js";
 import { errorBox, toast } from "../../util.js";
 import { applyErrors, clearErrors, clearOnInput } from "./errors.js";
-import { fmtDefault, groupsHtml, RELEVANCE, sameValue } from "./fields.js";
+import { fmtDefault, groupsHtml, relevance, sameValue } from "./fields.js";
 import { PRESETS } from "./presets.js";
 import { clearGrid, fillGrid, gridHtml, mountPreview, readGrid } from "./sweep-grid.js";
 import { getField, readConfig, readMeta, setField } from "./values.js";
@@ -53,7 +53,7 @@ function sideHtml() {
   </aside>`;
 }
 
-function pageHtml(props) {
+function pageHtml(props, sections) {
   return html`<div class="page-head">
       <div><h1>New run / sweep</h1>
         <p class="muted">Every field of <code>TrainConfig</code>, with its default.
@@ -74,7 +74,7 @@ function pageHtml(props) {
             from the base config underneath.</p>
           <div class="sweep-grid">${gridHtml(props)}</div>
         </fieldset>
-        ${groupsHtml(props)}
+        ${groupsHtml(props, sections)}
       </div>
       ${sideHtml()}
     </form>`;
@@ -102,7 +102,7 @@ function refreshFields(el, form, props) {
       !sameValue(v, props[name].default) && !(v === "" && props[name].default === null);
     box.querySelector(".changed").hidden = !changed;
     if (changed) items.push(html`<li><span>${name}</span><span>${fmtDefault(v)}</span></li>`);
-    const rel = RELEVANCE[name] ? RELEVANCE[name](current) : true;
+    const rel = relevance(props[name], current);
     box.classList.toggle("disabled", rel !== true);
     box.querySelector(".relevance").textContent = rel === true ? "" : `(${rel})`;
   }
@@ -125,7 +125,7 @@ export async function mount(el, ctx) {
   }
   const props = propsOf(schema);
   const known = new Set(Object.keys(props));
-  el.innerHTML = pageHtml(props).text;
+  el.innerHTML = pageHtml(props, schema["x-groups"]).text;
   const form = el.querySelector("#run-form");
   const submitBtn = el.querySelector("#submit-btn");
   const formError = el.querySelector("#form-error");
