@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import multiprocessing
 import statistics
 import sys
 import tempfile
@@ -163,21 +164,30 @@ class Site:
         }
 
 
-async def probes(site: Site, stop: asyncio.Event, out: list[Result]) -> None:
+async def probes(
+    port: int, held: int, lease: str, finished: int, stop: Any, out: list[Result]
+) -> None:
     """/api/health, a heartbeat and a claim, one after the other, every 0.2 s."""
     beat = {"worker": "bench-load:2", "env_steps": 1, "episodes": 1}
-    claim = {"worker": "bench-load:3", "run_id": site.finished}
-    lease = {"X-Ugarl-Lease": site.lease}
+    claim = {"worker": "bench-load:3", "run_id": finished}
+    headers = {"X-Ugarl-Lease": lease}
     while not stop.is_set():
-        out.append(await fetch(site.port, "health", "/api/health", 10))
+        out.append(await fetch(port, "health", "/api/health", 10))
         out.append(
             await fetch(
-                site.port, "heartbeat", f"/api/worker/runs/{site.held}/heartbeat", 10,
-                "POST", beat, lease,
+                port, "heartbeat", f"/api/worker/runs/{held}/heartbeat", 10, "POST", beat, headers
             )
         )  # fmt: skip
-        out.append(await fetch(site.port, "claim", "/api/worker/claim", 10, "POST", claim))
+        out.append(await fetch(port, "claim", "/api/worker/claim", 10, "POST", claim))
         await asyncio.sleep(0.2)
+
+
+def probe_process(port: int, held: int, lease: str, finished: int, stop: Any, conn: Any) -> None:
+    """The probes in a process of their own, so that what they measure is the server: in the
+    load generator's event loop they would also wait for its 1,000 clients."""
+    out: list[Result] = []
+    asyncio.run(probes(port, held, lease, finished, stop, out))
+    conn.send(out)
 
 
 async def sse(port: int, stop: asyncio.Event) -> None:
@@ -206,10 +216,16 @@ async def loaded(site: Site, waves: list[list[str]], timeout: float) -> dict[str
     paths = site.paths()
     stop = asyncio.Event()
     streams = [asyncio.create_task(sse(site.port, stop)) for _ in range(STREAMS)]
-    probed: list[Result] = []
+    ctx = multiprocessing.get_context("spawn")
+    probe_stop = ctx.Event()
+    receive, send = ctx.Pipe(duplex=False)
+    probe = ctx.Process(
+        target=probe_process,
+        args=(site.port, site.held, site.lease, site.finished, probe_stop, send),
+    )
     await asyncio.sleep(1.0)
-    probe = asyncio.create_task(probes(site, stop, probed))
-    await asyncio.sleep(1.0)
+    probe.start()
+    await asyncio.sleep(2.0)  # the probe process starts (imports) before the load does
     results: list[Result] = []
     cpu0, t0 = cpu_seconds(site.server.proc.pid), time.perf_counter()
     for kinds in waves:
@@ -218,7 +234,9 @@ async def loaded(site: Site, waves: list[list[str]], timeout: float) -> dict[str
     cpu = cpu_seconds(site.server.proc.pid) - cpu0
     await asyncio.sleep(1.0)
     stop.set()
-    await probe
+    probe_stop.set()
+    probed: list[Result] = await asyncio.to_thread(receive.recv)
+    probe.join(30)
     await asyncio.gather(*streams)
     after = await fetch(site.port, "runs", paths["runs"], 30)
     return {"results": results, "probes": probed, "after": after, "wall": wall, "cpu": cpu}
@@ -335,7 +353,10 @@ def measure(src: Path, args: argparse.Namespace) -> dict[str, Any]:
     burst = [[mix[k % len(mix)] for k in range(200)] for _ in range(args.waves)]
     heavy_mix = ["runs", "metrics", "grids", "full grids", "csv"]
     thousand = [[heavy_mix[k % len(heavy_mix)] for k in range(args.clients)]]
+    only = args.only or ["burst", "thousand", "study"]
     for name, waves, timeout in (("burst", burst, 30.0), ("thousand", thousand, 10.0)):
+        if name not in only:
+            continue
         with tempfile.TemporaryDirectory(prefix="bench-load-") as tmp:
             site = Site(src, Path(tmp), args.episodes, args.queued)
             try:
@@ -345,6 +366,8 @@ def measure(src: Path, args: argparse.Namespace) -> dict[str, Any]:
                 out[name] = summarise(asyncio.run(loaded(site, waves, timeout)), timeout)
             finally:
                 site.server.stop()
+    if "study" not in only:
+        return out
     with tempfile.TemporaryDirectory(prefix="bench-load-") as tmp:
         site = Site(src, Path(tmp), 100, 0)
         try:
@@ -389,11 +412,18 @@ def report(results: dict[str, dict[str, Any]], args: argparse.Namespace, command
         "",
         "| | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),
-        row(
-            "server CPU per light read (400, 50 in flight)", lambda r: f"{r['light_cpu_ms']:.2f} ms"
-        ),
     ]
+    first = next(iter(results.values()))
+    if "light_cpu_ms" in first:
+        lines.append(
+            row(
+                "server CPU per light read (400, 50 in flight)",
+                lambda r: f"{r['light_cpu_ms']:.2f} ms",
+            )
+        )
     for sc in ("burst", "thousand"):
+        if sc not in first:
+            continue
         lines += [
             row(f"*{sc}*: statuses", lambda r, sc=sc: statuses(r[sc]["statuses"])),
             row(
@@ -428,7 +458,7 @@ def report(results: dict[str, dict[str, Any]], args: argparse.Namespace, command
             row(f"*{sc}*: server CPU per request", lambda r, sc=sc: f"{r[sc]['cpu']:.1f} ms"),
             row(f"*{sc}*: next run-list GET after the load", lambda r, sc=sc: r[sc]["after"]),
         ]
-    for i, n in enumerate(args.study_seeds):
+    for i, n in enumerate(args.study_seeds if "study" in first else []):
         lines.append(
             row(
                 f"`GET /api/studies/paper?seeds=0:{n}`: status, seconds, RSS before / peak / after",
@@ -452,8 +482,21 @@ def main() -> int:
     p.add_argument("--waves", type=int, default=3)
     p.add_argument("--clients", type=int, default=1000)
     p.add_argument("--study-seeds", type=int, nargs="*", default=[1000, 20000])
+    p.add_argument(
+        "--client-loop",
+        choices=("uvloop", "asyncio"),
+        default="uvloop",
+        help="the load generator's event loop (uvloop: less of its own delay in the latencies)",
+    )
+    p.add_argument(
+        "--only", choices=("burst", "thousand", "study"), action="append", help="scenarios"
+    )
     p.add_argument("--write", action="store_true", help="update docs/benchmarks_api.md")
     args = p.parse_args()
+    if args.client_loop == "uvloop":
+        import uvloop
+
+        asyncio.set_event_loop_policy(uvloop.EventLoopPolicy())
     args.load_before = load()
     command = "bench/bench_load.py " + " ".join(sys.argv[1:])
     trees = args.tree or [ROOT]

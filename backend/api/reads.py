@@ -243,9 +243,16 @@ class CachedReads:
             nonlocal sent
             if message["type"] == "http.response.start" and message["status"] == 200:
                 sent = list(message.get("headers", []))
+            elif (
+                message["type"] == "http.response.body"
+                and not message.get("more_body", False)
+                and sent is not None
+                and (read := scope.get(SCOPE_KEY)) is not None
+            ):
+                # Kept before it is sent: a slow reader of a large answer would otherwise
+                # leave every request that arrives meanwhile to build it again.
+                run, version, body = read
+                self.reads.store(key, run, version, body, sent)
             await send(message)
 
         await self.app(scope, receive, watch)
-        if sent is not None and (read := scope.get(SCOPE_KEY)) is not None:
-            run, version, body = read
-            self.reads.store(key, run, version, body, sent)

@@ -7,8 +7,14 @@ writes, and reads again at once.
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
+import anyio
 import httpx
 
+from backend.api.reads import url_key
+from tests.support.app import app_client
 from tests.support.records import create_runs, episode_row
 
 
@@ -50,3 +56,60 @@ def test_every_read_sees_the_write_before_it(api: httpx.Client) -> None:
     fin = {"worker": "cache:1", "status": "succeeded"}
     assert api.post(f"/worker/runs/{a['id']}/finish", json=fin).status_code == 200
     assert _twice(api, f"/runs/{a['id']}").json()["status"] == "succeeded"
+
+
+def test_an_answer_is_kept_before_a_slow_reader_has_it(tmp_path: Path) -> None:
+    """A large answer whose first reader stalls is kept at once, so the requests that arrive
+    while it is still being sent are not built again (each rebuild of a 2,000-row CSV took a
+    heavy-read slot and ~50 ms of the server's CPU under 1,000 clients)."""
+    with app_client(tmp_path) as client:
+        (run,) = create_runs(client, 1)
+        claimed = client.post("/worker/claim", json={"worker": "keep:1", "run_id": run["id"]})
+        assert claimed.status_code == 200
+        rows = {"worker": "keep:1", "episodes": [episode_row(e) for e in range(500)]}
+        assert client.post(f"/worker/runs/{run['id']}/results", json=rows).status_code == 200
+        path = f"/api/runs/{run['id']}/metrics.csv"
+        app = client.app
+        # The broadcaster has seen the upload (else the kept answer is stale when it arrives).
+        broadcaster = app.state.broadcaster
+        deadline = time.monotonic() + 30
+        while broadcaster.changes_since(broadcaster.last_rev):
+            assert time.monotonic() < deadline, "the event broadcaster never saw the upload"
+            time.sleep(0.02)
+        scope = {
+            "type": "http",
+            "asgi": {"version": "3.0"},
+            "http_version": "1.1",
+            "method": "GET",
+            "scheme": "http",
+            "path": path,
+            "raw_path": path.encode(),
+            "query_string": b"",
+            "root_path": "",
+            "headers": [(b"host", b"localhost")],
+            "client": ("127.0.0.1", 50000),
+            "server": ("localhost", 80),
+        }
+
+        async def stalled_reader() -> bool:
+            body_reached, release = anyio.Event(), anyio.Event()
+
+            async def receive() -> dict[str, object]:
+                await release.wait()
+                return {"type": "http.disconnect"}
+
+            async def send(message: dict[str, object]) -> None:
+                if message["type"] == "http.response.body":
+                    body_reached.set()
+                    await release.wait()  # the reader takes nothing yet
+
+            async with anyio.create_task_group() as tg:
+                tg.start_soon(app, dict(scope), receive, send)
+                await body_reached.wait()
+                kept = app.state.light_reads.cached(url_key(scope)) is not None
+                release.set()
+            return kept
+
+        assert client.portal is not None
+        assert client.portal.call(stalled_reader), "the answer was not kept while being sent"
+        assert client.get(path.removeprefix("/api")).status_code == 200
