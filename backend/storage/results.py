@@ -20,11 +20,11 @@ from sqlalchemy.orm import Session
 from backend.db import raw_rows
 from backend.errors import Invalid, NotFound
 from backend.models import EpisodeMetric, EvalMetric, Grid, utcnow
-from backend.schemas.records import EpisodeRecord, EvaluationRecord, GridRecord
 from backend.settings import Settings
 from backend.storage.common import held, touch
 from worker.contract.grids import DTYPE, decode_grid_bytes, encode_grid_bytes
 from worker.contract.numbers import finite_or_none, jsonable
+from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
 
 GridEncoding = Literal["list", "b64"]
 

@@ -28,6 +28,14 @@ from worker.client.http import Aborted, error_detail, make_client, worker_id
 from worker.client.lease import DEFAULT_HEARTBEAT
 from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter
 from worker.contract.naming import recording_id
+from worker.contract.protocol import (
+    CHECKPOINT_PATH,
+    CLAIM_PATH,
+    RECORDING_PATH,
+    ClaimIn,
+    ClaimOut,
+    run_path,
+)
 from worker.contract.records import (
     CHECKPOINT_EPISODE_HEADER,
     CHECKPOINT_SHA256_HEADER,
@@ -134,13 +142,15 @@ class Worker:
             return 1
         log.info("worker %s (code %s) polling %s", self.id, version, self.opts.api)
         delay = self.opts.poll
+        # `pool`: set when started by `ugarl serve` (docs/api.md, leases).
+        claim_body = ClaimIn(
+            worker=self.id, code_version=version, pool=os.environ.get(LOCAL_POOL_ENV) or None
+        ).model_dump(exclude_none=True)
         with make_client(self.opts.api, self.opts.token) as client:
             while not self.shutdown.is_set():
-                body = {"worker": self.id, "code_version": version}
-                if pool := os.environ.get(LOCAL_POOL_ENV):
-                    body["pool"] = pool  # started by `ugarl serve`: see docs/api.md, leases
+                body = dict(claim_body)
                 try:
-                    resp = client.post("/worker/claim", json=body)
+                    resp = client.post(CLAIM_PATH, json=body)
                 except httpx.TransportError as exc:
                     log.warning("claim failed (%s); retrying in %.1f s", exc, delay)
                     self.shutdown.wait(delay)
@@ -159,7 +169,7 @@ class Worker:
                         return 2  # a wrong token will not fix itself
                     self.shutdown.wait(self.opts.poll)
                     continue
-                claim = resp.json()
+                claim = ClaimOut.model_validate(resp.json()).model_dump()
                 self.run_claim(claim)
                 self.runs_done += 1
                 if self.opts.once:
@@ -172,14 +182,15 @@ class Worker:
 
         ``placement`` (``node_id``, ``node_ip``, ``task_id``) is stored on the run.
         """
-        body = {"worker": self.id, "code_version": code_version(), "run_id": run_id}
-        body.update(placement or {})
+        body = ClaimIn(
+            worker=self.id, code_version=code_version(), run_id=run_id, **(placement or {})
+        ).model_dump(exclude_none=True)
         with make_client(self.opts.api, self.opts.token) as client:
             for delay in (0.5, 1.0, 2.0, 4.0, 8.0, None):  # the API may be restarting
                 if self.shutdown.is_set():
                     return "stopped before claiming"
                 try:
-                    resp = client.post("/worker/claim", json=body)
+                    resp = client.post(CLAIM_PATH, json=body)
                     break
                 except httpx.TransportError:
                     if delay is None:
@@ -189,7 +200,7 @@ class Worker:
             log.info("run %s is not queued any more; nothing to train", run_id)
             return f"run {run_id} is not queued any more"
         resp.raise_for_status()
-        return self.run_claim(resp.json())
+        return self.run_claim(ClaimOut.model_validate(resp.json()).model_dump())
 
     def run_claim(self, claim: dict[str, Any]) -> str:
         """Train one claimed run end to end; returns what happened (for logs and tests)."""
@@ -308,7 +319,7 @@ class Worker:
         dest = work / f"run{rep.run_id}-checkpoint-episode{episode}.pt"
         with rep.client(timeout=300.0) as client:
             resp = rep._retry(  # retry through API outages like any other call
-                lambda: client.get(f"/worker/runs/{rep.run_id}/checkpoint"),
+                lambda: client.get(run_path(CHECKPOINT_PATH, rep.run_id)),
                 "checkpoint download",
                 accept=frozenset({404, 410}),
             )
@@ -341,7 +352,7 @@ class Worker:
 
         with rep.client(timeout=300.0) as client:
             resp = rep._retry(
-                lambda: client.get(f"/worker/runs/{rep.run_id}/recording"),
+                lambda: client.get(run_path(RECORDING_PATH, rep.run_id)),
                 "recording download",
                 accept=frozenset({404}),
             )

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 import httpx
 
 from worker.client.http import LOST_STATUS, make_client
+from worker.contract.protocol import HEARTBEAT_PATH, HeartbeatIn, HeartbeatOut, run_path
 
 log = logging.getLogger("ugarl.worker")
 
@@ -75,9 +76,9 @@ class LeaseKeeper:
     def beat_once(self, client: httpx.Client) -> dict[str, Any] | None:
         """One heartbeat; None if the API did not answer usefully."""
         env_steps, episodes = self.progress()
-        body = {"worker": self.worker, "env_steps": env_steps, "episodes": episodes}
+        body = HeartbeatIn(worker=self.worker, env_steps=env_steps, episodes=episodes)
         try:
-            resp = client.post(f"/worker/runs/{self.run_id}/heartbeat", json=body)
+            resp = client.post(run_path(HEARTBEAT_PATH, self.run_id), json=body.model_dump())
         except httpx.TransportError as exc:
             log.debug("run %s: heartbeat failed: %s", self.run_id, exc)
             return None
@@ -91,9 +92,10 @@ class LeaseKeeper:
             )
             return None
         data = resp.json()
-        if data.get("lost"):
+        beat = HeartbeatOut.model_validate(data)
+        if beat.lost:
             self.on_lost("heartbeat says lost")
-        elif data.get("cancelled") and not self.cancelled:
+        elif beat.cancelled and not self.cancelled:
             self.cancelled = True
             self.on_cancelled()
         return data

@@ -44,6 +44,19 @@ from worker.client.http import Aborted, ApiRejected, Retry, make_client, worker_
 from worker.client.lease import DEFAULT_HEARTBEAT, LeaseKeeper
 from worker.contract.grids import encode_grid
 from worker.contract.numbers import jsonable
+from worker.contract.protocol import (
+    CHECKPOINT_PATH,
+    FINISH_PATH,
+    RECORDING_PATH,
+    RELEASE_PATH,
+    RESULT_KINDS,
+    RESULTS_PATH,
+    FinishIn,
+    ReleaseIn,
+    clip_error,
+    clip_traceback,
+    run_path,
+)
 from worker.contract.records import Record
 
 log = logging.getLogger("ugarl.worker")
@@ -53,11 +66,6 @@ log = logging.getLogger("ugarl.worker")
 #: keeps a co-located API cheap. Checkpoints and full batches
 #: (``batch_records``) go at once regardless.
 DEFAULT_BATCH_SECONDS = float(os.environ.get("UGARL_BATCH_SECONDS", "3"))
-
-#: Limits of the finish call's text fields (docs/api.md, backend FinishIn), with margin.
-MAX_ERROR_CHARS = 10_000
-MAX_TRACEBACK_CHARS = 150_000
-
 
 #: Queue items that are files uploaded whole (PUT), in order with the records.
 FILE_KINDS = ("checkpoint", "recording")
@@ -316,23 +324,18 @@ class HttpReporter:
         if not self.flush(flush_timeout) and not self.fatal:
             return False
         self._finishing = True
-        # The API caps error (20k) and traceback (200k) text; a 422 here would
-        # leave the run unfinished, so keep the head of the message and the
-        # tail of the traceback (where the failing frame is).
-        if error is not None and len(error) > MAX_ERROR_CHARS:
-            error = error[: MAX_ERROR_CHARS - 20] + " ... [truncated]"
-        if traceback_text is not None and len(traceback_text) > MAX_TRACEBACK_CHARS:
-            traceback_text = "[truncated] ...\n" + traceback_text[-(MAX_TRACEBACK_CHARS - 20) :]
-        body = {
-            "worker": self.worker,
-            "status": status,
-            "error": error,
-            "traceback": traceback_text,
-        }
+        # A 422 here would leave the run unfinished, so the texts are clipped to the
+        # protocol's limits: the head of the message, the tail of the traceback.
+        body = FinishIn(
+            worker=self.worker,
+            status=status,
+            error=clip_error(error),
+            traceback=clip_traceback(traceback_text),
+        ).model_dump()
         try:
             with self.client() as client:
                 self._retry(
-                    lambda: client.post(f"/worker/runs/{self.run_id}/finish", json=body), "finish"
+                    lambda: client.post(run_path(FINISH_PATH, self.run_id), json=body), "finish"
                 )
         except (Aborted, ApiRejected) as exc:
             log.error("run %s: finish(%s) not recorded: %s", self.run_id, status, exc)
@@ -346,10 +349,10 @@ class HttpReporter:
         run is requeued when its lease expires, as before."""
         self._finishing = True  # from here on a "lost" heartbeat is expected
         self.lease.stop()
-        url = f"/worker/runs/{self.run_id}/release"
+        url = run_path(RELEASE_PATH, self.run_id)
         try:
             with self.client(timeout=self.shutdown_flush_timeout) as client:
-                resp = client.post(url, json={"worker": self.worker})
+                resp = client.post(url, json=ReleaseIn(worker=self.worker).model_dump())
         except httpx.HTTPError as exc:
             log.warning(
                 "run %s: release failed (%s); requeued when its lease expires", self.run_id, exc
@@ -416,7 +419,7 @@ class HttpReporter:
 
     def _take_batch(self) -> tuple[dict[str, list[Record]], int]:
         """Pop records up to the next checkpoint (or the request cap); ordered, per kind."""
-        batch: dict[str, list[Record]] = {"episodes": [], "evaluations": [], "grids": []}
+        batch: dict[str, list[Record]] = {kind: [] for kind in RESULT_KINDS}
         n = 0
         # Under the lock so flush() never sees an item neither queued nor in flight.
         with self._idle:
@@ -477,9 +480,11 @@ class HttpReporter:
         while self._queue and not self._aborted.is_set():
             batch, n = self._take_batch()
             if n:
+                # ResultsIn's fields; the records go as the loop emitted them (the API
+                # validates them: a rejected batch stops the run, see _give_up).
                 body = {"worker": self.worker, **batch}
                 self._retry(
-                    lambda body=body: client.post(f"/worker/runs/{self.run_id}/results", json=body),
+                    lambda body=body: client.post(run_path(RESULTS_PATH, self.run_id), json=body),
                     f"upload of {n} records",
                 )
                 if batch["episodes"]:
@@ -510,7 +515,7 @@ class HttpReporter:
         def send() -> httpx.Response:
             # Re-read per attempt: the file stays on disk until acknowledged.
             return client.put(
-                f"/worker/runs/{self.run_id}/checkpoint",
+                run_path(CHECKPOINT_PATH, self.run_id),
                 params={"episode": episode, "worker": self.worker},
                 content=path.read_bytes(),
                 headers={"Content-Type": "application/octet-stream"},
@@ -546,7 +551,7 @@ class HttpReporter:
 
         def send() -> httpx.Response:
             return client.put(
-                f"/worker/runs/{self.run_id}/recording",
+                run_path(RECORDING_PATH, self.run_id),
                 params={"episode": episode, "worker": self.worker},
                 content=path.read_bytes(),
                 headers={"Content-Type": "application/octet-stream"},

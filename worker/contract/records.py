@@ -20,11 +20,23 @@ folder, the HTTP reporter, the API and the UI read them by these keys.
   ``goal`` [x, y] or ``None``, ``obstacle`` [x0, x1, y0, y1] or ``None``.
 - checkpoint upload: the file's bytes plus ``episode`` (the checkpoint covers
   episodes ``< episode``) and ``worker`` as query parameters.
+
+:class:`EpisodeRecord`, :class:`EvaluationRecord` and :class:`GridRecord` are how the API
+validates them (``POST /api/worker/runs/{id}/results``, ``worker.contract.protocol``): the
+known keys typed so a bad value is a 422 naming it, further keys kept as they are. Floats
+may be NaN/inf (a diverged loss is real data): they are stored as null because JSON cannot
+carry them.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from worker.contract.config import MAX_GRID
+from worker.contract.fields import Count
 
 Record = dict[str, Any]
 
@@ -75,3 +87,58 @@ CHECKPOINT_EPISODE_HEADER = "X-Checkpoint-Episode"
 CHECKPOINT_SHA256_HEADER = "X-Checkpoint-Sha256"
 #: Environment variable through which ``ugarl serve`` names itself to its own local workers.
 LOCAL_POOL_ENV = "UGARL_LOCAL_POOL"
+
+
+OptFloat = float | None
+
+
+class EpisodeRecord(BaseModel):
+    model_config = ConfigDict(extra="allow", populate_by_name=True)
+
+    episode: Count
+    env_steps: Count
+    success: OptFloat = None
+    return_: OptFloat = Field(None, alias="return")
+    critic_loss: OptFloat = None
+    actor_loss: OptFloat = None
+    q_mean: OptFloat = None
+    sigma_mean: OptFloat = None
+    collisions: Count | None = None
+
+
+class EvaluationRecord(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    epoch: Count
+    episode: Count
+    env_steps: Count
+    test_success: OptFloat = None
+    safe_success: OptFloat = None
+    test_return: OptFloat = None
+
+
+#: Grids up to this many cells per side are accepted (config allows MAX_GRID).
+MAX_GRID_SIDE = max(MAX_GRID, 256)
+GridSide = Annotated[int, Field(ge=1, le=MAX_GRID_SIDE)]
+
+
+class GridRecord(BaseModel):
+    # NaN cells are allowed (a diverged critic); they come back as null.
+    model_config = ConfigDict(extra="allow")
+
+    episode: Count
+    shape: tuple[GridSide, GridSide]
+    extent: tuple[float, float, float, float]
+    values: list[list[float | None]] | list[float | None] | None = Field(
+        None, description="Row-major sigma, nested [rows][cols] or flat."
+    )
+    values_b64: str | None = Field(
+        None, description="base64 little-endian float32 (worker.contract.grids)."
+    )
+
+    @field_validator("extent")
+    @classmethod
+    def _finite_extent(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if not all(math.isfinite(x) for x in v):
+            raise ValueError("extent must be finite")
+        return v

@@ -9,7 +9,7 @@ State machine (``backend`` enforces it)::
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 RunStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
@@ -19,10 +19,13 @@ SUCCEEDED: RunStatus = "succeeded"
 FAILED: RunStatus = "failed"
 CANCELLED: RunStatus = "cancelled"
 
+#: The statuses a worker finishes a run with (``POST /api/worker/runs/{id}/finish``).
+FinishStatus = Literal["succeeded", "failed", "cancelled"]
+
 #: Every status, in lifecycle order (the database's CHECK constraint lists the same).
 RUN_STATUSES: tuple[RunStatus, ...] = RunStatus.__args__  # type: ignore[attr-defined]
 #: Statuses a run never leaves on its own (only ``retry`` or ``delete`` touch it).
-FINISHED_STATUSES: frozenset[str] = frozenset({SUCCEEDED, FAILED, CANCELLED})
+FINISHED_STATUSES: frozenset[str] = frozenset(get_args(FinishStatus))
 #: Statuses of a run that still needs or holds a worker.
 ACTIVE_STATUSES: frozenset[str] = frozenset({QUEUED, RUNNING})
 #: Finished statuses that ``retry`` may requeue.

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-Record = dict[str, Any]
+from worker.contract.records import EVALUATION_KEYS, GRID_KEYS, Record
 
 
 class Source(Protocol):
@@ -51,26 +51,10 @@ RUN_COLUMNS = (
     "wall_time",
     "code_version",
 )
-EVAL_COLUMNS = (
-    "run_id",
-    "epoch",
-    "episode",
-    "env_steps",
-    "test_success",
-    "safe_success",
-    "test_return",
-)
-GRID_COLUMNS = (
-    "run_id",
-    "episode",
-    "shape",
-    "extent",
-    "height",
-    "initial_pos",
-    "goal",
-    "obstacle",
-    "values",
-)
+#: The evaluation record's keys (``worker.contract.records``) with the run they belong to.
+EVAL_COLUMNS = ("run_id", *EVALUATION_KEYS)
+#: The grid record's keys with the run, the cells decoded into ``values`` (written last).
+GRID_COLUMNS = ("run_id", *(k for k in GRID_KEYS if k != "values_b64"), "values")
 
 
 class RecordingSource:

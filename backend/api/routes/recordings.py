@@ -16,12 +16,13 @@ from backend.signing import signed_query
 from backend.storage import recordings
 from backend.storage.common import require_run
 from backend.viewer import RerunViewer
+from worker.contract.protocol import RECORDING_PATH
 
 router = APIRouter(tags=["recordings"])
 RRD = "application/vnd.rerun.rrd"
 
 
-@router.put("/worker/runs/{run_id}/recording", response_model=RecordingOut)
+@router.put(RECORDING_PATH, response_model=RecordingOut)
 async def put_recording(
     run_id: Int64,
     request: Request,
@@ -43,7 +44,7 @@ async def put_recording(
 
 
 @router.get(
-    "/worker/runs/{run_id}/recording",
+    RECORDING_PATH,
     response_class=FileResponse,
     responses={200: {"content": {RRD: {}}}},
 )

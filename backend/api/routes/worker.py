@@ -25,13 +25,21 @@ from backend.schemas.worker import (
     ResultsOut,
 )
 from backend.storage import checkpoints, leases, results
+from worker.contract.protocol import (
+    CHECKPOINT_PATH,
+    CLAIM_PATH,
+    FINISH_PATH,
+    HEARTBEAT_PATH,
+    RELEASE_PATH,
+    RESULTS_PATH,
+)
 from worker.contract.records import CHECKPOINT_EPISODE_HEADER, CHECKPOINT_SHA256_HEADER
 
-router = APIRouter(prefix="/worker", tags=["worker"])
+router = APIRouter(tags=["worker"])
 
 
 @router.post(
-    "/claim", response_model=ClaimOut, responses={204: {"description": "Nothing is queued."}}
+    CLAIM_PATH, response_model=ClaimOut, responses={204: {"description": "Nothing is queued."}}
 )
 def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: InstanceDep) -> Any:
     """Atomically take the oldest queued run (or ``run_id``) with a new lease, or 204."""
@@ -47,7 +55,7 @@ def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: I
     return {"run": run_out(run), "checkpoint": checkpoint, "lease": lease}
 
 
-@router.post("/runs/{run_id}/heartbeat", response_model=HeartbeatOut)
+@router.post(HEARTBEAT_PATH, response_model=HeartbeatOut)
 def heartbeat(
     run_id: Int64,
     body: HeartbeatIn,
@@ -64,7 +72,7 @@ def heartbeat(
     )
 
 
-@router.post("/runs/{run_id}/results", response_model=ResultsOut)
+@router.post(RESULTS_PATH, response_model=ResultsOut)
 def upload_results(
     run_id: Int64,
     body: ResultsIn,
@@ -78,7 +86,7 @@ def upload_results(
     )
 
 
-@router.put("/runs/{run_id}/checkpoint", response_model=CheckpointOut)
+@router.put(CHECKPOINT_PATH, response_model=CheckpointOut)
 async def put_checkpoint(
     run_id: Int64,
     request: Request,
@@ -100,7 +108,7 @@ async def put_checkpoint(
 
 
 @router.get(
-    "/runs/{run_id}/checkpoint",
+    CHECKPOINT_PATH,
     response_class=FileResponse,
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
@@ -126,7 +134,7 @@ def get_checkpoint(
     return FileResponse(path, media_type="application/octet-stream", headers=headers)
 
 
-@router.post("/runs/{run_id}/finish", response_model=RunOut)
+@router.post(FINISH_PATH, response_model=RunOut)
 def finish(
     run_id: Int64, body: FinishIn, session: SessionDep, lease: LeaseDep = None
 ) -> dict[str, Any]:
@@ -137,7 +145,7 @@ def finish(
     return run_out(run)
 
 
-@router.post("/runs/{run_id}/release", response_model=RunOut)
+@router.post(RELEASE_PATH, response_model=RunOut)
 def release(
     run_id: Int64, body: ReleaseIn, session: SessionDep, lease: LeaseDep = None
 ) -> dict[str, Any]:

@@ -15,10 +15,10 @@ from sqlalchemy import select
 from backend.db import Database
 from backend.errors import Conflict, Forbidden
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
-from backend.schemas.records import EpisodeRecord, EvaluationRecord, GridRecord
 from backend.settings import Settings
 from backend.storage import leases, results
 from tests.support.records import episode_row, eval_row, grid_row
+from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
 
 from .conftest import load, queue
 

@@ -18,12 +18,12 @@ from datetime import timedelta
 from backend.db import Database
 from backend.errors import Conflict
 from backend.models import Run, utcnow
-from backend.schemas.records import EpisodeRecord
 from backend.settings import Settings
 from backend.storage import leases, results, runs, sweeps
 from tests.backend.storage.conftest import config, queue
 from tests.support.records import episode_row
 from worker.contract.naming import run_name
+from worker.contract.records import EpisodeRecord
 
 CLAIMERS = 8
 

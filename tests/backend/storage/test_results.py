@@ -11,11 +11,11 @@ import pytest
 from backend.db import Database
 from backend.errors import Conflict, Invalid
 from backend.models import Grid
-from backend.schemas.records import EpisodeRecord, EvaluationRecord, GridRecord
 from backend.settings import Settings
 from backend.storage import leases, results
 from tests.support.records import episode_row, eval_row, grid_row
 from worker.contract.grids import encode_grid_values
+from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
 
 from .conftest import load, queue
 

@@ -10,11 +10,11 @@ import pytest
 from backend.db import Database
 from backend.errors import Conflict, NotFound
 from backend.models import Run
-from backend.schemas.records import EpisodeRecord
 from backend.settings import Settings
 from backend.storage import export, leases, results, sweeps
 from tests.support.records import episode_row
 from worker.contract.naming import run_name
+from worker.contract.records import EpisodeRecord
 
 from .conftest import config
 
