@@ -8,7 +8,7 @@ A scheduler thread in the server keeps queued runs flowing to the cluster:
   One more task may wait in Ray's own queue, so a freed slot is taken without waiting for the
   next tick and an autoscaler sees the demand. The count in flight is never fixed.
 - **Task.** :func:`train_run` is ``ugarl worker`` for exactly one run
-  (``worker.cli.worker.run_one``): it claims that run id over HTTP with its node id, node IP
+  (``worker.client.task.run_one``): it claims that run id over HTTP with its node id, node IP
   and task id (shown on the run page) and trains it, so leases, heartbeats, checkpoints and
   resume work exactly as for any worker and the server stays the only database writer. Ray
   does not retry it (``max_retries=0``): the run's lease decides what happens to a lost attempt.
@@ -78,7 +78,7 @@ def _stay_on_loopback() -> None:
 
 def train_run(api: str, token: str | None, run_id: int, heartbeat: float) -> str:
     """Ray task body: ``ugarl worker`` for exactly run ``run_id``, placed on this node."""
-    from worker.cli.worker import run_one
+    from worker.client.task import run_one
 
     ctx = ray.get_runtime_context()
     placement = {

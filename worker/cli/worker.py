@@ -4,24 +4,23 @@
     ugarl worker --api URL --run 42            (train queued run 42 now, then exit)
     python -m worker.cli.worker --api ...      (the same, without the ``ugarl`` script)
 
-The loop itself is :class:`worker.client.claim.Worker`.
+The loop itself is :class:`worker.client.claim.Worker`; a Ray task's one run is
+:func:`worker.client.task.run_one`.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import os
-import signal
 import sys
 from pathlib import Path
 from typing import Any
 
 from worker.client.claim import DEFAULT_POLL, Worker, WorkerOptions
-from worker.client.http import worker_id
 from worker.client.lease import DEFAULT_HEARTBEAT
 from worker.client.reporter import DEFAULT_BATCH_SECONDS
+from worker.client.task import setup_logging
 
 DESCRIPTION = "Claim queued runs from the ugarl API, train them and stream results back."
 
@@ -101,39 +100,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     _add_arguments(p)
     return p
-
-
-def setup_logging(verbose: bool = False) -> None:
-    """stderr logging tagged with the worker id, so interleaved worker logs stay readable."""
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(
-        logging.Formatter(f"%(asctime)s worker {worker_id()} %(levelname)s %(message)s")
-    )
-    root = logging.getLogger("ugarl")
-    root.handlers[:] = [handler]
-    root.setLevel(logging.DEBUG if verbose else logging.INFO)
-    root.propagate = False
-
-
-def run_one(
-    api: str, token: str | None, run_id: int, placement: dict[str, str], heartbeat: float
-) -> str:
-    """``ugarl worker`` for exactly run ``run_id`` in a process that lives on (a Ray task).
-
-    SIGINT (``ray.cancel``) and SIGTERM stop the run at the next episode after flushing, as
-    in ``ugarl worker``; the process's own handlers come back afterwards.
-    """
-    import worker.core.train  # noqa: F401  load torch and MuJoCo before holding a lease
-
-    setup_logging()
-    runner = Worker(WorkerOptions(api=api, token=token, once=True, heartbeat=heartbeat))
-    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    runner.install_signal_handlers()
-    try:
-        return runner.claim_run(run_id, placement)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def _run_from_args(args: argparse.Namespace) -> int:
