@@ -40,7 +40,7 @@ from backend.storage import leases
 from backend.ui import missing_ui_message, mount_ui
 from backend.validation import clean_errors
 from backend.viewer import RerunViewer
-from worker.core.version import code_version
+from worker.contract.version import code_version
 
 log = logging.getLogger("ugarl.backend")
 

@@ -41,7 +41,7 @@ from worker.contract.records import (
     CHECKPOINT_SHA256_HEADER,
     LOCAL_POOL_ENV,
 )
-from worker.core.version import code_version
+from worker.contract.version import code_version
 
 log = logging.getLogger("ugarl.worker")
 
