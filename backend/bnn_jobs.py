@@ -48,7 +48,7 @@ class MoonsJobs:
             if self._job is not None and self._job["status"] == "running":
                 raise JobBusy(f"job {self._job['id']} is still running")
             self._counter += 1
-            cmd = [sys.executable, "-m", "worker.cli.main", "bnn", "moons", "--json"]
+            cmd = [sys.executable, "-m", "ugarl.main", "bnn", "moons", "--json"]
             for name, value in cfg.model_dump().items():
                 flag = f"--{name.replace('_', '-')}"
                 cmd += [flag, ",".join(value) if name == "models" else str(value)]

@@ -1,6 +1,6 @@
 """``ugarl serve``: the API + UI under uvicorn, plus N local worker subprocesses.
 
-The flags are parsed by ``worker.cli.serve``, which calls :func:`serve`.
+The flags are parsed by ``ugarl.serve``, which calls :func:`serve`.
 
 Start-up: settings (flags > env > defaults) -> refuse an open non-loopback bind
 -> migrate -> bind the socket -> spawn workers -> serve. The socket is bound

@@ -88,7 +88,7 @@ class Serve:
         self.log = tmp / "server.log"
         with self.log.open("wb") as f:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "worker.cli.main", "serve", "--port", "0", "--workers", "0"],
+                [sys.executable, "-m", "ugarl.main", "serve", "--port", "0", "--workers", "0"],
                 cwd=ROOT, env=env, stdout=f, stderr=subprocess.STDOUT,
             )  # fmt: skip
         deadline = time.monotonic() + 60

@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 from common import load, machine  # noqa: E402  (bench/common.py)
 
 #: The ``ugarl`` entry point as a module (run from this source tree).
-CLI = "worker.cli.main"
+CLI = "ugarl.main"
 CPUS = 2
 VARIANTS: dict[str, list[str]] = {
     "local": ["--executor", "local", "--workers", str(CPUS)],

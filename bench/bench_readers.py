@@ -69,7 +69,14 @@ class Serve:
     """``ugarl serve --workers 0`` from the source tree ``src`` on a fresh database."""
 
     def __init__(self, src: Path, tmp: Path) -> None:
-        module = "worker.cli.main" if (src / "worker/cli/main.py").exists() else "backend.cli"
+        module = next(
+            (
+                m
+                for m in ("ugarl.main", "worker.cli.main")
+                if (src / f"{m.replace('.', '/')}.py").exists()
+            ),
+            "backend.cli",
+        )  # the entry point's module in this tree, or in the older trees compared
         env = {
             **os.environ,
             "PYTHONPATH": str(src),

@@ -45,7 +45,7 @@ def _validate(path: Path) -> subprocess.CompletedProcess[str]:
 
 def _parse(argv: list[str]) -> Any:
     """``argv`` (without ``ugarl``) through the ``ugarl`` entry point's own argparse parser."""
-    from worker.cli.main import build_parser
+    from ugarl.main import build_parser
 
     try:
         return build_parser().parse_args(argv)

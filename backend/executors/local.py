@@ -27,7 +27,7 @@ RESTART_BACKOFF_SECONDS = (1, 2, 5, 10, 30, 60)
 
 def worker_command(api_url: str) -> list[str]:
     """``ugarl worker --api URL`` through the entry point's module (no install needed)."""
-    return [sys.executable, "-m", "worker.cli.main", "worker", "--api", api_url]
+    return [sys.executable, "-m", "ugarl.main", "worker", "--api", api_url]
 
 
 def _die_with_parent() -> None:

@@ -83,7 +83,7 @@ def test_bind_check(host: str, token: str | None, ok: bool) -> None:
 
 def test_serve_does_not_import_torch() -> None:
     code = (
-        "import sys; from worker.cli import main; main.build_parser().parse_args(['serve']); "
+        "import sys; from ugarl import main; main.build_parser().parse_args(['serve']); "
         "from backend.app import create_app; import backend.serve, backend.executors.local; "
         "print('torch' in sys.modules)"
     )

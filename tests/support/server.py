@@ -44,7 +44,7 @@ def free_port() -> int:
 
 def ugarl_command() -> list[str]:
     """``ugarl`` as ``python -m`` of the entry point's module: this checkout, no install needed."""
-    return [sys.executable, "-m", "worker.cli.main"]
+    return [sys.executable, "-m", "ugarl.main"]
 
 
 def wait_until(

@@ -1,5 +1,6 @@
-"""Every ``ugarl`` command, next to the entry point (``worker.cli.main``).
+"""The worker's ``ugarl`` commands: train, worker, sweep, bench, study, bnn.
 
-Each module adds its command with ``add_parser(subparsers)`` and imports the
-heavy parts (torch, the service) only inside the function that runs it.
+Each module adds its command with ``add_parser(subparsers)`` and imports the heavy parts
+(torch) only inside the function that runs it. The entry point that composes them with the
+server's commands is ``ugarl.main``; no module here imports the server (``backend``).
 """

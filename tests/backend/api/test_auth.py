@@ -137,7 +137,7 @@ def _serve(tmp: Any, *args: str, token: str = "") -> subprocess.Popen[str]:
         "UGARL_TOKEN": token,
     }
     return subprocess.Popen(
-        [sys.executable, "-m", "worker.cli.main", "serve", "--port", "0", "--workers", "0", *args],
+        [sys.executable, "-m", "ugarl.main", "serve", "--port", "0", "--workers", "0", *args],
         cwd=REPO,
         env=env,
         stdout=subprocess.PIPE,

@@ -234,7 +234,7 @@ def test_a_dead_node_s_run_resumes_from_its_checkpoint_on_the_other_node(
 
 def test_the_local_executor_and_the_server_never_import_ray() -> None:
     code = (
-        "import sys, backend.serve, backend.app, backend.executors.local, worker.cli.main\n"
+        "import sys, backend.serve, backend.app, backend.executors.local, ugarl.main\n"
         "assert 'ray' not in sys.modules, sorted(m for m in sys.modules if m.startswith('ray'))"
     )
     env = {**os.environ, "PYTHONPATH": str(REPO)}

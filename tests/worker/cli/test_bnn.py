@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from worker.cli.main import main
+from ugarl.main import main
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -29,7 +29,7 @@ def test_moons_writes_png_and_csvs(tmp_path: Path) -> None:
 
 def test_moons_json_lines_report_progress_then_the_result() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "worker.cli.main", "bnn", "moons", "--json", "--models", "gp",
+        [sys.executable, "-m", "ugarl.main", "bnn", "moons", "--json", "--models", "gp",
          "--n-samples", "60", "--grid", "10"],
         cwd=ROOT, capture_output=True, text=True, timeout=120, check=True,
     )  # fmt: skip

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from worker.cli.main import main
+from ugarl.main import main
 
 
 def test_unknown_study_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:

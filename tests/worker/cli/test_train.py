@@ -14,7 +14,7 @@ SMALL = [
 
 def ugarl(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "worker.cli.main", *args],
+        [sys.executable, "-m", "ugarl.main", *args],
         cwd=cwd,
         capture_output=True,
         text=True,

@@ -1,9 +1,10 @@
 """The ``ugarl`` entry point: every command (train, worker, sweep, bench, serve, study, db, bnn).
 
-Each command lives in its own module of ``worker.cli`` and registers itself with
-``add_parser(subparsers)`` (setting ``func``). The modules import only the
-contract and the HTTP client at import time; torch and the service are loaded
-by the command that needs them, so ``ugarl --help`` and ``ugarl serve`` stay light.
+Each command lives in its own module and registers itself with ``add_parser(subparsers)``
+(setting ``func``): the worker's in ``worker.cli``, the server's (``serve``, ``db``) in this
+package. The modules import only the contract and the HTTP client at import time; torch and
+the service are loaded by the command that needs them, so ``ugarl --help`` and ``ugarl
+serve`` stay light.
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from worker.cli import bench, bnn, db, serve, study, sweep, train, worker
+from ugarl import db, serve
+from worker.cli import bench, bnn, study, sweep, train, worker
 
 COMMANDS = (train, worker, sweep, bench, serve, study, db, bnn)
 

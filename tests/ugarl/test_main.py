@@ -6,8 +6,9 @@ import argparse
 
 import pytest
 
-from worker.cli import bench, serve
-from worker.cli.main import build_parser, main
+from ugarl import serve
+from ugarl.main import build_parser, main
+from worker.cli import bench
 
 
 def test_every_command_is_registered(capsys: pytest.CaptureFixture[str]) -> None:

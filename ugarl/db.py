@@ -1,8 +1,8 @@
 """``ugarl db migrate`` and ``ugarl db copy --from URL --to URL``.
 
 Flags are parsed here; the database code is the service's (``backend.db``,
-``backend.dbcopy``), imported inside the command so the worker never loads it
-otherwise.
+``backend.dbcopy``), imported inside the command so no other command loads it; like
+``ugarl serve`` it is a command of the entry point's package, which sits above the service.
 """
 
 from __future__ import annotations

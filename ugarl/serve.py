@@ -1,7 +1,9 @@
 """``ugarl serve``: the API, the dashboard and local workers (``backend.serve``).
 
-The only command of ``worker.cli`` that touches the service, and only inside
-:func:`run_serve`, so every other command works where ``backend`` is absent.
+A command of the entry point's own package (``ugarl``), not of the worker's ``worker.cli``:
+it starts the service, and imports it only inside :func:`run_serve` and
+:func:`settings_from_args`, so ``ugarl --help`` and the worker's commands work where
+``backend`` is absent.
 Settings come from flags, then the environment, then defaults
 (``backend.settings.Settings``).
 """
