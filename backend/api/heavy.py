@@ -27,7 +27,7 @@ from starlette.requests import ClientDisconnect
 from starlette.responses import StreamingResponse
 from starlette.types import Message, Receive, Scope, Send
 
-from backend.api.reads import SCOPE_KEY, RequestReads
+from backend.api.reads import RequestReads, url_key
 from backend.errors import Busy
 from backend.storage.results import Pages
 
@@ -165,12 +165,45 @@ async def stream(
     run: int | None = None,
 ) -> Response:
     """Take a slot, then ``start()`` and the first chunk in a thread (its checks may raise
-    404) -> the response: streamed, or whole (and cacheable) if it fits in one chunk."""
+    404) -> the response: streamed, or whole (and cacheable) if it fits in one chunk.
+
+    Concurrent requests of one URL share one read: while one builds it, the others wait and
+    take the kept answer (1,000 clients asking for one run's CSV cost one build, not one per
+    heavy-read slot); if it was not kept (too large, or changed meanwhile) each reads its own.
+    """
+    if cache is None:
+        return await _stream(reads, start, media_type, headers, None, run)
+    key = url_key(cache.scope)
+    flights = cache.reads.heavy_flights
+    if (other := flights.get(key)) is not None:
+        await other.wait()
+        if (kept := cache.cached_response()) is not None:
+            return kept
+        return await _stream(reads, start, media_type, headers, cache, run)
+    flight = flights[key] = asyncio.Event()
+    try:
+        return await _stream(reads, start, media_type, headers, cache, run)
+    finally:
+        if flights.get(key) is flight:
+            del flights[key]
+        flight.set()
+
+
+async def _stream(
+    reads: HeavyReads,
+    start: Callable[[], Pages],
+    media_type: str,
+    headers: dict[str, str] | None,
+    cache: RequestReads | None,
+    run: int | None,
+) -> Response:
     version = cache.reads.version(run) if cache is not None else None  # before reading
     slot = await reads.acquire()
     if cache is not None and (kept := cache.cached_response()) is not None:
         slot.release()  # the same request was answered and kept while this one waited
         return kept
+    if cache is not None:
+        cache.reads.heavy_builds += 1
     try:
         pages, first, done = await anyio.to_thread.run_sync(_first, start, CACHE_BYTES)
     except BaseException:
@@ -179,9 +212,11 @@ async def stream(
     if not done:
         return HeavyResponse(pages, first, slot, reads.stall_seconds, media_type, headers)
     slot.release()
+    response = Response(first, media_type=media_type, headers=headers)
     if cache is not None and version is not None and len(first) <= CACHE_BYTES:
-        cache.scope[SCOPE_KEY] = (run, version, first)
-    return Response(first, media_type=media_type, headers=headers)
+        # Kept now, before it is sent, for the requests waiting on this one.
+        cache.reads.store(url_key(cache.scope), run, version, first, response.raw_headers)
+    return response
 
 
 def _first(start: Callable[[], Pages], size: int) -> tuple[Pages, bytes, bool]:

@@ -78,6 +78,10 @@ class LightReads:
         self._cache: OrderedDict[Key, tuple[int | None, Version, bytes, Headers]] = OrderedDict()
         self._bytes = 0
         self._flights: dict[tuple[Key, Version], asyncio.Future[bytes]] = {}
+        #: URL -> set once the heavy read building that URL's answer is done (kept or not).
+        self.heavy_flights: dict[Key, asyncio.Event] = {}
+        #: Heavy answers built for the cache (``backend.api.heavy.stream``).
+        self.heavy_builds = 0
         self.hits = 0
         self.misses = 0
 

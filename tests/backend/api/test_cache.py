@@ -12,6 +12,7 @@ from pathlib import Path
 
 import anyio
 import httpx
+from fastapi.testclient import TestClient
 
 from backend.api.reads import url_key
 from tests.support.app import app_client
@@ -63,33 +64,9 @@ def test_an_answer_is_kept_before_a_slow_reader_has_it(tmp_path: Path) -> None:
     while it is still being sent are not built again (each rebuild of a 2,000-row CSV took a
     heavy-read slot and ~50 ms of the server's CPU under 1,000 clients)."""
     with app_client(tmp_path) as client:
-        (run,) = create_runs(client, 1)
-        claimed = client.post("/worker/claim", json={"worker": "keep:1", "run_id": run["id"]})
-        assert claimed.status_code == 200
-        rows = {"worker": "keep:1", "episodes": [episode_row(e) for e in range(500)]}
-        assert client.post(f"/worker/runs/{run['id']}/results", json=rows).status_code == 200
-        path = f"/api/runs/{run['id']}/metrics.csv"
+        path = _csv_of_a_run(client)
         app = client.app
-        # The broadcaster has seen the upload (else the kept answer is stale when it arrives).
-        broadcaster = app.state.broadcaster
-        deadline = time.monotonic() + 30
-        while broadcaster.changes_since(broadcaster.last_rev):
-            assert time.monotonic() < deadline, "the event broadcaster never saw the upload"
-            time.sleep(0.02)
-        scope = {
-            "type": "http",
-            "asgi": {"version": "3.0"},
-            "http_version": "1.1",
-            "method": "GET",
-            "scheme": "http",
-            "path": path,
-            "raw_path": path.encode(),
-            "query_string": b"",
-            "root_path": "",
-            "headers": [(b"host", b"localhost")],
-            "client": ("127.0.0.1", 50000),
-            "server": ("localhost", 80),
-        }
+        scope = _get_scope(path)
 
         async def stalled_reader() -> bool:
             body_reached, release = anyio.Event(), anyio.Event()
@@ -113,3 +90,70 @@ def test_an_answer_is_kept_before_a_slow_reader_has_it(tmp_path: Path) -> None:
         assert client.portal is not None
         assert client.portal.call(stalled_reader), "the answer was not kept while being sent"
         assert client.get(path.removeprefix("/api")).status_code == 200
+
+
+def test_concurrent_requests_of_one_heavy_answer_build_it_once(tmp_path: Path) -> None:
+    """Forty clients asking at once for one run's CSV: one build, forty equal answers."""
+    with app_client(tmp_path) as client:
+        path = _csv_of_a_run(client)
+        app = client.app
+        reads = app.state.light_reads
+        before = reads.heavy_builds
+
+        async def everyone() -> list[bytes]:
+            bodies: list[bytes] = [b""] * 40
+
+            async def one(i: int) -> None:
+                async def receive() -> dict[str, object]:
+                    return {"type": "http.request", "body": b"", "more_body": False}
+
+                async def send(message: dict[str, object]) -> None:
+                    if message["type"] == "http.response.body":
+                        bodies[i] += message.get("body", b"")  # type: ignore[operator]
+
+                await app(_get_scope(path), receive, send)
+
+            async with anyio.create_task_group() as tg:
+                for i in range(40):
+                    tg.start_soon(one, i)
+            return bodies
+
+        assert client.portal is not None
+        bodies = client.portal.call(everyone)
+        assert reads.heavy_builds - before == 1
+        assert len(set(bodies)) == 1 and bodies[0].startswith(b"episode,")
+        assert client.get(path.removeprefix("/api")).content == bodies[0]
+
+
+def _csv_of_a_run(client: TestClient) -> str:
+    """The CSV path of a running run with 500 episodes, once the broadcaster has seen them
+    (else an answer kept meanwhile is stale at once)."""
+    (run,) = create_runs(client, 1)
+    claimed = client.post("/worker/claim", json={"worker": "keep:1", "run_id": run["id"]})
+    assert claimed.status_code == 200
+    rows = {"worker": "keep:1", "episodes": [episode_row(e) for e in range(500)]}
+    assert client.post(f"/worker/runs/{run['id']}/results", json=rows).status_code == 200
+    broadcaster = client.app.state.broadcaster
+    deadline = time.monotonic() + 30
+    while broadcaster.changes_since(broadcaster.last_rev):
+        assert time.monotonic() < deadline, "the event broadcaster never saw the upload"
+        time.sleep(0.02)
+    return f"/api/runs/{run['id']}/metrics.csv"
+
+
+def _get_scope(path: str) -> dict[str, object]:
+    """An ASGI scope of ``GET path`` as uvicorn builds it."""
+    return {
+        "type": "http",
+        "asgi": {"version": "3.0"},
+        "http_version": "1.1",
+        "method": "GET",
+        "scheme": "http",
+        "path": path,
+        "raw_path": path.encode(),
+        "query_string": b"",
+        "root_path": "",
+        "headers": [(b"host", b"localhost")],
+        "client": ("127.0.0.1", 50000),
+        "server": ("localhost", 80),
+    }
