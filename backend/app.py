@@ -30,6 +30,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import backend.blas  # noqa: F401 - must run before numpy is imported
 from backend.api.heavy import HeavyReads
 from backend.api.main import api_router
+from backend.api.openapi import OpenAPI31App
 from backend.api.reads import CachedReads, LightReads
 from backend.db import Database, PostgresServerLock
 from backend.errors import ServiceError
@@ -143,7 +144,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 held.release()
 
     version = code_version()
-    app = FastAPI(
+    app = OpenAPI31App(
         title="ugarl",
         summary="Uncertainty-guided active RL: experiment API",
         version=version,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from backend.api.openapi import BOUNDARY
 from backend.api.routes import (
     bnn,
     compare,
@@ -16,7 +17,8 @@ from backend.api.routes import (
     worker,
 )
 
-api_router = APIRouter()
+#: Every route also declares what the boundary may answer (backend/api/openapi.py).
+api_router = APIRouter(responses=BOUNDARY)
 api_router.include_router(schema.router)
 api_router.include_router(runs.router)
 api_router.include_router(sweeps.router)

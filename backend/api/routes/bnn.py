@@ -11,6 +11,7 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request
 
+from backend.api.openapi import errors
 from backend.bnn_jobs import JobBusy, jobs_of
 from backend.schemas.bnn import MoonsJobOut, MoonsResultOut, MoonsStateOut
 from worker.contract.bnn import MoonsConfig
@@ -18,7 +19,7 @@ from worker.contract.bnn import MoonsConfig
 router = APIRouter(prefix="/bnn", tags=["bnn"])
 
 
-@router.post("/moons", status_code=201, response_model=MoonsJobOut)
+@router.post("/moons", status_code=201, response_model=MoonsJobOut, responses=errors(409, 413, 415))
 def start(cfg: MoonsConfig, request: Request) -> dict[str, Any]:
     """Start a Fig. 2 job; 409 while another one runs."""
     try:
@@ -33,7 +34,7 @@ async def state(request: Request) -> dict[str, Any]:
     return {"job": jobs_of(request.app.state).state()}
 
 
-@router.get("/moons/result", response_model=MoonsResultOut)
+@router.get("/moons/result", response_model=MoonsResultOut, responses=errors(404))
 async def result(request: Request) -> dict[str, Any]:
     """The latest succeeded job's figure data; 404 before one succeeded."""
     res = jobs_of(request.app.state).result()
@@ -42,7 +43,7 @@ async def result(request: Request) -> dict[str, Any]:
     return {"result": res}
 
 
-@router.post("/moons/cancel", response_model=MoonsStateOut)
+@router.post("/moons/cancel", response_model=MoonsStateOut, responses=errors(409, 413, 415))
 def cancel(request: Request) -> dict[str, Any]:
     """Kill the running job; 409 when none runs."""
     jobs = jobs_of(request.app.state)

@@ -8,6 +8,7 @@ from fastapi import APIRouter, Query, Response
 
 from backend.api.deps import DatabaseDep
 from backend.api.heavy import HeavyReadsDep, heavy
+from backend.api.openapi import errors
 from backend.api.responses import json_response
 from backend.errors import Invalid
 from backend.schemas.common import INT64_MAX, INT64_MIN, Int64
@@ -29,7 +30,7 @@ def _ints(text: str, name: str) -> list[int]:
     return ids
 
 
-@router.get("/compare", response_model=CompareOut)
+@router.get("/compare", response_model=CompareOut, responses=errors(404))
 async def compare(
     db: DatabaseDep,
     reads: HeavyReadsDep,

@@ -9,6 +9,7 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import BroadcasterDep, CodeVersionDep, DatabaseDep, SessionDep, SettingsDep
 from backend.api.heavy import HeavyReadsDep, stream
+from backend.api.openapi import CSV_OK, errors
 from backend.api.reads import LightReadsDep
 from backend.api.responses import CSV, csv_headers
 from backend.schemas.common import Int64
@@ -39,14 +40,14 @@ def _plan(
     return grid, [(cfg, run_name(cfg, point, body.name)) for cfg, point in combos]
 
 
-@router.post("/sweeps/preview", response_model=SweepPreview)
+@router.post("/sweeps/preview", response_model=SweepPreview, responses=errors(413, 415))
 def preview_sweep(body: SweepCreate, settings: SettingsDep) -> dict[str, Any]:
     """Validate every combination like ``POST /sweeps`` would, and list them; stores nothing."""
     grid, items = _plan(body, settings)
     return {"count": len(items), "grid": grid, "names": [name for _, name in items]}
 
 
-@router.post("/sweeps", status_code=201, response_model=SweepCreated)
+@router.post("/sweeps", status_code=201, response_model=SweepCreated, responses=errors(413, 415))
 def create_sweep(
     body: SweepCreate, session: SessionDep, settings: SettingsDep, code_version: CodeVersionDep
 ) -> dict[str, Any]:
@@ -77,7 +78,7 @@ async def list_sweeps(reads: LightReadsDep) -> Response:
     return await reads.answer(("sweeps",), read)
 
 
-@router.get("/sweeps/{sweep_id}", response_model=SweepDetail)
+@router.get("/sweeps/{sweep_id}", response_model=SweepDetail, responses=errors(404))
 async def get_sweep(sweep_id: Int64, reads: LightReadsDep) -> Response:
     """The sweep with its runs (oldest first) and status counts."""
 
@@ -90,13 +91,18 @@ async def get_sweep(sweep_id: Int64, reads: LightReadsDep) -> Response:
     return await reads.answer(("sweep", sweep_id), read)
 
 
-@router.post("/sweeps/{sweep_id}/cancel", response_model=RunsOut)
+@router.post("/sweeps/{sweep_id}/cancel", response_model=RunsOut, responses=errors(404, 413, 415))
 def cancel_sweep(sweep_id: Int64, session: SessionDep) -> dict[str, Any]:
     """Cancel every queued or running run of the sweep."""
     return {"runs": [run_out(r) for r in sweeps.cancel_sweep(session, sweep_id)]}
 
 
-@router.delete("/sweeps/{sweep_id}", status_code=204, response_class=Response)
+@router.delete(
+    "/sweeps/{sweep_id}",
+    status_code=204,
+    response_class=Response,
+    responses=errors(404, 409, 413, 415),
+)
 def delete_sweep(
     sweep_id: Int64, session: SessionDep, settings: SettingsDep, events: BroadcasterDep
 ) -> Response:
@@ -106,7 +112,9 @@ def delete_sweep(
     return Response(status_code=204)
 
 
-@router.get("/sweeps/{sweep_id}/metrics.csv", response_class=Response)
+@router.get(
+    "/sweeps/{sweep_id}/metrics.csv", response_class=Response, responses={**CSV_OK, **errors(404)}
+)
 async def sweep_metrics_csv(
     sweep_id: Int64,
     db: DatabaseDep,

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, InstanceDep, LeaseDep, SessionDep, SettingsDep
+from backend.api.openapi import errors
 from backend.api.uploads import store_held_upload
 from backend.schemas.common import Count, Int64, WorkerName
 from backend.schemas.runs import RunOut, run_out
@@ -39,7 +40,9 @@ router = APIRouter(tags=["worker"])
 
 
 @router.post(
-    CLAIM_PATH, response_model=ClaimOut, responses={204: {"description": "Nothing is queued."}}
+    CLAIM_PATH,
+    response_model=ClaimOut,
+    responses={204: {"description": "Nothing is queued."}, **errors(404, 409, 413, 415)},
 )
 def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: InstanceDep) -> Any:
     """Atomically take the oldest queued run (or ``run_id``) with a new lease, or 204."""
@@ -55,7 +58,7 @@ def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: I
     return {"run": run_out(run), "checkpoint": checkpoint, "lease": lease}
 
 
-@router.post(HEARTBEAT_PATH, response_model=HeartbeatOut)
+@router.post(HEARTBEAT_PATH, response_model=HeartbeatOut, responses=errors(404, 409, 413, 415))
 def heartbeat(
     run_id: Int64,
     body: HeartbeatIn,
@@ -72,7 +75,7 @@ def heartbeat(
     )
 
 
-@router.post(RESULTS_PATH, response_model=ResultsOut)
+@router.post(RESULTS_PATH, response_model=ResultsOut, responses=errors(404, 409, 413, 415))
 def upload_results(
     run_id: Int64,
     body: ResultsIn,
@@ -86,7 +89,7 @@ def upload_results(
     )
 
 
-@router.put(CHECKPOINT_PATH, response_model=CheckpointOut)
+@router.put(CHECKPOINT_PATH, response_model=CheckpointOut, responses=errors(404, 409, 413))
 async def put_checkpoint(
     run_id: Int64,
     request: Request,
@@ -110,7 +113,7 @@ async def put_checkpoint(
 @router.get(
     CHECKPOINT_PATH,
     response_class=FileResponse,
-    responses={200: {"content": {"application/octet-stream": {}}}},
+    responses={200: {"content": {"application/octet-stream": {}}}, **errors(404, 409, 410)},
 )
 def get_checkpoint(
     run_id: Int64, db: DatabaseDep, settings: SettingsDep, lease: LeaseDep = None
@@ -134,7 +137,7 @@ def get_checkpoint(
     return FileResponse(path, media_type="application/octet-stream", headers=headers)
 
 
-@router.post(FINISH_PATH, response_model=RunOut)
+@router.post(FINISH_PATH, response_model=RunOut, responses=errors(404, 409, 413, 415))
 def finish(
     run_id: Int64, body: FinishIn, session: SessionDep, lease: LeaseDep = None
 ) -> dict[str, Any]:
@@ -145,7 +148,7 @@ def finish(
     return run_out(run)
 
 
-@router.post(RELEASE_PATH, response_model=RunOut)
+@router.post(RELEASE_PATH, response_model=RunOut, responses=errors(404, 409, 413, 415))
 def release(
     run_id: Int64, body: ReleaseIn, session: SessionDep, lease: LeaseDep = None
 ) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fastapi.testclient import TestClient
+from openapi_spec_validator import validate
 
 from worker.contract.statuses import ACTIVE_STATUSES, FINISHED_STATUSES, RUN_STATUSES
 
@@ -46,3 +47,21 @@ def test_schema_lists_the_run_statuses(app: TestClient) -> None:
         "cancellable": ["queued", "running"],
         "retryable": ["failed", "cancelled"],
     }
+
+
+def test_the_document_is_valid_openapi_and_every_error_has_the_error_body(app: TestClient) -> None:
+    """A client generator reads the document as the version it declares; each error status a
+    route declares carries the one error body (the statuses themselves: test_fuzz.py)."""
+    spec = app.get("http://localhost/openapi.json").json()
+    assert spec["openapi"] == "3.1.0"
+    validate(spec)  # raises naming the first place that is not OpenAPI 3.1
+    error = {"$ref": "#/components/schemas/ErrorOut"}
+    for path, methods in spec["paths"].items():
+        for method, op in methods.items():
+            codes = {int(c) for c in op["responses"]}
+            assert {400, 401, 403, 422, 503} <= codes, f"{method} {path}"
+            if "{" in path:
+                assert 404 in codes, f"{method} {path}"
+            for code, answer in op["responses"].items():
+                if int(code) >= 400:
+                    assert answer["content"]["application/json"]["schema"] == error
