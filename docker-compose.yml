@@ -1,5 +1,7 @@
 # One-command lab deployment: PostgreSQL, the API + dashboard, N training workers.
-#   cp .env.example .env && docker compose up -d --scale worker=4
+#   cp .env.example .env
+#   UGARL_CODE_VERSION=$(git describe --always --dirty --abbrev=12) docker compose up -d --build --scale worker=4
+# (the image bakes that code version in: it has no .git to ask at run time)
 # Optional Ray executor instead of the api service (see README, "Deploy"):
 #   docker compose --profile ray-head up -d postgres ray-head
 name: ugarl
@@ -21,7 +23,10 @@ services:
     restart: unless-stopped
 
   api:
-    build: .
+    build: &build
+      context: .
+      args:
+        UGARL_CODE_VERSION: ${UGARL_CODE_VERSION:-}
     image: ugarl:latest
     command: ["ugarl", "serve", "--workers", "0", "--host", "0.0.0.0", "--port", "8000"]
     environment:
@@ -44,7 +49,7 @@ services:
 
   # Scalable: `docker compose up -d --scale worker=N`; each trains one run at a time.
   worker:
-    build: .
+    build: *build
     image: ugarl:latest
     command: ["ugarl", "worker", "--api", "http://api:8000"]
     environment:
@@ -59,7 +64,7 @@ services:
   # The server with the Ray executor: runs are Ray tasks (a private Ray in this container, or
   # the cluster named by UGARL_RAY_ADDRESS) instead of `worker` containers.
   ray-head:
-    build: .
+    build: *build
     image: ugarl:latest
     profiles: ["ray-head"]
     command:

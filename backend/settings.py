@@ -15,6 +15,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from worker.study.model import STUDIES_DIR
+
 #: The repository (or source tree) root: ``backend/`` lives directly under it.
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -100,7 +102,8 @@ class Settings(BaseModel):
         REPO_ROOT / "runs" / "checkpoints", description="Folder for uploaded checkpoints."
     )
     frontend_dir: Path = Field(REPO_ROOT / "frontend", description="Static UI folder.")
-    studies_dir: Path = Field(REPO_ROOT / "studies", description="Study files (*.toml).")
+    # One default for the server and `ugarl study`: the study model's (worker/study/model.py).
+    studies_dir: Path = Field(STUDIES_DIR, description="Study files (*.toml).")
     lease_seconds: float = Field(
         60.0, gt=0, le=86_400, description="A claimed run's lease; heartbeats extend it."
     )

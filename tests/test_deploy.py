@@ -9,7 +9,9 @@ README's "Deploy" commands.
 
 from __future__ import annotations
 
+import fnmatch
 import json
+import posixpath
 import re
 import shlex
 import subprocess
@@ -166,3 +168,141 @@ def test_the_healthcheck_path_is_the_apis_health_route(tmp_path: Path) -> None:
 
     app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'e.db'}", data_dir=tmp_path))
     assert "get" in app.openapi()["paths"]["/api/health"]
+
+
+# --------------------------------------------------------------------------- the image's files
+
+
+def _dockerignore() -> list[tuple[bool, str]]:
+    """(exception, pattern) per line of .dockerignore, in order (a later line wins)."""
+    path = REPO / ".dockerignore"
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            out.append((line.startswith("!"), line.lstrip("!").strip("/")))
+    return out
+
+
+def _ignored(rel: str, rules: list[tuple[bool, str]]) -> bool:
+    """Docker's rule: a path is excluded when the last pattern matching it or a parent folder
+    is not an exception; ``**`` matches any number of folders."""
+    parts = rel.split("/")
+    prefixes = ["/".join(parts[: k + 1]) for k in range(len(parts))]
+    ignored = False
+    for exception, pattern in rules:
+        regex = re.escape(pattern).replace(r"\*\*/", "(?:.*/)?").replace(r"\*\*", ".*")
+        regex = regex.replace(r"\*", "[^/]*").replace(r"\?", "[^/]")
+        if any(re.fullmatch(regex, p) for p in prefixes):
+            ignored = not exception
+    return ignored
+
+
+def _tracked() -> list[str]:
+    out = subprocess.run(
+        ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout.splitlines()
+    return [p for p in out if (REPO / p).is_file()]
+
+
+def image_files(
+    steps: list[tuple[str, str]] | None = None, extra: tuple[str, ...] = ()
+) -> set[str]:
+    """The absolute paths the Dockerfile's COPY/ADD steps put into the image, from the tracked
+    files of this checkout (what a clean clone builds; ``extra``: files made later, such as a
+    benchmark's output) minus what .dockerignore excludes."""
+    steps = _dockerfile() if steps is None else steps
+    rules = _dockerignore()
+    context = [p for p in [*_tracked(), *extra] if not _ignored(p, rules)]
+    workdir, files = "/", set()
+    for instruction, argument in steps:
+        if instruction == "WORKDIR":
+            workdir = argument if argument.startswith("/") else f"{workdir.rstrip('/')}/{argument}"
+        if instruction not in ("COPY", "ADD"):
+            continue
+        args = _exec_form(argument) if argument.startswith("[") else shlex.split(argument)
+        if any(a.startswith("--from") for a in args):
+            continue  # another stage's files, not the context's
+        *sources, dest = [a for a in args if not a.startswith("--")]
+        into_folder = dest.endswith("/") or len(sources) > 1
+        dest = posixpath.normpath(posixpath.join(workdir, dest))
+        for source in sources:
+            source = posixpath.normpath(source)
+            under = [p for p in context if source == "." or p.startswith(source + "/")]
+            if under:  # a folder: its contents go into dest
+                for p in under:
+                    files.add(posixpath.join(dest, posixpath.relpath(p, source)))
+                continue
+            matched = [p for p in context if fnmatch.fnmatchcase(p, source)]
+            glob = any(c in source for c in "*?[")
+            for p in matched:
+                named = into_folder or glob
+                files.add(posixpath.join(dest, posixpath.basename(p)) if named else dest)
+    return files
+
+
+def test_the_image_holds_everything_the_server_and_the_studies_read() -> None:
+    from backend.settings import REPO_ROOT, Settings
+
+    files = image_files()
+    app = "/app"
+    # the packages pip installs (pyproject's include patterns), README for its metadata
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())
+    for pattern in project["tool"]["setuptools"]["packages"]["find"]["include"]:
+        package = pattern.rstrip("*")
+        assert f"{app}/{package}/__init__.py" in files, f"{package}/ is not in the image"
+    for name in ("pyproject.toml", "README.md", "ugarl/main.py", "backend/migrations/env.py"):
+        assert f"{app}/{name}" in files, name
+    assert not any("__pycache__" in f or f.startswith(f"{app}/.venv") for f in files)
+    # every folder the server's settings default to inside the source tree (the UI, the
+    # studies), with every file it holds; the data folder is a volume
+    defaults = Settings()
+    for name in ("frontend_dir", "studies_dir"):
+        folder = getattr(defaults, name).relative_to(REPO_ROOT).as_posix()
+        tracked = [p for p in _tracked() if p.startswith(folder + "/")]
+        assert tracked, name
+        lost = [p for p in tracked if f"{app}/{p}" not in files]
+        assert not lost, f"{name}: {lost} not in the image"
+    # the files the studies name (a claim's benchmark data, written when the benchmark runs),
+    # read when a study is computed
+    named = [
+        m.group(1)
+        for study in sorted((REPO / "studies").glob("*.toml"))
+        for m in re.finditer(r'(?m)^\s*bench\s*=\s*"([^"]+)"', study.read_text())
+    ]
+    assert named
+    with_them = image_files(extra=tuple(named))
+    lost = [n for n in named if f"{app}/{n}" not in with_them]
+    assert not lost, f"the studies name {lost}, which the image would not hold"
+
+
+def test_the_image_bakes_the_code_version_in_from_the_compose_build() -> None:
+    from worker.contract.version import ENV_VAR
+
+    steps = _dockerfile()
+    assert ("ARG", ENV_VAR) in steps
+    assert ("ENV", f"{ENV_VAR}=${ENV_VAR}") in steps
+    (check,) = [a for i, a in steps if i == "RUN" and a.startswith(f'test -n "${ENV_VAR}"')]
+    assert "exit 1" in check  # an image without its code version is not built
+    order = [i for i, _ in steps]
+    assert order.index("ARG") > max(k for k, (i, _) in enumerate(steps) if i == "COPY")
+    services = _compose()["services"]
+    for name in UGARL_SERVICES:
+        build = services[name]["build"]
+        assert build["context"] == "." and build["args"][ENV_VAR] == f"${{{ENV_VAR}:-}}", name
+    readme = (REPO / "README.md").read_text()
+    deploy = readme[readme.index("## Deploy") :]
+    assert f"{ENV_VAR}=$(git describe --always --dirty --abbrev=12) docker compose" in deploy
+
+
+def test_the_file_list_follows_copy_and_dockerignore() -> None:
+    steps = [("WORKDIR", "/app"), ("COPY", "studies studies"), ("COPY", "pyproject.toml ./")]
+    files = image_files(steps)
+    assert "/app/studies/paper.toml" in files and "/app/pyproject.toml" in files
+    assert not any(f.startswith("/app/worker/") for f in files)
+    rules = [(False, "**/__pycache__"), (False, "docs"), (True, "docs/api.md")]
+    assert _ignored("worker/core/__pycache__/x.pyc", rules)
+    assert _ignored("docs/architecture.md", rules) and not _ignored("docs/api.md", rules)
+    assert not _ignored("worker/core/train.py", rules)

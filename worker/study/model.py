@@ -18,6 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from worker.contract.config import TASKS, TrainConfig
 
+#: The study files' folder: the default of ``ugarl study`` and of the server's ``studies_dir``
+#: setting (``UGARL_STUDIES_DIR``), which reads it from here.
 STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
 
 #: A selection of runs by config values, e.g. ``{critic = "mc_dropout", dropout = 0.2}``.
