@@ -15,6 +15,8 @@ from sqlalchemy.orm import Session
 from backend.db import Database
 from backend.events import Broadcaster
 from backend.settings import Settings
+from backend.storage.common import LeaseHolder
+from worker.contract.fields import Int64
 from worker.contract.records import LEASE_HEADER
 
 
@@ -77,3 +79,12 @@ LeaseDep = Annotated[
         description="The lease token of the claim (the claim response's lease).",
     ),
 ]
+
+
+async def get_holder(run_id: Int64, lease: LeaseDep = None) -> LeaseHolder:
+    """The caller of a claimed run's call: the path's run and the lease header (the worker
+    name, where the call gives one, comes from its body or query: ``LeaseHolder.named``)."""
+    return LeaseHolder(run_id=run_id, lease=lease)
+
+
+HolderDep = Annotated[LeaseHolder, Depends(get_holder)]

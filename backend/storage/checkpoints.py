@@ -10,14 +10,16 @@ from __future__ import annotations
 import hashlib
 import shutil
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy.orm import Session
 
+from backend.db import Database
 from backend.errors import Conflict, Gone, NotFound
 from backend.models import Run, utcnow
-from backend.storage.common import get_run, held, touch
+from backend.storage.common import LeaseHolder, get_run, held, touch
 
 
 def run_dir(data_dir: Path, run_id: int) -> Path:
@@ -37,19 +39,13 @@ def safe_path(data_dir: Path, relative: str) -> Path | None:
 
 
 def check_checkpoint_upload(
-    session: Session,
-    run_id: int,
-    worker: str | None,
-    lease: str | None,
-    episode: int,
-    *,
-    lock: bool = False,
+    session: Session, holder: LeaseHolder, *, episode: int, lock: bool = False
 ) -> None:
     """Refuse an upload before its body is stored: the caller must hold the run's lease.
 
     ``lock``: in a write session, lock the run's row first (``common.get_run``).
     """
-    run = held(session, run_id, worker, lease, lock=lock)
+    run = held(session, holder, lock=lock)
     if run.checkpoint_episode is not None and episode < run.checkpoint_episode:
         raise Conflict(
             f"checkpoint for episode {episode} is older than the stored one "
@@ -59,17 +55,17 @@ def check_checkpoint_upload(
 
 def store_checkpoint(
     session: Session,
+    holder: LeaseHolder,
+    *,
     data_dir: Path,
-    run_id: int,
-    worker: str | None,
-    lease: str | None,
     episode: int,
     upload: Path,
     size: int,
     sha256: str,
 ) -> dict[str, Any]:
     """Move an uploaded file into place under a server-generated name and record it."""
-    check_checkpoint_upload(session, run_id, worker, lease, episode, lock=True)
+    check_checkpoint_upload(session, holder, episode=episode, lock=True)
+    run_id = holder.run_id
     run = get_run(session, run_id)
     relative = f"{run_dir(Path(), run_id).name}/ckpt-{episode:09d}-{uuid.uuid4().hex[:12]}.bin"
     final = data_dir / relative
@@ -126,28 +122,43 @@ def checkpoint_problem(run: Run, data_dir: Path, checksum: bool = True) -> str |
     return None
 
 
-def checkpoint_file(
-    session: Session, data_dir: Path, run_id: int, lease: str | None
-) -> tuple[Path, Run] | str:
-    """The held run's latest checkpoint after checking its size and checksum, or why not.
+@dataclass(frozen=True)
+class CheckpointFile:
+    """A held run's intact latest checkpoint: its file and what the download says about it."""
 
-    404 if there is none; the problem (a string) if its file is missing or altered: the
-    caller then fails the run with :func:`fail_for_checkpoint`. A read: no row lock.
+    path: Path
+    episode: int
+    sha256: str
+
+
+class UnusableCheckpoint(Exception):
+    """The run's recorded checkpoint file is missing or altered (``problem`` says how)."""
+
+    def __init__(self, problem: str) -> None:
+        super().__init__(problem)
+        self.problem = problem
+
+
+def checkpoint_file(session: Session, holder: LeaseHolder, *, data_dir: Path) -> CheckpointFile:
+    """The held run's latest checkpoint after checking its size and checksum.
+
+    404 if there is none; :class:`UnusableCheckpoint` if its file is missing or altered (the
+    caller then fails the run: :func:`fail_for_checkpoint`). A read: no row lock.
     """
-    run = held(session, run_id, None, lease, lock=False)
+    run = held(session, holder.named(None), lock=False)
     if run.checkpoint_path is None or run.checkpoint_episode is None:
-        raise NotFound(f"run {run_id} has no checkpoint")
+        raise NotFound(f"run {holder.run_id} has no checkpoint")
     problem = checkpoint_problem(run, data_dir)
     if problem is not None:
-        return problem
+        raise UnusableCheckpoint(problem)
     path = safe_path(data_dir, run.checkpoint_path)
     assert path is not None
-    return path, run
+    return CheckpointFile(path, run.checkpoint_episode, run.checkpoint_sha256 or "")
 
 
-def fail_for_checkpoint(session: Session, run_id: int, lease: str | None, problem: str) -> Gone:
+def fail_for_checkpoint(session: Session, holder: LeaseHolder, *, problem: str) -> Gone:
     """Fail the held run (committed) because its checkpoint is unusable; the 410 to raise."""
-    run = held(session, run_id, None, lease)
+    run = held(session, holder.named(None))
     now = utcnow()
     run.status = "failed"
     run.finished_at = now
@@ -156,4 +167,15 @@ def fail_for_checkpoint(session: Session, run_id: int, lease: str | None, proble
     run.traceback = None
     touch(session, run, now)
     session.commit()
-    return Gone(f"run {run_id}: {run.error}")
+    return Gone(f"run {holder.run_id}: {run.error}")
+
+
+def serve_checkpoint(db: Database, holder: LeaseHolder, *, data_dir: Path) -> CheckpointFile:
+    """:func:`checkpoint_file` on a read snapshot (hashing a large file must not hold the write
+    lock); an unusable file fails the run in a write transaction and raises its 410."""
+    try:
+        with db.read() as session:
+            return checkpoint_file(session, holder, data_dir=data_dir)
+    except UnusableCheckpoint as exc:
+        with db.write() as session:
+            raise fail_for_checkpoint(session, holder, problem=exc.problem) from None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+from dataclasses import dataclass, replace
 from datetime import datetime
 
 from sqlalchemy import ColumnElement, func, select, type_coerce, update
@@ -80,6 +81,21 @@ def lease_hash(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
+@dataclass(frozen=True)
+class LeaseHolder:
+    """Who calls on a claimed run: the run, the lease token its claim gave out (None: the call
+    carried none) and the worker name the call gives (None: the call names none, so any
+    holder's name passes; the lease decides)."""
+
+    run_id: int
+    lease: str | None
+    worker: str | None = None
+
+    def named(self, worker: str | None) -> LeaseHolder:
+        """The same caller, naming itself ``worker``."""
+        return replace(self, worker=worker)
+
+
 def check_lease(run: Run, lease: str | None) -> None:
     """403 without a lease, 409 unless ``lease`` is the one the run's last claim gave out."""
     if not lease:
@@ -93,16 +109,16 @@ def check_lease(run: Run, lease: str | None) -> None:
         )
 
 
-def held(
-    session: Session, run_id: int, worker: str | None, lease: str | None, *, lock: bool = True
-) -> Run:
-    """The running run, locked (``get_run``), if ``lease`` is its lease (and ``worker``, if
-    given, its holder's name), else 403/409. ``lock=False`` in a read-only session."""
-    run = get_run(session, run_id, lock=lock)
-    check_lease(run, lease)
+def held(session: Session, holder: LeaseHolder, *, lock: bool = True) -> Run:
+    """The running run, locked (``get_run``), if ``holder.lease`` is its lease (and
+    ``holder.worker``, if given, its holder's name), else 403/409. ``lock=False`` in a
+    read-only session."""
+    run = get_run(session, holder.run_id, lock=lock)
+    check_lease(run, holder.lease)
+    worker = holder.worker
     if run.status != "running" or (worker is not None and run.worker != worker):
         raise Conflict(
-            f"run {run_id} is not held by worker {worker!r} (status {run.status}, "
+            f"run {holder.run_id} is not held by worker {worker!r} (status {run.status}, "
             f"worker {run.worker!r}); stop working on it"
         )
     return run

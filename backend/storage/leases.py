@@ -21,8 +21,9 @@ from sqlalchemy.orm import Session
 
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
 from backend.settings import Settings
-from backend.storage.common import check_lease, get_run, held, new_lease, touch
+from backend.storage.common import LeaseHolder, check_lease, get_run, held, new_lease, touch
 from backend.storage.results import latest_test_success
+from worker.contract.protocol import clip_error
 
 log = logging.getLogger("ugarl.backend")
 
@@ -133,6 +134,7 @@ def claim(
     session: Session,
     worker: str,
     settings: Settings,
+    *,
     code_version: str | None = None,
     local: str | None = None,
     run_id: int | None = None,
@@ -227,9 +229,8 @@ def _truncate_after_checkpoint(session: Session, run: Run) -> None:
 
 def heartbeat(
     session: Session,
-    run_id: int,
-    worker: str,
-    lease: str | None,
+    holder: LeaseHolder,
+    *,
     settings: Settings,
     env_steps: int | None = None,
     episodes: int | None = None,
@@ -238,9 +239,9 @@ def heartbeat(
 
     A call without the run's current lease is refused (403/409) and changes nothing.
     """
-    run = get_run(session, run_id, lock=True)
-    check_lease(run, lease)
-    lost = run.status != "running" or run.worker != worker
+    run = get_run(session, holder.run_id, lock=True)
+    check_lease(run, holder.lease)
+    lost = run.status != "running" or run.worker != holder.worker
     now = utcnow()
     if not lost:
         run.lease_expires_at = now + timedelta(seconds=settings.lease_seconds)
@@ -257,24 +258,23 @@ def heartbeat(
 
 def finish(
     session: Session,
-    run_id: int,
-    worker: str,
-    lease: str | None,
+    holder: LeaseHolder,
+    *,
     status: str,
-    error: str | None,
-    traceback: str | None,
+    error: str | None = None,
+    traceback: str | None = None,
 ) -> Run:
     """Record the outcome. A repeated identical finish (a retried request) is a no-op.
 
     The run keeps the lease's hash until its next claim, so the retried finish still proves
     it; a finish without that lease is refused (403/409).
     """
-    run = get_run(session, run_id, lock=True)
-    check_lease(run, lease)
-    if run.status == status and run.worker == worker and run.finished_at is not None:
+    run = get_run(session, holder.run_id, lock=True)
+    check_lease(run, holder.lease)
+    if run.status == status and run.worker == holder.worker and run.finished_at is not None:
         session.commit()  # ends the transaction (and its write lock) before the response
         return run
-    run = held(session, run_id, worker, lease)
+    run = held(session, holder)
     now = utcnow()
     run.status = status
     run.finished_at = now
@@ -286,7 +286,7 @@ def finish(
     return run
 
 
-def release(session: Session, run_id: int, worker: str, lease: str | None) -> Run:
+def release(session: Session, holder: LeaseHolder) -> Run:
     """The holder stops without finishing (a signal) and gives the run back: queued now, to
     resume from its last checkpoint, instead of ``running`` until the lease expires.
 
@@ -295,7 +295,7 @@ def release(session: Session, run_id: int, worker: str, lease: str | None) -> Ru
     was requested meanwhile ends the run ``cancelled``. Refused (403/409) without the
     run's current lease; a repeated release (a retried request) finds it queued: 409.
     """
-    run = held(session, run_id, worker, lease)
+    run = held(session, holder)
     now = utcnow()
     if run.cancel_requested:
         run.status = "cancelled"
@@ -304,7 +304,7 @@ def release(session: Session, run_id: int, worker: str, lease: str | None) -> Ru
         run.status = "queued"
         if run.lease_local is not None:
             run.attempts = max(run.attempts - 1, 0)
-    log.info("run %s: released by %s -> %s", run.id, worker, run.status)
+    log.info("run %s: released by %s -> %s", run.id, holder.worker, run.status)
     _release(run)
     touch(session, run, now)
     session.commit()
@@ -340,7 +340,7 @@ def fail_unclaimed(session: Session, run_id: int, error: str) -> Run | None:
     now = utcnow()
     run.status = "failed"
     run.finished_at = now
-    run.error = error[:20_000]
+    run.error = clip_error(error)
     touch(session, run, now)
     session.commit()
     return run

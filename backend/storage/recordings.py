@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from backend.errors import NotFound
 from backend.storage.checkpoints import check_checkpoint_upload, run_dir
-from backend.storage.common import get_run, held
+from backend.storage.common import LeaseHolder, get_run, held
 
 _NAME = re.compile(r"^recording-(\d{9})\.rrd$")
 
@@ -38,16 +38,11 @@ def recordings(data_dir: Path, run_id: int) -> dict[int, Path]:
 
 
 def store_recording(
-    session: Session,
-    data_dir: Path,
-    run_id: int,
-    worker: str | None,
-    lease: str | None,
-    episode: int,
-    upload: Path,
+    session: Session, holder: LeaseHolder, *, data_dir: Path, episode: int, upload: Path
 ) -> dict[str, Any]:
     """Move an upload into place (lease holder only) and drop versions nobody needs."""
-    check_checkpoint_upload(session, run_id, worker, lease, episode)
+    check_checkpoint_upload(session, holder, episode=episode)
+    run_id = holder.run_id
     keep = {episode, get_run(session, run_id).checkpoint_episode}
     final = run_dir(data_dir, run_id) / recording_name(episode)
     upload.replace(final)
@@ -66,11 +61,13 @@ def latest_recording(data_dir: Path, run_id: int) -> tuple[Path, int]:
     return found[episode], episode
 
 
-def resume_recording(
-    session: Session, data_dir: Path, run_id: int, lease: str | None
-) -> tuple[Path, int]:
-    """The version that matches the run's checkpoint (lease holder only); 404 if none."""
-    episode = held(session, run_id, None, lease).checkpoint_episode
+def resume_recording(session: Session, holder: LeaseHolder, *, data_dir: Path) -> tuple[Path, int]:
+    """The version that matches the run's checkpoint (lease holder only); 404 if none.
+
+    A read: no row lock (PostgreSQL refuses one in the read session's READ ONLY transaction).
+    """
+    run_id = holder.run_id
+    episode = held(session, holder.named(None), lock=False).checkpoint_episode
     path = recordings(data_dir, run_id).get(episode) if episode is not None else None
     if path is None:
         raise NotFound(f"run {run_id} has no recording for its checkpoint")

@@ -21,7 +21,7 @@ from backend.db import raw_rows
 from backend.errors import Invalid, NotFound
 from backend.models import EpisodeMetric, EvalMetric, Grid, utcnow
 from backend.settings import Settings
-from backend.storage.common import held, touch
+from backend.storage.common import LeaseHolder, held, touch
 from worker.contract.grids import DTYPE, decode_grid_bytes, encode_grid_bytes
 from worker.contract.numbers import finite_or_none, jsonable
 from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
@@ -75,16 +75,16 @@ def _flatten(values: Iterable[Any]) -> Iterable[Any]:
 
 def upload_results(
     session: Session,
-    run_id: int,
-    worker: str,
-    lease: str | None,
+    holder: LeaseHolder,
+    *,
     settings: Settings,
-    episodes: Sequence[EpisodeRecord],
-    evaluations: Sequence[EvaluationRecord],
-    grids: Sequence[GridRecord],
+    episodes: Sequence[EpisodeRecord] = (),
+    evaluations: Sequence[EvaluationRecord] = (),
+    grids: Sequence[GridRecord] = (),
 ) -> dict[str, int]:
     """Upsert a batch of records; also extends the lease (results are a sign of life)."""
-    run = held(session, run_id, worker, lease)
+    run = held(session, holder)
+    run_id = holder.run_id
     grid_rows = []
     for i, g in enumerate(grids):
         values = _grid_values(g, i)

@@ -6,6 +6,7 @@ import os
 import shutil
 import uuid
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,13 +60,65 @@ def create_runs(
     sweep: Sweep | None = None,
 ) -> list[Run]:
     """Queue one run per (validated config, name); commits."""
+    runs = _add_runs(session, items, tags, code_version, sweep)
+    session.commit()
+    return runs
+
+
+def _add_runs(
+    session: Session,
+    items: Sequence[tuple[dict[str, Any], str]],
+    tags: list[str],
+    code_version: str | None,
+    sweep: Sweep | None = None,
+) -> list[Run]:
+    """:func:`create_runs` without the commit."""
     if sweep is not None:
         session.add(sweep)
     rev = next_rev(session)
     runs = [_queued(cfg, name, tags, code_version, sweep=sweep, rev=rev) for cfg, name in items]
     session.add_all(runs)
-    session.commit()
     return runs
+
+
+@dataclass(frozen=True)
+class QueueBatch:
+    """Runs to queue with the same tags: new ones (validated config, name) and continuations
+    (a succeeded source run's id, the validated config with the larger budget)."""
+
+    tags: list[str]
+    new: Sequence[tuple[dict[str, Any], str]] = ()
+    continues: Sequence[tuple[int, dict[str, Any]]] = ()
+
+
+def queue_batches(
+    session: Session, batches: Sequence[QueueBatch], *, data_dir: Path, code_version: str | None
+) -> list[Run]:
+    """Queue every batch in one transaction, all or nothing (a study launch): each batch's new
+    runs, then its continuations (as :func:`continue_run`). A refusal of any of them (409,
+    422) rolls back everything and removes the files copied for the continuations so far.
+    """
+    created: list[Run] = []
+    copied: list[int] = []  # the continuations' ids: their folders hold copied files
+    try:
+        # The sources' rows first, in id order: a writer locks runs before the change
+        # counter (``common.get_run``), and every batch below takes the counter.
+        for run_id in sorted({rid for batch in batches for rid, _ in batch.continues}):
+            get_run(session, run_id, lock=True)
+        for batch in batches:
+            if batch.new:
+                created += _add_runs(session, batch.new, batch.tags, code_version)
+            for run_id, cfg in batch.continues:
+                run = _add_continued(session, run_id, cfg, None, batch.tags, data_dir, code_version)
+                copied.append(run.id)
+                created.append(run)
+        session.commit()
+    except BaseException:
+        session.rollback()
+        for made in copied:
+            remove_run_files(data_dir, made)
+        raise
+    return created
 
 
 def list_runs(
@@ -172,6 +225,7 @@ def update_run(
 def continue_run(
     session: Session,
     run_id: int,
+    *,
     config: dict[str, Any],
     name: str | None,
     tags: list[str],
@@ -190,6 +244,27 @@ def continue_run(
     (``tests/e2e/test_continue.py``). 409 when the source is not succeeded, or has no
     intact checkpoint; 422 (``body.steps``) when the budget is not larger.
     """
+    run = _add_continued(session, run_id, config, name, tags, data_dir, code_version)
+    try:
+        session.commit()
+    except BaseException:
+        session.rollback()
+        remove_run_files(data_dir, run.id)
+        raise
+    return run
+
+
+def _add_continued(
+    session: Session,
+    run_id: int,
+    config: dict[str, Any],
+    name: str | None,
+    tags: list[str],
+    data_dir: Path,
+    code_version: str | None,
+) -> Run:
+    """:func:`continue_run` without the commit: the new run's files are in place (removed
+    again if this raises), its rows are the transaction's."""
     src = get_run(session, run_id, lock=True)
     if src.status != SUCCEEDED:
         raise Conflict(
@@ -242,9 +317,7 @@ def continue_run(
         if (rec := recordings(data_dir, src.id).get(src.checkpoint_episode)) is not None:
             _link_or_copy(rec, folder / recording_name(src.checkpoint_episode))
         touch(session, run)  # the change counter last (see common.get_run)
-        session.commit()
     except BaseException:
-        session.rollback()
         remove_run_files(data_dir, run.id)
         raise
     return run

@@ -8,8 +8,7 @@ from urllib.parse import quote, urlsplit
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse
 
-from backend.api.deps import DatabaseDep, LeaseDep, SettingsDep
-from backend.api.openapi import errors
+from backend.api.deps import DatabaseDep, HolderDep, SettingsDep
 from backend.api.uploads import store_held_upload
 from backend.schemas.common import Count, Int64, WorkerName
 from backend.schemas.recordings import RecordingOut, ViewerOut
@@ -23,23 +22,23 @@ router = APIRouter(tags=["recordings"])
 RRD = "application/vnd.rerun.rrd"
 
 
-@router.put(RECORDING_PATH, response_model=RecordingOut, responses=errors(404, 409, 413))
+@router.put(RECORDING_PATH, response_model=RecordingOut)
 async def put_recording(
-    run_id: Int64,
     request: Request,
+    holder: HolderDep,
     db: DatabaseDep,
     settings: SettingsDep,
     episode: Annotated[Count, Query(description="The recording covers episodes < episode.")],
     worker: Annotated[
         WorkerName | None, Query(description="Checked against the lease holder.")
     ] = None,
-    lease: LeaseDep = None,
 ) -> dict[str, Any]:
     """Store the body as the recording of episodes < ``episode`` (lease holder only)."""
+    holder = holder.named(worker)
     return await store_held_upload(
-        request, db, settings, run_id, worker, lease, episode, "recording",
-        lambda s, up: recordings.store_recording(
-            s, settings.data_dir, run_id, worker, lease, episode, up.path
+        request, db, holder, data_dir=settings.data_dir, episode=episode, what="recording",
+        store=lambda s, up: recordings.store_recording(
+            s, holder, data_dir=settings.data_dir, episode=episode, upload=up.path
         ),
     )  # fmt: skip
 
@@ -47,14 +46,12 @@ async def put_recording(
 @router.get(
     RECORDING_PATH,
     response_class=FileResponse,
-    responses={200: {"content": {RRD: {}}}, **errors(404, 409)},
+    responses={200: {"content": {RRD: {}}}},
 )
-def get_resume_recording(
-    run_id: Int64, db: DatabaseDep, settings: SettingsDep, lease: LeaseDep = None
-) -> FileResponse:
+def get_resume_recording(holder: HolderDep, db: DatabaseDep, settings: SettingsDep) -> FileResponse:
     """The version a resumed run continues (it matches the checkpoint); 404 if none."""
     with db.read() as session:  # closed before the file is sent (a slow reader holds no connection)
-        path, episode = recordings.resume_recording(session, settings.data_dir, run_id, lease)
+        path, episode = recordings.resume_recording(session, holder, data_dir=settings.data_dir)
     return FileResponse(path, media_type=RRD, headers={"X-Recording-Episode": str(episode)})
 
 
@@ -73,7 +70,7 @@ def viewer_origins(request: Request, viewer: RerunViewer) -> set[str]:
 @router.get(
     "/runs/{run_id}/recording.rrd",
     response_class=FileResponse,
-    responses={200: {"content": {RRD: {}}}, **errors(404)},
+    responses={200: {"content": {RRD: {}}}},
 )
 def get_recording(
     run_id: Int64, request: Request, db: DatabaseDep, settings: SettingsDep
@@ -93,7 +90,7 @@ def get_recording(
     return FileResponse(path, media_type=RRD, filename=f"run-{run_id}.rrd", headers=headers)
 
 
-@router.post("/runs/{run_id}/viewer", response_model=ViewerOut, responses=errors(404, 413, 415))
+@router.post("/runs/{run_id}/viewer", response_model=ViewerOut)
 def open_viewer(
     run_id: Int64, request: Request, db: DatabaseDep, settings: SettingsDep
 ) -> dict[str, Any]:

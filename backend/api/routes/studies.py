@@ -8,6 +8,7 @@ queues the study's missing runs, like ``ugarl study run``.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -16,7 +17,6 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import CodeVersionDep, DatabaseDep, SessionDep, SettingsDep
 from backend.api.heavy import HeavyReadsDep, heavy
-from backend.api.openapi import errors
 from backend.api.reads import LightReadsDep
 from backend.api.responses import json_response
 from backend.errors import Invalid, NotFound
@@ -110,7 +110,7 @@ async def list_all(reads: LightReadsDep, settings: SettingsDep) -> Response:
     return await reads.answer(key, read)
 
 
-@router.get("/studies/{name}", response_model=StudyDetail, responses=errors(404))
+@router.get("/studies/{name}", response_model=StudyDetail)
 async def get_study(
     name: str,
     db: DatabaseDep,
@@ -133,12 +133,12 @@ async def get_study(
     return json_response(await heavy(reads, work))
 
 
-@router.post(
-    "/studies/{name}/launch",
-    status_code=201,
-    response_model=RunsOut,
-    responses=errors(404, 409, 413, 415),
-)
+def _configs(config: dict[str, Any], seeds: Iterable[int]) -> list[dict[str, Any]]:
+    """The validated config of every seed (422 naming the field, before anything is queued)."""
+    return [validate_config({**config, "seed": seed}) for seed in seeds]
+
+
+@router.post("/studies/{name}/launch", status_code=201, response_model=RunsOut)
 def launch(
     name: str,
     session: SessionDep,
@@ -166,19 +166,19 @@ def launch(
             ["query", "seeds"],
             f"{count} runs to queue; the limit is max_sweep_runs={settings.max_sweep_runs}",
         )
-    created = []
-    for sub in subs:
-        items = []
-        for seed in sub.seeds:
-            cfg = validate_config({**sub.config, "seed": seed})
-            items.append((cfg, run_name(cfg)))
-        if items:
-            created += run_store.create_runs(session, items, sub.tags, code_version)
-        for seed, run_id in sub.continues.items():
-            cfg = validate_config({**sub.config, "seed": seed})
-            created.append(
-                run_store.continue_run(
-                    session, run_id, cfg, None, sub.tags, settings.data_dir, code_version
-                )
-            )
+    batches = [
+        run_store.QueueBatch(
+            tags=sub.tags,
+            new=[(cfg, run_name(cfg)) for cfg in _configs(sub.config, sub.seeds)],
+            continues=[
+                (run_id, validate_config({**sub.config, "seed": seed}))
+                for seed, run_id in sub.continues.items()
+            ],
+        )
+        for sub in subs
+    ]
+    # One transaction: a refusal midway (a source that cannot be continued) queues nothing.
+    created = run_store.queue_batches(
+        session, batches, data_dir=settings.data_dir, code_version=code_version
+    )
     return {"runs": [run_out(r) for r in created]}

@@ -17,6 +17,7 @@ from backend.errors import Conflict, Forbidden
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
 from backend.settings import Settings
 from backend.storage import leases, results
+from backend.storage.common import LeaseHolder
 from tests.support.records import episode_row, eval_row, grid_row
 from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
 
@@ -34,7 +35,7 @@ def _expire(db: Database, run_id: int) -> None:
 def test_claim_takes_the_oldest_queued_run_once(db: Database, settings: Settings) -> None:
     first, second = queue(db, 2)
     with db.write() as s:
-        claimed = leases.claim(s, "w:1", settings, "worker-sha")
+        claimed = leases.claim(s, "w:1", settings, code_version="worker-sha")
         assert claimed is not None
         run, lease = claimed
         assert run.id == first and len(lease) >= 32 and run.lease_hash != lease
@@ -59,12 +60,14 @@ def test_heartbeat_extends_the_holders_lease_and_tells_others_they_lost(
         _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     _expire(db, rid)  # not yet noticed: only claims and the periodic check expire leases
     with db.write() as s:
-        out = leases.heartbeat(s, rid, "w:1", lease, settings, env_steps=150, episodes=3)
+        out = leases.heartbeat(
+            s, LeaseHolder(rid, lease, "w:1"), settings=settings, env_steps=150, episodes=3
+        )
     assert out["lost"] is False and out["cancelled"] is False and out["lease_expires_at"]
     run = load(db, rid)
     assert (run.env_steps, run.episodes) == (150, 3) and run.lease_expires_at > utcnow()
     with db.write() as s:
-        assert leases.heartbeat(s, rid, "w:2", lease, settings) == {
+        assert leases.heartbeat(s, LeaseHolder(rid, lease, "w:2"), settings=settings) == {
             "cancelled": False,
             "lost": True,
             "lease_expires_at": None,
@@ -76,19 +79,19 @@ def test_finish_is_idempotent_and_only_for_the_holder(db: Database, settings: Se
     with db.write() as s:
         _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     with db.write() as s, pytest.raises(Conflict, match="not held by worker 'w:2'"):
-        leases.finish(s, rid, "w:2", lease, "succeeded", None, None)
+        leases.finish(s, LeaseHolder(rid, lease, "w:2"), status="succeeded")
     with db.write() as s, pytest.raises(Conflict, match="not the run's current one"):
-        leases.finish(s, rid, "w:1", "another-lease", "succeeded", None, None)
+        leases.finish(s, LeaseHolder(rid, "another-lease", "w:1"), status="succeeded")
     with db.write() as s, pytest.raises(Forbidden):
-        leases.finish(s, rid, "w:1", None, "succeeded", None, None)
+        leases.finish(s, LeaseHolder(rid, None, "w:1"), status="succeeded")
     with db.write() as s:
-        done = leases.finish(s, rid, "w:1", lease, "succeeded", None, None)
+        done = leases.finish(s, LeaseHolder(rid, lease, "w:1"), status="succeeded")
         finished_at, rev = done.finished_at, done.rev
     with db.write() as s:  # a retried request changes nothing
-        again = leases.finish(s, rid, "w:1", lease, "succeeded", None, None)
+        again = leases.finish(s, LeaseHolder(rid, lease, "w:1"), status="succeeded")
         assert (again.finished_at, again.rev) == (finished_at, rev)
     with db.write() as s, pytest.raises(Conflict):
-        leases.finish(s, rid, "w:1", lease, "failed", "late", None)
+        leases.finish(s, LeaseHolder(rid, lease, "w:1"), status="failed", error="late")
 
 
 def test_expired_lease_requeues_then_fails_after_max_attempts(
@@ -131,15 +134,15 @@ def test_reclaim_drops_rows_after_the_checkpoint(db: Database, settings: Setting
     with db.write() as s:
         results.upload_results(
             s,
-            rid,
-            "w:1",
-            lease,
-            settings,
-            [EpisodeRecord.model_validate(episode_row(e)) for e in range(6)],
-            [EvaluationRecord.model_validate(eval_row(k, 2 * (k + 1), 100 * (k + 1), k / 4))
-             for k in range(3)],
-            [GridRecord.model_validate(grid_row(e, [[0.5]])) for e in range(6)],
-        )  # fmt: skip
+            LeaseHolder(rid, lease, "w:1"),
+            settings=settings,
+            episodes=[EpisodeRecord.model_validate(episode_row(e)) for e in range(6)],
+            evaluations=[
+                EvaluationRecord.model_validate(eval_row(k, 2 * (k + 1), 100 * (k + 1), k / 4))
+                for k in range(3)
+            ],
+            grids=[GridRecord.model_validate(grid_row(e, [[0.5]])) for e in range(6)],
+        )
     with db.write() as s:
         run = s.get(Run, rid)
         assert run is not None
@@ -206,4 +209,6 @@ def test_restart_takes_back_the_runs_of_the_previous_servers_local_workers(
     assert (run.status, run.attempts, run.worker, run.lease_hash) == ("queued", 0, None, None)
     assert load(db, remote).status == "running"
     with db.write() as s, pytest.raises(Conflict):  # the old holder is refused from now on
-        leases.heartbeat(s, local, f"{socket.gethostname()}:{os.getpid()}", old, settings)
+        leases.heartbeat(
+            s, LeaseHolder(local, old, f"{socket.gethostname()}:{os.getpid()}"), settings=settings
+        )

@@ -20,6 +20,7 @@ from backend.errors import Conflict
 from backend.models import Run, utcnow
 from backend.settings import Settings
 from backend.storage import leases, results, runs, sweeps
+from backend.storage.common import LeaseHolder
 from tests.backend.storage.conftest import config, queue
 from tests.support.records import episode_row
 from worker.contract.naming import run_name
@@ -95,11 +96,19 @@ def test_mixed_writers_do_not_deadlock(db: Database, settings: Settings) -> None
                         held[got[0].id] = got[1]
                     elif op == "beat" and held:
                         rid = rng.choice(list(held))
-                        leases.heartbeat(s, rid, worker, held[rid], settings, 50, 1)
+                        leases.heartbeat(
+                            s,
+                            LeaseHolder(rid, held[rid], worker),
+                            settings=settings,
+                            env_steps=50,
+                            episodes=1,
+                        )
                     elif op == "upload" and held:
                         rid = rng.choice(list(held))
                         eps = [EpisodeRecord.model_validate(episode_row(e)) for e in range(5)]
-                        results.upload_results(s, rid, worker, held[rid], settings, eps, [], [])
+                        results.upload_results(
+                            s, LeaseHolder(rid, held[rid], worker), settings=settings, episodes=eps
+                        )
                     elif op == "cancel":
                         queued = runs.list_runs(s, status=("queued", "running"), limit=5)[0]
                         if queued:

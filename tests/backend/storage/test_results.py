@@ -13,6 +13,7 @@ from backend.errors import Conflict, Invalid
 from backend.models import Grid
 from backend.settings import Settings
 from backend.storage import leases, results
+from backend.storage.common import LeaseHolder
 from tests.support.records import episode_row, eval_row, grid_row
 from worker.contract.grids import encode_grid_values
 from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
@@ -35,13 +36,11 @@ def _upload(db: Database, settings: Settings, rid: int, episodes=(), evaluations
     with db.write() as s:
         return results.upload_results(
             s,
-            rid,
-            "w:1",
-            LEASES[rid],
-            settings,
-            [EpisodeRecord.model_validate(r) for r in episodes],
-            [EvaluationRecord.model_validate(r) for r in evaluations],
-            [GridRecord.model_validate(r) for r in grids],
+            LeaseHolder(rid, LEASES[rid], "w:1"),
+            settings=settings,
+            episodes=[EpisodeRecord.model_validate(r) for r in episodes],
+            evaluations=[EvaluationRecord.model_validate(r) for r in evaluations],
+            grids=[GridRecord.model_validate(r) for r in grids],
         )
 
 
@@ -136,4 +135,4 @@ def test_bad_grid_is_422_at_the_field_and_stores_nothing(
 
 def test_only_the_lease_holder_uploads(db: Database, settings: Settings, held: int) -> None:
     with db.write() as s, pytest.raises(Conflict, match="not held by worker 'w:2'"):
-        results.upload_results(s, held, "w:2", LEASES[held], settings, [], [], [])
+        results.upload_results(s, LeaseHolder(held, LEASES[held], "w:2"), settings=settings)

@@ -10,9 +10,9 @@ from backend.db import Database
 from backend.errors import Conflict, Invalid, NotFound
 from backend.settings import Settings
 from backend.storage import checkpoints, leases, runs
-from backend.storage.common import get_run
+from backend.storage.common import LeaseHolder, get_run
 
-from .conftest import load, queue
+from .conftest import config, load, queue
 
 
 def test_create_queues_with_copied_filter_columns(db: Database) -> None:
@@ -61,7 +61,13 @@ def test_retry_requeues_failed_with_fresh_attempts(db: Database, settings: Setti
     with db.write() as s:
         _, lease = leases.claim(s, "w:1", settings)  # type: ignore[misc]
     with db.write() as s:
-        leases.finish(s, rid, "w:1", lease, "failed", "boom", "Traceback ...")
+        leases.finish(
+            s,
+            LeaseHolder(rid, lease, "w:1"),
+            status="failed",
+            error="boom",
+            traceback="Traceback ...",
+        )
     with db.write() as s:
         run = runs.retry_run(s, rid, settings.data_dir)
         assert (run.status, run.attempts, run.error, run.worker) == ("queued", 0, None, None)
@@ -98,10 +104,16 @@ def _succeeded_with_checkpoint(db: Database, settings: Settings, data: bytes) ->
     digest = hashlib.sha256(data).hexdigest()
     with db.write() as s:
         checkpoints.store_checkpoint(
-            s, settings.data_dir, rid, "w:1", lease, 6, tmp, len(data), digest
+            s,
+            LeaseHolder(rid, lease, "w:1"),
+            data_dir=settings.data_dir,
+            episode=6,
+            upload=tmp,
+            size=len(data),
+            sha256=digest,
         )
     with db.write() as s:
-        leases.finish(s, rid, "w:1", lease, "succeeded", None, None)
+        leases.finish(s, LeaseHolder(rid, lease, "w:1"), status="succeeded")
     return rid
 
 
@@ -111,9 +123,25 @@ def test_continue_copies_the_final_checkpoint_into_a_new_queued_run(
     src = _succeeded_with_checkpoint(db, settings, b"state")
     longer = {**load(db, src).config, "steps": 600}
     with db.write() as s, pytest.raises(Invalid, match="not more than"):
-        runs.continue_run(s, src, {**longer, "steps": 300}, "n", [], settings.data_dir, "v")
+        runs.continue_run(
+            s,
+            src,
+            config={**longer, "steps": 300},
+            name="n",
+            tags=[],
+            data_dir=settings.data_dir,
+            code_version="v",
+        )
     with db.write() as s:
-        new = runs.continue_run(s, src, longer, "n", ["x"], settings.data_dir, "v").id
+        new = runs.continue_run(
+            s,
+            src,
+            config=longer,
+            name="n",
+            tags=["x"],
+            data_dir=settings.data_dir,
+            code_version="v",
+        ).id
     run, old = load(db, new), load(db, src)
     assert (run.status, run.continued_from, run.total_steps, run.tags) == (
         "queued",
@@ -139,7 +167,44 @@ def test_continue_refuses_an_altered_checkpoint_and_leaves_nothing(
     (settings.data_dir / load(db, src).checkpoint_path).write_bytes(b"st8te")
     longer = {**load(db, src).config, "steps": 600}
     with db.write() as s, pytest.raises(Conflict, match="does not match the checksum"):
-        runs.continue_run(s, src, longer, "n", [], settings.data_dir, "v")
+        runs.continue_run(
+            s, src, config=longer, name="n", tags=[], data_dir=settings.data_dir, code_version="v"
+        )
     with db.read() as s:
         assert runs.list_runs(s)[1] == 1
     assert sorted(p.name for p in settings.data_dir.iterdir()) == [f"run-{src}"]
+
+
+def test_a_batch_refused_midway_queues_nothing(db: Database, settings: Settings) -> None:
+    """A study launch is one transaction: new runs, a continuation that works, then one that
+    is refused (its source's checkpoint was altered) -> 409, and not one run or file stays."""
+    good = _succeeded_with_checkpoint(db, settings, b"state")
+    bad = _succeeded_with_checkpoint(db, settings, b"other")
+    (settings.data_dir / load(db, bad).checkpoint_path).write_bytes(b"0ther")
+    with db.read() as s:
+        before = runs.list_runs(s)[1]
+    folders = sorted(p.name for p in settings.data_dir.iterdir())
+    longer = {**load(db, good).config, "steps": 600}
+    fresh = config(seed=7)
+    batches = [
+        runs.QueueBatch(tags=["study:x"], new=[(fresh, "fresh")], continues=[(good, longer)]),
+        runs.QueueBatch(tags=["study:x"], continues=[(bad, longer)]),
+    ]
+    with db.write() as s, pytest.raises(Conflict, match="does not match the checksum"):
+        runs.queue_batches(s, batches, data_dir=settings.data_dir, code_version="v")
+    with db.read() as s:
+        assert runs.list_runs(s)[1] == before
+        assert runs.list_runs(s, tag="study:x")[1] == 0
+    assert sorted(p.name for p in settings.data_dir.iterdir()) == folders
+    # Without the refused one the same launch queues all three, in order, at once.
+    (settings.data_dir / load(db, bad).checkpoint_path).write_bytes(b"other")
+    with db.write() as s:
+        made = runs.queue_batches(s, batches, data_dir=settings.data_dir, code_version="v")
+        names = [r.name for r in made]
+        made_ids = [r.id for r in made]
+    assert names[0] == "fresh" and [load(db, i).continued_from for i in made_ids] == [
+        None,
+        good,
+        bad,
+    ]
+    assert all(load(db, i).status == "queued" for i in made_ids)

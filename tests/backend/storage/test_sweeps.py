@@ -12,6 +12,7 @@ from backend.errors import Conflict, NotFound
 from backend.models import Run
 from backend.settings import Settings
 from backend.storage import export, leases, results, sweeps
+from backend.storage.common import LeaseHolder
 from tests.support.records import episode_row
 from worker.contract.naming import run_name
 from worker.contract.records import EpisodeRecord
@@ -81,7 +82,9 @@ def test_sweep_csv_prefixes_rows_with_the_grid_fields(db: Database, settings: Se
             _, lease = leases.claim(s, f"w:{rid}", settings)  # type: ignore[misc]
         with db.write() as s:
             rows = [EpisodeRecord.model_validate(episode_row(e)) for e in range(2)]
-            results.upload_results(s, rid, f"w:{rid}", lease, settings, rows, [], [])
+            results.upload_results(
+                s, LeaseHolder(rid, lease, f"w:{rid}"), settings=settings, episodes=rows
+            )
     with db.read() as s:
         table = list(csv.DictReader(io.StringIO(export.sweep_csv(s, sid, "episodes"))))
         assert export.sweep_csv(s, sid, "evaluations").strip() == ""  # no rows, no columns
