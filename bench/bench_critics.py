@@ -7,14 +7,14 @@ What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``r
 
 * **training**: one critic update at batch 256: forward, MSE loss (+ Concrete Dropout's
   regulariser), backward, ``torch.optim.Adam`` step (default implementation, as
-  ``worker/ddpg.py`` uses it; a second row uses ``fused=True``, ratios to NN's fused step).
+  ``worker/core/ddpg.py`` uses it; a second row uses ``fused=True``, ratios to NN's fused step).
   ``mc_dropout`` / ``concrete_dropout`` use one stochastic pass (the dropout training
   objective; docs/architecture.md), the ensemble trains its M members on M different
   batches ``[M, 256, 17]`` with the sum of the members' losses; ``svi`` one sampled network
   plus the ELBO's KL / N (its ``regularisation``). An extra row gives the
   dropout update with N = 10 passes, which the UCB term of eq. 11 needs.
 * **training, bfloat16**: the fused step with its forward under
-  ``learner_precision=bfloat16`` (hidden-layer GEMMs in bfloat16; ``worker/precision.py``).
+  ``learner_precision=bfloat16`` (hidden-layer GEMMs in bfloat16; ``worker/core/precision.py``).
 * **whole DDPG update**: ``DDPG.update`` as the trainer's burst calls it (its share of the
   burst's HER sampling and batched TD-target passes, ``DDPG.batches``, then the critic step
   and the actor step through the critic), in float32 and in bfloat16, inside

@@ -55,7 +55,7 @@ function cleanMsg(msg) {
  * Turn a FastAPI/pydantic `detail` list into readable text and a field map.
  * `loc` is like ["body", "config", "dropout"] or ["body", "grid", "dropout", 0];
  * model-level errors have no field in `loc` but their message starts with
- * "field: ..." (worker/config.py), which is used instead.
+ * "field: ..." (worker/contract/config.py), which is used instead.
  */
 export function parseDetail(detail, knownFields = null) {
   const fieldErrors = {};

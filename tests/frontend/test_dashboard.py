@@ -408,7 +408,7 @@ def test_api_validation_error_shown_next_to_its_field(page, server) -> None:
     page.fill("#f-dropout", "0.2")
     assert err.inner_text() == ""
 
-    # a model-level error (worker/config.py's validator) lands on the field it names
+    # a model-level error (worker/contract/config.py's validator) lands on the field it names
     page.select_option("#f-critic", "nn")
     page.fill("#f-ucb_rho", "1")
     page.click("#submit-btn")

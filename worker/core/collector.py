@@ -52,7 +52,7 @@ class Collected:
     evaluations: list[Record] = field(default_factory=list)
     grids: list[Record] = field(default_factory=list)
     stopped: bool = False
-    # For the Rerun recording (worker.recording), when the config records them:
+    # For the Rerun recording (worker.core.recording), when the config records them:
     goal_traces: list[GoalTrace | None] = field(default_factory=list)  # one per episode
     eval_traces: list[EvalTrace] = field(default_factory=list)
 
@@ -153,7 +153,7 @@ class Collector:
         ``stop`` (an object with ``is_set()``) is checked before every episode, so
         closing a busy collector (the trainer failed) waits for one episode at most. A
         cancelled or signalled run does not set it: the trainer stops at the next cycle
-        boundary (``worker.train.Trainer.run``), where a checkpoint resumes exactly.
+        boundary (``worker.core.train.Trainer.run``), where a checkpoint resumes exactly.
         """
         cfg = self.cfg
         out = Collected()

@@ -99,7 +99,7 @@ def moving_average(y: np.ndarray, window: int) -> np.ndarray:
 
 
 def grid_axes(extent: Sequence[float], shape: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-    """Cell-centre x (columns) and y (rows) of a grid record (``worker.grids``)."""
+    """Cell-centre x (columns) and y (rows) of a grid record (``worker.core.grids``)."""
     x0, x1, y0, y1 = extent
     rows, cols = shape
     return np.linspace(x0, x1, cols), np.linspace(y0, y1, rows)

@@ -62,7 +62,7 @@ def ref_ci_aligned(
     return out
 
 
-# --- unit tests of backend.compare ------------------------------------------------
+# --- unit tests of backend.storage.compare ----------------------------------------
 
 
 def test_trailing_mean_matches_reference() -> None:

@@ -1,4 +1,4 @@
-"""Tests of worker/critics.py and worker/actor.py: the batched forwards against explicit
+"""Tests of worker/core/critics/ and worker/core/actor.py: the batched forwards against explicit
 reference computations (loops of single passes, separate nn.Sequential members, numpy)."""
 
 from __future__ import annotations
