@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, HolderDep, SettingsDep
+from backend.api.openapi import errors
 from backend.api.uploads import store_held_upload
 from backend.schemas.common import Count, Int64, WorkerName
 from backend.schemas.recordings import RecordingOut, ViewerOut
@@ -22,7 +23,7 @@ router = APIRouter(tags=["recordings"])
 RRD = "application/vnd.rerun.rrd"
 
 
-@router.put(RECORDING_PATH, response_model=RecordingOut)
+@router.put(RECORDING_PATH, response_model=RecordingOut, responses=errors(404, 409, 413))
 async def put_recording(
     request: Request,
     holder: HolderDep,
@@ -46,7 +47,7 @@ async def put_recording(
 @router.get(
     RECORDING_PATH,
     response_class=FileResponse,
-    responses={200: {"content": {RRD: {}}}},
+    responses={200: {"content": {RRD: {}}}, **errors(404, 409)},
 )
 def get_resume_recording(holder: HolderDep, db: DatabaseDep, settings: SettingsDep) -> FileResponse:
     """The version a resumed run continues (it matches the checkpoint); 404 if none."""
@@ -70,7 +71,7 @@ def viewer_origins(request: Request, viewer: RerunViewer) -> set[str]:
 @router.get(
     "/runs/{run_id}/recording.rrd",
     response_class=FileResponse,
-    responses={200: {"content": {RRD: {}}}},
+    responses={200: {"content": {RRD: {}}}, **errors(404)},
 )
 def get_recording(
     run_id: Int64, request: Request, db: DatabaseDep, settings: SettingsDep
@@ -90,7 +91,7 @@ def get_recording(
     return FileResponse(path, media_type=RRD, filename=f"run-{run_id}.rrd", headers=headers)
 
 
-@router.post("/runs/{run_id}/viewer", response_model=ViewerOut)
+@router.post("/runs/{run_id}/viewer", response_model=ViewerOut, responses=errors(404, 413, 415))
 def open_viewer(
     run_id: Int64, request: Request, db: DatabaseDep, settings: SettingsDep
 ) -> dict[str, Any]:

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import BroadcasterDep, CodeVersionDep, DatabaseDep, SessionDep, SettingsDep
 from backend.api.heavy import HeavyReadsDep, stream
+from backend.api.openapi import CSV_OK, errors
 from backend.api.reads import LightReadsDep
 from backend.api.responses import CSV, csv_headers
 from backend.errors import Invalid
@@ -37,7 +38,7 @@ from worker.contract.statuses import RUN_STATUSES
 router = APIRouter(tags=["runs"])
 
 
-@router.post("/runs", status_code=201, response_model=RunsOut)
+@router.post("/runs", status_code=201, response_model=RunsOut, responses=errors(413, 415))
 def create_runs(
     body: RunCreate, session: SessionDep, settings: SettingsDep, code_version: CodeVersionDep
 ) -> dict[str, object]:
@@ -101,24 +102,24 @@ async def list_runs(
     return await reads.answer(key, read)
 
 
-@router.get("/runs/{run_id}", response_model=RunOut)
+@router.get("/runs/{run_id}", response_model=RunOut, responses=errors(404))
 async def get_run(run_id: Int64, reads: LightReadsDep) -> Response:
     return await reads.answer(("run", run_id), lambda s: run_out(load_run(s, run_id)), run_id)
 
 
-@router.patch("/runs/{run_id}", response_model=RunOut)
+@router.patch("/runs/{run_id}", response_model=RunOut, responses=errors(404, 413, 415))
 def patch_run(run_id: Int64, body: RunPatch, session: SessionDep) -> dict[str, object]:
     """Rename or retag a run; fields left out stay as they are."""
     return run_out(runs.update_run(session, run_id, body.name, body.tags))
 
 
-@router.post("/runs/{run_id}/cancel", response_model=RunOut)
+@router.post("/runs/{run_id}/cancel", response_model=RunOut, responses=errors(404, 409, 413, 415))
 def cancel_run(run_id: Int64, session: SessionDep) -> dict[str, object]:
     """Queued: cancelled at once. Running: the worker is told at its next heartbeat."""
     return run_out(runs.cancel_run(session, run_id))
 
 
-@router.post("/runs/{run_id}/retry", response_model=RunOut)
+@router.post("/runs/{run_id}/retry", response_model=RunOut, responses=errors(404, 409, 413, 415))
 def retry_run(
     run_id: Int64, session: SessionDep, settings: SettingsDep, body: RetryIn | None = None
 ) -> dict[str, object]:
@@ -128,7 +129,12 @@ def retry_run(
     return run_out(runs.retry_run(session, run_id, settings.data_dir, start))
 
 
-@router.post("/runs/{run_id}/continue", status_code=201, response_model=RunOut)
+@router.post(
+    "/runs/{run_id}/continue",
+    status_code=201,
+    response_model=RunOut,
+    responses=errors(404, 409, 413, 415),
+)
 def continue_run(
     run_id: Int64,
     body: ContinueIn,
@@ -155,7 +161,9 @@ def continue_run(
     return run_out(run)
 
 
-@router.delete("/runs/{run_id}", status_code=204, response_class=Response)
+@router.delete(
+    "/runs/{run_id}", status_code=204, response_class=Response, responses=errors(404, 409, 413, 415)
+)
 def delete_run(
     run_id: Int64, session: SessionDep, settings: SettingsDep, events: BroadcasterDep
 ) -> Response:
@@ -165,7 +173,7 @@ def delete_run(
     return Response(status_code=204)
 
 
-@router.get("/runs/{run_id}/metrics", response_model=MetricsOut)
+@router.get("/runs/{run_id}/metrics", response_model=MetricsOut, responses=errors(404))
 async def get_metrics(
     run_id: Int64,
     db: DatabaseDep,
@@ -183,7 +191,9 @@ async def get_metrics(
     return await stream(reads, pages, "application/json", cache=light, run=run_id)
 
 
-@router.get("/runs/{run_id}/metrics.csv", response_class=Response)
+@router.get(
+    "/runs/{run_id}/metrics.csv", response_class=Response, responses={**CSV_OK, **errors(404)}
+)
 async def get_metrics_csv(
     run_id: Int64,
     db: DatabaseDep,
@@ -202,7 +212,7 @@ async def get_metrics_csv(
     )
 
 
-@router.get("/runs/{run_id}/grids", response_model=GridsOut)
+@router.get("/runs/{run_id}/grids", response_model=GridsOut, responses=errors(404))
 async def list_grids(
     run_id: Int64,
     db: DatabaseDep,
@@ -229,7 +239,7 @@ async def list_grids(
     return await stream(reads, pages, "application/json", cache=light, run=run_id)
 
 
-@router.get("/runs/{run_id}/grids/{episode}", response_model=GridOut)
+@router.get("/runs/{run_id}/grids/{episode}", response_model=GridOut, responses=errors(404))
 async def get_grid(
     run_id: Int64, episode: Int64, reads: LightReadsDep, encoding: results.GridEncoding = "list"
 ) -> Response:

@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import CodeVersionDep, DatabaseDep, SessionDep, SettingsDep
 from backend.api.heavy import HeavyReadsDep, heavy
+from backend.api.openapi import errors
 from backend.api.reads import LightReadsDep
 from backend.api.responses import json_response
 from backend.errors import Invalid, NotFound
@@ -110,7 +111,7 @@ async def list_all(reads: LightReadsDep, settings: SettingsDep) -> Response:
     return await reads.answer(key, read)
 
 
-@router.get("/studies/{name}", response_model=StudyDetail)
+@router.get("/studies/{name}", response_model=StudyDetail, responses=errors(404))
 async def get_study(
     name: str,
     db: DatabaseDep,
@@ -138,7 +139,12 @@ def _configs(config: dict[str, Any], seeds: Iterable[int]) -> list[dict[str, Any
     return [validate_config({**config, "seed": seed}) for seed in seeds]
 
 
-@router.post("/studies/{name}/launch", status_code=201, response_model=RunsOut)
+@router.post(
+    "/studies/{name}/launch",
+    status_code=201,
+    response_model=RunsOut,
+    responses=errors(404, 409, 413, 415),
+)
 def launch(
     name: str,
     session: SessionDep,

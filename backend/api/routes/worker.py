@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 
 from backend.api.deps import DatabaseDep, HolderDep, InstanceDep, SessionDep, SettingsDep
+from backend.api.openapi import errors
 from backend.api.uploads import store_held_upload
 from backend.schemas.common import Count, WorkerName
 from backend.schemas.runs import RunOut, run_out
@@ -39,7 +40,9 @@ router = APIRouter(tags=["worker"])
 
 
 @router.post(
-    CLAIM_PATH, response_model=ClaimOut, responses={204: {"description": "Nothing is queued."}}
+    CLAIM_PATH,
+    response_model=ClaimOut,
+    responses={204: {"description": "Nothing is queued."}, **errors(404, 409, 413, 415)},
 )
 def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: InstanceDep) -> Any:
     """Atomically take the oldest queued run (or ``run_id``) with a new lease, or 204."""
@@ -59,7 +62,7 @@ def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: I
     return {"run": run_out(run), "checkpoint": checkpoint, "lease": lease}
 
 
-@router.post(HEARTBEAT_PATH, response_model=HeartbeatOut)
+@router.post(HEARTBEAT_PATH, response_model=HeartbeatOut, responses=errors(404, 409, 413, 415))
 def heartbeat(
     body: HeartbeatIn, holder: HolderDep, session: SessionDep, settings: SettingsDep
 ) -> dict[str, Any]:
@@ -76,7 +79,7 @@ def heartbeat(
     )
 
 
-@router.post(RESULTS_PATH, response_model=ResultsOut)
+@router.post(RESULTS_PATH, response_model=ResultsOut, responses=errors(404, 409, 413, 415))
 def upload_results(
     body: ResultsIn, holder: HolderDep, session: SessionDep, settings: SettingsDep
 ) -> dict[str, int]:
@@ -91,7 +94,7 @@ def upload_results(
     )
 
 
-@router.put(CHECKPOINT_PATH, response_model=CheckpointOut)
+@router.put(CHECKPOINT_PATH, response_model=CheckpointOut, responses=errors(404, 409, 413))
 async def put_checkpoint(
     request: Request,
     holder: HolderDep,
@@ -116,7 +119,7 @@ async def put_checkpoint(
 @router.get(
     CHECKPOINT_PATH,
     response_class=FileResponse,
-    responses={200: {"content": {"application/octet-stream": {}}}},
+    responses={200: {"content": {"application/octet-stream": {}}}, **errors(404, 409, 410)},
 )
 def get_checkpoint(holder: HolderDep, db: DatabaseDep, settings: SettingsDep) -> FileResponse:
     """The latest checkpoint's bytes with ``X-Checkpoint-Episode`` and ``X-Checkpoint-Sha256``.
@@ -132,7 +135,7 @@ def get_checkpoint(holder: HolderDep, db: DatabaseDep, settings: SettingsDep) ->
     return FileResponse(found.path, media_type="application/octet-stream", headers=headers)
 
 
-@router.post(FINISH_PATH, response_model=RunOut)
+@router.post(FINISH_PATH, response_model=RunOut, responses=errors(404, 409, 413, 415))
 def finish(body: FinishIn, holder: HolderDep, session: SessionDep) -> dict[str, Any]:
     """Record the outcome of a held run (a repeated identical finish is a no-op)."""
     run = leases.finish(
@@ -145,7 +148,7 @@ def finish(body: FinishIn, holder: HolderDep, session: SessionDep) -> dict[str, 
     return run_out(run)
 
 
-@router.post(RELEASE_PATH, response_model=RunOut)
+@router.post(RELEASE_PATH, response_model=RunOut, responses=errors(404, 409, 413, 415))
 def release(body: ReleaseIn, holder: HolderDep, session: SessionDep) -> dict[str, Any]:
     """Give a held run back without finishing it (the worker was told to stop and flushed):
     it is queued again at once and resumes from its last checkpoint."""
