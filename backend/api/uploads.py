@@ -15,8 +15,8 @@ from sqlalchemy.orm import Session
 
 from backend.db import Database
 from backend.errors import Invalid
-from backend.settings import Settings
 from backend.storage import checkpoints
+from backend.storage.common import LeaseHolder
 
 
 @dataclass
@@ -52,10 +52,9 @@ async def receive_file(request: Request, folder: Path, what: str) -> Upload:
 async def store_held_upload(
     request: Request,
     db: Database,
-    settings: Settings,
-    run_id: int,
-    worker: str | None,
-    lease: str | None,
+    holder: LeaseHolder,
+    *,
+    data_dir: Path,
     episode: int,
     what: str,
     store: Callable[[Session, Upload], dict[str, Any]],
@@ -65,10 +64,10 @@ async def store_held_upload(
 
     def check() -> None:
         with db.read() as s:  # checked again under the write lock when storing
-            checkpoints.check_checkpoint_upload(s, run_id, worker, lease, episode)
+            checkpoints.check_checkpoint_upload(s, holder, episode=episode)
 
     await anyio.to_thread.run_sync(check)
-    upload = await receive_file(request, checkpoints.run_dir(settings.data_dir, run_id), what)
+    upload = await receive_file(request, checkpoints.run_dir(data_dir, holder.run_id), what)
 
     def write() -> dict[str, Any]:
         with db.write() as s:
