@@ -14,6 +14,7 @@ import contextlib
 import fcntl
 import logging
 import os
+import re
 import secrets
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -44,6 +45,25 @@ from backend.viewer import RerunViewer
 from worker.contract.version import code_version
 
 log = logging.getLogger("ugarl.backend")
+
+
+#: What a PostgreSQL ``integer`` column holds.
+INT32 = (-(2**31), 2**31 - 1)
+
+
+def out_of_range(params: object) -> list[tuple[str, int]]:
+    """The bound parameters of a failed statement that a 32-bit column cannot hold, by name
+    (SQLAlchemy's ``run_id_1`` -> ``run_id``), so the 422 names the field."""
+    rows = params if isinstance(params, list | tuple) else [params]
+    found: dict[str, int] = {}
+    for row in rows:
+        if not isinstance(row, dict):
+            continue
+        for key, value in row.items():
+            number = isinstance(value, int) and not isinstance(value, bool)
+            if number and not INT32[0] <= value <= INT32[1]:
+                found.setdefault(re.sub(r"_\d+$", "", str(key)), value)
+    return list(found.items())
 
 
 class ServerLock:
@@ -205,9 +225,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # query or body is the client's error, not the server's.
         if "out of range" not in str(exc.orig):
             raise exc
+        named = out_of_range(exc.params)
         detail = [
-            {"loc": [], "msg": f"a number is out of range: {exc.orig}", "type": "value_error"}
-        ]
+            {
+                "loc": [name],
+                "msg": f"{name}={value} is out of range: this database keeps it in a 32-bit "
+                f"integer column ({INT32[0]}..{INT32[1]})",
+                "type": "value_error",
+            }
+            for name, value in named
+        ] or [{"loc": [], "msg": f"a number is out of range: {exc.orig}", "type": "value_error"}]
         return JSONResponse({"detail": detail}, status_code=422)
 
     app.include_router(api_router, prefix="/api")

@@ -154,3 +154,19 @@ def test_a_checkpoint_the_server_lost_ends_the_workers_run_without_lease_lost(
     assert final["status"] == "failed" and "checkpoint at episode 3" in final["error"], final
     assert "lease lost" not in log, log
     assert "checkpoint" in log and "not resumed" in log, log
+
+
+def test_a_number_beyond_a_32_bit_column_names_the_field(api: httpx.Client, store: str) -> None:
+    """PostgreSQL keeps counters in 32-bit columns: a larger number is a 422 that names it
+    (SQLite's integers are 64-bit: stored)."""
+    (run,) = create_runs(api, 1, tags=["int32"])
+    claimed = api.post("/worker/claim", json={"worker": "i32:1", "run_id": run["id"]})
+    assert claimed.status_code == 200, claimed.text
+    beat = {"worker": "i32:1", "env_steps": 2**40, "episodes": 1}
+    resp = api.post(f"/worker/runs/{run['id']}/heartbeat", json=beat)
+    if store == "sqlite":
+        assert resp.status_code == 200, resp.text
+        return
+    assert resp.status_code == 422, resp.text
+    (err,) = resp.json()["detail"]
+    assert err["loc"] == ["env_steps"] and str(2**40) in err["msg"], err
