@@ -1,7 +1,8 @@
 """Per-call cost of every critic, in the form of the paper's Table I.
 
 Run: ``.venv/bin/python bench/bench_critics.py`` (options: ``--threads 1 2``, ``--reps``,
-``--out``). Writes a Markdown table to ``docs/benchmarks_critics.md``.
+``--out``). Writes a Markdown table to ``docs/benchmarks_critics.md`` and its data to
+``docs/benchmarks_critics.json`` (what the study report's Table I reads).
 
 What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``reach``):
 
@@ -33,12 +34,14 @@ that drifting machine load hits all of them alike; the table shows medians.
 from __future__ import annotations
 
 import argparse
+import json
 import random
 import statistics
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -52,6 +55,7 @@ from worker.core.critics import Critic, make_critic, predictive  # noqa: E402
 from worker.core.ddpg import DDPG, Dims  # noqa: E402
 from worker.core.precision import Precision, flush_denormals, learner_autocast  # noqa: E402
 from worker.core.replay import synthetic_buffer  # noqa: E402
+from worker.study.tables import critics_table  # noqa: E402
 
 IN_DIM = 10 + 3 + 4  # reach: observation, goal, action
 BATCH = 256
@@ -204,17 +208,8 @@ ROWS = {
 BASE = {"train_ucb": "train", "infer_shared": "infer", "score_shared": "score"}
 
 
-def table(res: dict[str, dict[str, float]]) -> str:
-    head = "| | " + " | ".join(LABELS[c] for c in CRITICS) + " |"
-    lines = [head, "| --- |" + " ---: |" * len(CRITICS)]
-    for row, label in ROWS.items():
-        base = res[BASE.get(row, row)]["nn"]
-        cells = []
-        for c in CRITICS:
-            t = res[row].get(c)
-            cells.append("–" if t is None else f"{t * 1e3:.2f} ms ({t / base:.1f}x)")
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+def milliseconds(res: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+    return {row: {c: t * 1e3 for c, t in cells.items()} for row, cells in res.items()}
 
 
 def main() -> None:
@@ -247,20 +242,46 @@ def main() -> None:
         "torch's worker threads (compare the load averages).",
         "",
     ]
+    # The data the study report reads (Table I), beside the Markdown; the tables are rendered
+    # from it with the report's own function.
+    data: dict[str, Any] = {
+        "command": f".venv/bin/python {cmd.strip()}",
+        "machine": machine(),
+        "reps": args.reps,
+        "warmup": args.warmup,
+        "critics": list(CRITICS),
+        "labels": LABELS,
+        "rows": ROWS,
+        "base": BASE,
+        "threads": {},
+    }
     for threads in args.threads:
         before = load()
         wall, cpu = run(threads, args.reps, args.warmup, args.seed)
-        loads = f"Load averages (1, 5, 15 min) {before} before, {load()} after."
-        sections = [(f"## torch.set_num_threads({threads}): wall-clock", table(wall))]
+        after = load()
+        loads = f"Load averages (1, 5, 15 min) {before} before, {after} after."
+        measured: dict[str, Any] = {
+            "wall_ms": milliseconds(wall),
+            "load_before": before,
+            "load_after": after,
+        }
         if threads == 1:
-            sections.append(("## torch.set_num_threads(1): CPU time of the thread", table(cpu)))
-        for title, text in sections:
+            measured["cpu_ms"] = milliseconds(cpu)
+        data["threads"][str(threads)] = measured
+        sections = [(f"## torch.set_num_threads({threads}): wall-clock", measured["wall_ms"])]
+        if threads == 1:
+            sections.append(
+                ("## torch.set_num_threads(1): CPU time of the thread", measured["cpu_ms"])
+            )
+        for title, cells in sections:
+            text = critics_table(cells, data)
             print(f"\n{title}\n\n{text}\n\n{loads}\n", flush=True)
             parts += [title, "", text, "", loads, ""]
         # Written after every thread count, so a long run keeps what it measured.
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text("\n".join(parts))
-    print(f"wrote {args.out}")
+        args.out.with_suffix(".json").write_text(json.dumps(data, indent=1) + "\n")
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
 
 
 if __name__ == "__main__":

@@ -17,17 +17,20 @@ bfloat16 by default), interleaved with the critics.
 
 Usage: ``python bench/bench_train.py [--reps 3] [--steps 10000] [--only wall,floor,learning]
 [--precision float32,bfloat16]``
-writes ``docs/benchmarks_train.md``.
+writes ``docs/benchmarks_train.md`` and, for ``wall``, its data ``docs/benchmarks_train.json``
+(what the study report's Table I reads).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,6 +43,7 @@ from worker.contract.config import TrainConfig  # noqa: E402
 from worker.core.envs import make_task  # noqa: E402
 from worker.core.reporting import NullReporter  # noqa: E402
 from worker.core.train import train  # noqa: E402
+from worker.study.tables import wall_table  # noqa: E402
 
 WALL_CRITICS = ("nn", "mc_dropout", "ensemble")
 
@@ -51,8 +55,9 @@ def run_once(cfg: TrainConfig) -> tuple[float, float | None]:
         return time.perf_counter() - t, result.final_test_success
 
 
-def bench_wall(steps: int, reps: int, precisions: list[str]) -> tuple[str, dict[str, float]]:
-    """Every (critic, precision) once per repetition, in rotating order."""
+def bench_wall(steps: int, reps: int, precisions: list[str]) -> list[dict[str, Any]]:
+    """Every (critic, precision) once per repetition, in rotating order: one row per variant
+    with its runs and their median (seconds)."""
     variants = [(c, p) for p in precisions for c in WALL_CRITICS]
     times: dict[tuple[str, str], list[float]] = {v: [] for v in variants}
     for rep in range(reps):
@@ -68,21 +73,15 @@ def bench_wall(steps: int, reps: int, precisions: list[str]) -> tuple[str, dict[
             wall, _ = run_once(cfg)
             times[critic, precision].append(wall)
             print(f"  wall {critic} {precision} rep {rep}: {wall:.1f} s", flush=True)
-    med = {v: statistics.median(t) for v, t in times.items()}
-    base = med["nn", precisions[0]]
-    rows = [
-        f"| critic | learner_precision | median wall (s) | runs (s) | ratio to nn (same "
-        f"precision) | ratio to nn {precisions[0]} |",
-        "| --- | --- | ---: | --- | ---: | ---: |",
+    return [
+        {
+            "critic": critic,
+            "learner_precision": precision,
+            "median_s": statistics.median(times[critic, precision]),
+            "runs_s": times[critic, precision],
+        }
+        for critic, precision in variants
     ]
-    for critic, precision in variants:
-        m = med[critic, precision]
-        runs = ", ".join(f"{t:.1f}" for t in times[critic, precision])
-        rows.append(
-            f"| {critic} | {precision} | {m:.1f} | {runs} | {m / med['nn', precision]:.2f}x "
-            f"| {m / base:.2f}x |"
-        )
-    return "\n".join(rows), {f"{c}/{p}": m for (c, p), m in med.items()}
 
 
 def bench_floor(steps: int, nn_wall: float | None) -> str:
@@ -157,21 +156,41 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     parts = set(args.only.split(","))
     precisions = args.precision.split(",")
+    command = (
+        f"python bench/bench_train.py --reps {args.reps} --steps {args.steps} "
+        f"--only {args.only} --precision {args.precision}"
+    )
+    date = time.strftime("%Y-%m-%d %H:%M")
     sections = [
         "## Learning core: whole runs",
         "",
-        f"Command: `python bench/bench_train.py --reps {args.reps} --steps {args.steps} "
-        f"--only {args.only} --precision {args.precision}`  ",
+        f"Command: `{command}`  ",
         f"Machine: {machine()}  ",
-        f"Date: {time.strftime('%Y-%m-%d %H:%M')}",
+        f"Date: {date}",
         "",
     ]
-    med: dict[str, float] = {}
+    # The data the study report reads (Table I), beside the Markdown; the table below is
+    # rendered from it with the report's own function.
+    data: dict[str, Any] = {
+        "command": command,
+        "machine": machine(),
+        "date": date,
+        "task": "reach",
+        "steps": args.steps,
+        "reference_precision": precisions[0],
+        "wall": [],
+    }
     if "wall" in parts:
-        table, med = bench_wall(args.steps, args.reps, precisions)
-        sections += [f"### Whole-run wall time, `reach`, {args.steps} env steps", "", table, ""]
+        data["wall"] = bench_wall(args.steps, args.reps, precisions)
+        sections += [
+            f"### Whole-run wall time, `reach`, {args.steps} env steps",
+            "",
+            wall_table(data),
+            "",
+        ]
+    med = {(r["critic"], r["learner_precision"]): r["median_s"] for r in data["wall"]}
     if "floor" in parts:
-        floor = bench_floor(args.steps, med.get(f"nn/{precisions[0]}"))
+        floor = bench_floor(args.steps, med.get(("nn", precisions[0])))
         sections += ["### Simulator floor", "", floor, ""]
     if "learning" in parts:
         sections += [
@@ -182,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         ]
     text = "\n".join(sections)
     args.out.write_text(text + "\n")
+    if data["wall"]:
+        args.out.with_suffix(".json").write_text(json.dumps(data, indent=1) + "\n")
     print(text)
     return 0
 

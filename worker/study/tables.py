@@ -1,10 +1,13 @@
 """The study's tables: the CSV files next to the report, and Table I's Markdown (the study's
-own wall times and the ``ugarl bench`` measurements quoted from docs/benchmarks_*.md).
+own wall times and the ``ugarl bench`` measurements, read from the JSON the benches write
+beside docs/benchmarks_train.md and docs/benchmarks_critics.md; the benches render their
+Markdown tables with the same functions, so doc and report show the same numbers).
 """
 
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from typing import Any
 
@@ -152,48 +155,84 @@ def _blank(v: Any) -> Any:
 
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
-#: Rows of the critic benchmark (first table: one torch thread, wall clock) quoted in Table I.
-BENCH_ROWS = (
-    "| Training step, B=256 (1 pass",
-    "| Whole DDPG update (target",
-    "| Candidate scoring",
-)
+#: What ``bench/bench_train.py`` measured (whole-run wall times), written beside its Markdown.
+TRAIN_BENCH = DOCS / "benchmarks_train.json"
+#: What ``bench/bench_critics.py`` measured (per-call costs), written beside its Markdown.
+CRITICS_BENCH = DOCS / "benchmarks_critics.json"
+#: Rows of the critic benchmark (one torch thread, wall clock) quoted in Table I.
+BENCH_ROWS = ("train", "update", "score", "score_shared")
 
 
-def _doc_section(path: Path, heading: str | None, starts: tuple[str, ...] = ()) -> list[str]:
-    """The first Markdown table after ``heading`` (rows starting with ``starts``) and the
-    document's ``Command:`` line; [] when the document is missing or has no such table."""
-    if not path.is_file():
-        return []
-    text = path.read_text(encoding="utf-8").splitlines()
-    command = next((ln[len("Command:") :].strip() for ln in text if ln.startswith("Command:")), "")
-    start = next(
-        (i for i, ln in enumerate(text) if heading is None or ln.startswith(heading)), None
-    )
-    if start is None:
-        return []
-    table: list[str] = []
-    for ln in text[start:]:
-        if ln.startswith("|"):
-            table.append(ln)
-        elif table:
-            break
-    if starts:
-        table = table[:2] + [ln for ln in table[2:] if ln.startswith(starts)]
-    if len(table) < 3:
-        return []
-    return [f"From `{path.relative_to(DOCS.parent)}` (command {command}):", "", *table, ""]
+def wall_table(data: dict[str, Any]) -> str:
+    """bench_train's wall-time table: medians, the runs, ratios to nn (same precision and the
+    reference precision)."""
+    ref = data["reference_precision"]
+    med = {(r["critic"], r["learner_precision"]): r["median_s"] for r in data["wall"]}
+    rows = [
+        f"| critic | learner_precision | median wall (s) | runs (s) | ratio to nn (same "
+        f"precision) | ratio to nn {ref} |",
+        "| --- | --- | ---: | --- | ---: | ---: |",
+    ]
+    for r in data["wall"]:
+        m, precision = r["median_s"], r["learner_precision"]
+        runs = ", ".join(f"{t:.1f}" for t in r["runs_s"])
+        rows.append(
+            f"| {r['critic']} | {precision} | {m:.1f} | {runs} | {m / med['nn', precision]:.2f}x "
+            f"| {m / med['nn', ref]:.2f}x |"
+        )
+    return "\n".join(rows)
 
 
-def bench_md() -> list[str]:
-    """Table I's measurements from ``ugarl bench`` (docs/benchmarks_*.md), quoted as written."""
-    lines = _doc_section(DOCS / "benchmarks_train.md", "### Whole-run wall time")
-    lines += _doc_section(
-        DOCS / "benchmarks_critics.md", "## torch.set_num_threads(1): wall", BENCH_ROWS
-    )
+def critics_table(
+    cells: dict[str, dict[str, float]], data: dict[str, Any], rows: tuple[str, ...] | None = None
+) -> str:
+    """bench_critics' table of milliseconds per call, ``cells[row][critic]``, with each cell's
+    ratio to NN's cell of the row (or of the row named in ``data["base"]``)."""
+    critics, labels, base = data["critics"], data["labels"], data["base"]
+    lines = [
+        "| | " + " | ".join(labels[c] for c in critics) + " |",
+        "| --- |" + " ---: |" * len(critics),
+    ]
+    for row, label in data["rows"].items():
+        if rows is not None and row not in rows:
+            continue
+        nn = cells[base.get(row, row)]["nn"]
+        out = []
+        for c in critics:
+            t = cells[row].get(c)
+            out.append("–" if t is None else f"{t:.2f} ms ({t / nn:.1f}x)")
+        lines.append(f"| {label} | " + " | ".join(out) + " |")
+    return "\n".join(lines)
+
+
+def _bench(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def bench_md(train: Path = TRAIN_BENCH, critics: Path = CRITICS_BENCH) -> list[str]:
+    """Table I's measurements from ``ugarl bench`` (the benches' JSON beside
+    docs/benchmarks_train.md and docs/benchmarks_critics.md)."""
+    lines: list[str] = []
+    data = _bench(train)
+    if data and data.get("wall"):
+        lines += [f"From `{_rel(train)}` (command `{data['command']}`):", ""]
+        lines += [*wall_table(data).splitlines(), ""]
+    data = _bench(critics)
+    one = data["threads"].get("1") if data else None
+    if data and one:
+        lines += [f"From `{_rel(critics)}` (command `{data['command']}`, one torch thread, "
+                  "wall clock):", ""]  # fmt: skip
+        lines += [*critics_table(one["wall_ms"], data, BENCH_ROWS).splitlines(), ""]
     if not lines:
-        return ["(docs/benchmarks_train.md and docs/benchmarks_critics.md hold no tables here.)"]
+        return [f"({_rel(train)} and {_rel(critics)} hold no measurements here.)"]
     return lines
+
+
+def _rel(path: Path) -> str:
+    try:
+        return path.relative_to(DOCS.parent).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def _table_md(fig: dict[str, Any]) -> list[str]:
