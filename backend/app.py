@@ -29,6 +29,7 @@ from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import backend.blas  # noqa: F401 - must run before numpy is imported
+from backend.api.admission import ReadAdmission
 from backend.api.heavy import HeavyReads
 from backend.api.main import api_router
 from backend.api.openapi import OpenAPI31App
@@ -249,4 +250,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(TokenAuth, token=settings.token, worker_token=settings.worker_token)
     app.add_middleware(OriginGuard)
     app.add_middleware(HostGuard, names=settings.host_names)
+    app.add_middleware(
+        ReadAdmission,
+        slots=settings.admitted_reads,
+        queue=settings.admission_queue,
+        wait_seconds=settings.admission_wait_seconds,
+    )
     return app

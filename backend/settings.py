@@ -51,6 +51,9 @@ ENV_VARS: dict[str, str] = {
     "light_reads": "UGARL_LIGHT_READS",
     "light_read_queue": "UGARL_LIGHT_READ_QUEUE",
     "light_read_wait_seconds": "UGARL_LIGHT_READ_WAIT_SECONDS",
+    "admitted_reads": "UGARL_ADMITTED_READS",
+    "admission_queue": "UGARL_ADMISSION_QUEUE",
+    "admission_wait_seconds": "UGARL_ADMISSION_WAIT_SECONDS",
     "read_cache_bytes": "UGARL_READ_CACHE_BYTES",
     "max_study_seeds": "UGARL_MAX_STUDY_SEEDS",
     "viewer_host": "UGARL_VIEWER_HOST",
@@ -182,6 +185,23 @@ class Settings(BaseModel):
     )
     light_read_wait_seconds: float = Field(
         5.0, ge=0, le=600, description="How long a light read queues before a 503."
+    )
+    admitted_reads: int = Field(
+        64,
+        ge=1,
+        le=10_000,
+        description="GET requests inside the app at once; more wait at the door, so that "
+        "/api/health and the workers' calls (which never wait) stay prompt under any number "
+        "of readers (backend/api/admission.py).",
+    )
+    admission_queue: int = Field(
+        10_000,
+        ge=0,
+        le=1_000_000,
+        description="GET requests that may wait at the door; more get 503.",
+    )
+    admission_wait_seconds: float = Field(
+        10.0, gt=0, le=600, description="How long a GET waits at the door before a 503."
     )
     read_cache_bytes: int = Field(
         64 * MiB, ge=0, description="Memory for cached light-read answers (JSON bytes)."
