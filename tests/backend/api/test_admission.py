@@ -10,51 +10,8 @@ import anyio
 from fastapi.testclient import TestClient
 
 from tests.support.app import app_client
+from tests.support.asgi import Message, call, http_scope
 from tests.support.records import create_runs
-
-Message = dict[str, object]
-
-
-def _scope(
-    method: str, path: str, body: bytes = b"", lease: str | None = None
-) -> dict[str, object]:
-    headers = [(b"host", b"localhost")]
-    if lease is not None:
-        headers.append((b"x-ugarl-lease", lease.encode()))
-    if body:
-        headers += [(b"content-type", b"application/json"), (b"content-length", b"%d" % len(body))]
-    return {
-        "type": "http",
-        "asgi": {"version": "3.0"},
-        "http_version": "1.1",
-        "method": method,
-        "scheme": "http",
-        "path": path,
-        "raw_path": path.encode(),
-        "query_string": b"",
-        "root_path": "",
-        "headers": headers,
-        "client": ("127.0.0.1", 50000),
-        "server": ("localhost", 80),
-    }
-
-
-async def _call(
-    client: TestClient, method: str, path: str, body: bytes = b"", lease: str | None = None
-) -> tuple[int, dict]:
-    """One request straight into the app: (status, headers)."""
-    out: dict[str, object] = {}
-
-    async def receive() -> Message:
-        return {"type": "http.request", "body": body, "more_body": False}
-
-    async def send(message: Message) -> None:
-        if message["type"] == "http.response.start":
-            out["status"] = message["status"]
-            out["headers"] = dict(message["headers"])  # type: ignore[arg-type]
-
-    await client.app(_scope(method, path, body, lease), receive, send)
-    return out["status"], out["headers"]  # type: ignore[return-value]
 
 
 def _with_the_door_held(client: TestClient, then: object) -> object:
@@ -73,7 +30,7 @@ def _with_the_door_held(client: TestClient, then: object) -> object:
                 await release.wait()
 
         async with anyio.create_task_group() as tg:
-            tg.start_soon(client.app, _scope("GET", "/api/runs"), receive, stalled)
+            tg.start_soon(client.app, http_scope("GET", "/api/runs"), receive, stalled)
             await reached.wait()
             try:
                 return await then()  # type: ignore[operator]
@@ -92,11 +49,13 @@ def test_reads_wait_then_503_while_health_and_workers_are_answered(tmp_path: Pat
         beat = b'{"worker": "door:1", "env_steps": 1, "episodes": 1}'
         lease = claimed.json()["lease"]
 
-        async def meanwhile() -> list[tuple[int, dict]]:
+        path = f"/api/worker/runs/{run['id']}/heartbeat"
+
+        async def meanwhile() -> list[tuple[int, dict[bytes, bytes], bytes]]:
             return [
-                await _call(client, "GET", "/api/health"),
-                await _call(client, "POST", f"/api/worker/runs/{run['id']}/heartbeat", beat, lease),
-                await _call(client, "GET", f"/api/runs/{run['id']}"),
+                await call(client, "GET", "/api/health"),
+                await call(client, "POST", path, beat, {"X-Ugarl-Lease": lease}),
+                await call(client, "GET", f"/api/runs/{run['id']}"),
             ]
 
         health, heartbeat, read = _with_the_door_held(client, meanwhile)  # type: ignore[misc]
@@ -109,8 +68,8 @@ def test_reads_wait_then_503_while_health_and_workers_are_answered(tmp_path: Pat
 def test_beyond_the_queue_a_read_is_refused_at_once(tmp_path: Path) -> None:
     with app_client(tmp_path, admitted_reads=1, admission_queue=0) as client:
 
-        async def meanwhile() -> tuple[int, dict]:
-            return await _call(client, "GET", "/api/sweeps")
+        async def meanwhile() -> tuple[int, dict[bytes, bytes], bytes]:
+            return await call(client, "GET", "/api/sweeps")
 
-        status, headers = _with_the_door_held(client, meanwhile)  # type: ignore[misc]
+        status, headers, _ = _with_the_door_held(client, meanwhile)  # type: ignore[misc]
         assert status == 503 and headers.get(b"retry-after")

@@ -16,6 +16,7 @@ from fastapi.testclient import TestClient
 
 from backend.api.reads import url_key
 from tests.support.app import app_client
+from tests.support.asgi import call, http_scope
 from tests.support.records import create_runs, episode_row
 
 
@@ -66,7 +67,7 @@ def test_an_answer_is_kept_before_a_slow_reader_has_it(tmp_path: Path) -> None:
     with app_client(tmp_path) as client:
         path = _csv_of_a_run(client)
         app = client.app
-        scope = _get_scope(path)
+        scope = http_scope("GET", path)
 
         async def stalled_reader() -> bool:
             body_reached, release = anyio.Event(), anyio.Event()
@@ -104,14 +105,7 @@ def test_concurrent_requests_of_one_heavy_answer_build_it_once(tmp_path: Path) -
             bodies: list[bytes] = [b""] * 40
 
             async def one(i: int) -> None:
-                async def receive() -> dict[str, object]:
-                    return {"type": "http.request", "body": b"", "more_body": False}
-
-                async def send(message: dict[str, object]) -> None:
-                    if message["type"] == "http.response.body":
-                        bodies[i] += message.get("body", b"")  # type: ignore[operator]
-
-                await app(_get_scope(path), receive, send)
+                bodies[i] = (await call(client, "GET", path))[2]
 
             async with anyio.create_task_group() as tg:
                 for i in range(40):
@@ -139,21 +133,3 @@ def _csv_of_a_run(client: TestClient) -> str:
         assert time.monotonic() < deadline, "the event broadcaster never saw the upload"
         time.sleep(0.02)
     return f"/api/runs/{run['id']}/metrics.csv"
-
-
-def _get_scope(path: str) -> dict[str, object]:
-    """An ASGI scope of ``GET path`` as uvicorn builds it."""
-    return {
-        "type": "http",
-        "asgi": {"version": "3.0"},
-        "http_version": "1.1",
-        "method": "GET",
-        "scheme": "http",
-        "path": path,
-        "raw_path": path.encode(),
-        "query_string": b"",
-        "root_path": "",
-        "headers": [(b"host", b"localhost")],
-        "client": ("127.0.0.1", 50000),
-        "server": ("localhost", 80),
-    }
