@@ -35,8 +35,14 @@ sys.path.insert(0, str(ROOT))
 
 from common import load, machine  # noqa: E402  (bench/common.py)
 
+from worker.client.http import Connection  # noqa: E402
 from worker.client.lease import DEFAULT_HEARTBEAT  # noqa: E402
-from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter, ReporterStats  # noqa: E402
+from worker.client.reporter import (  # noqa: E402
+    DEFAULT_BATCH_SECONDS,
+    HttpReporter,
+    ReporterOptions,
+    ReporterStats,
+)
 from worker.contract.config import TrainConfig  # noqa: E402
 from worker.core.reporting import NullReporter  # noqa: E402
 from worker.core.train import train  # noqa: E402
@@ -129,12 +135,11 @@ def run_http(
         with tempfile.TemporaryDirectory() as tmp:
             # Heartbeat and batch size as `ugarl worker` uses them.
             rep = HttpReporter(
-                server.url,
+                Connection(server.url, lease=claim.json()["lease"]),
                 run_id,
                 WORKER,
                 spool_dir=Path(tmp) / "spool",
-                batch_seconds=batch_seconds,
-                lease=claim.json()["lease"],
+                options=ReporterOptions(batch_seconds=batch_seconds),
             )
             sc = server_cpu(server)
             c, t = cpu_now(), time.perf_counter()

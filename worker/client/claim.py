@@ -24,9 +24,17 @@ from typing import Any
 
 import httpx
 
-from worker.client.http import Aborted, error_detail, make_client, worker_id
+from worker.client.http import (
+    CLAIM_RUN,
+    CREDENTIAL_STATUS,
+    Aborted,
+    Connection,
+    error_detail,
+    polling,
+    worker_id,
+)
 from worker.client.lease import DEFAULT_HEARTBEAT
-from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter
+from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter, ReporterOptions
 from worker.contract.naming import recording_id
 from worker.contract.protocol import (
     CHECKPOINT_PATH,
@@ -34,7 +42,6 @@ from worker.contract.protocol import (
     RECORDING_PATH,
     ClaimIn,
     ClaimOut,
-    run_path,
 )
 from worker.contract.records import (
     CHECKPOINT_EPISODE_HEADER,
@@ -141,22 +148,21 @@ class Worker:
             log.exception("cannot import the training code (worker.core.train); not claiming runs")
             return 1
         log.info("worker %s (code %s) polling %s", self.id, version, self.opts.api)
-        delay = self.opts.poll
         # `pool`: set when started by `ugarl serve` (docs/api.md, leases).
-        claim_body = ClaimIn(
+        body = ClaimIn(
             worker=self.id, code_version=version, pool=os.environ.get(LOCAL_POOL_ENV) or None
         ).model_dump(exclude_none=True)
-        with make_client(self.opts.api, self.opts.token) as client:
+        waits = polling(self.opts.poll).waits()
+        with Connection(self.opts.api, self.opts.token).client() as client:
             while not self.shutdown.is_set():
-                body = dict(claim_body)
                 try:
                     resp = client.post(CLAIM_PATH, json=body)
                 except httpx.TransportError as exc:
+                    delay = next(waits)
                     log.warning("claim failed (%s); retrying in %.1f s", exc, delay)
                     self.shutdown.wait(delay)
-                    delay = min(delay * 2, max(30.0, self.opts.poll))
                     continue
-                delay = self.opts.poll
+                waits = polling(self.opts.poll).waits()
                 if resp.status_code == 204:
                     if self.opts.once:
                         log.info("nothing queued; exiting (--once)")
@@ -165,8 +171,8 @@ class Worker:
                     continue
                 if resp.status_code >= 400:
                     log.error("claim: HTTP %s %s", resp.status_code, resp.text[:500])
-                    if resp.status_code in (401, 403):
-                        return 2  # a wrong token will not fix itself
+                    if resp.status_code in CREDENTIAL_STATUS:
+                        return 2  # nothing is held yet: a wrong token will not fix itself
                     self.shutdown.wait(self.opts.poll)
                     continue
                 claim = ClaimOut.model_validate(resp.json()).model_dump()
@@ -185,14 +191,16 @@ class Worker:
         body = ClaimIn(
             worker=self.id, code_version=code_version(), run_id=run_id, **(placement or {})
         ).model_dump(exclude_none=True)
-        with make_client(self.opts.api, self.opts.token) as client:
-            for delay in (0.5, 1.0, 2.0, 4.0, 8.0, None):  # the API may be restarting
+        waits = CLAIM_RUN.waits()
+        with Connection(self.opts.api, self.opts.token).client() as client:
+            while True:
                 if self.shutdown.is_set():
                     return "stopped before claiming"
                 try:
                     resp = client.post(CLAIM_PATH, json=body)
                     break
                 except httpx.TransportError:
+                    delay = next(waits, None)
                     if delay is None:
                         raise
                     self.shutdown.wait(delay)
@@ -208,17 +216,17 @@ class Worker:
         run_id = int(run["id"])
         work = Path(tempfile.mkdtemp(prefix=f"ugarl-run{run_id}-", dir=self.opts.work_dir))
         rep = HttpReporter(
-            self.opts.api,
+            Connection(self.opts.api, self.opts.token, claim.get("lease")),
             run_id,
             self.id,
-            self.opts.token,
-            heartbeat_seconds=self.opts.heartbeat,
-            batch_seconds=self.opts.batch_seconds,
-            shutdown_flush_timeout=self.opts.shutdown_flush_timeout,
+            options=ReporterOptions(
+                batch_seconds=self.opts.batch_seconds,
+                heartbeat_seconds=self.opts.heartbeat,
+                shutdown_flush_timeout=self.opts.shutdown_flush_timeout,
+            ),
             spool_dir=work / "spool",
             env_steps=int(run.get("env_steps") or 0),
             episodes=int(run.get("episodes") or 0),
-            lease=claim.get("lease"),
         )
         self.reporter = rep
         if self.shutdown.is_set():
@@ -317,12 +325,7 @@ class Worker:
         the bytes received are checked against the same SHA-256.
         """
         dest = work / f"run{rep.run_id}-checkpoint-episode{episode}.pt"
-        with rep.client(timeout=300.0) as client:
-            resp = rep._retry(  # retry through API outages like any other call
-                lambda: client.get(run_path(CHECKPOINT_PATH, rep.run_id)),
-                "checkpoint download",
-                accept=frozenset({404, 410}),
-            )
+        resp = rep.download(CHECKPOINT_PATH, "checkpoint download", accept=frozenset({404, 410}))
         if resp.status_code == 410:  # the server failed the run itself; our lease is not lost
             rep.end_quietly()
             raise CheckpointGone(str(error_detail(resp)))
@@ -350,12 +353,7 @@ class Worker:
         continues it; without one the recording restarts at the checkpoint's episode."""
         from worker.core.recording import RECORDING
 
-        with rep.client(timeout=300.0) as client:
-            resp = rep._retry(
-                lambda: client.get(run_path(RECORDING_PATH, rep.run_id)),
-                "recording download",
-                accept=frozenset({404}),
-            )
+        resp = rep.download(RECORDING_PATH, "recording download", accept=frozenset({404}))
         if resp.status_code == 404:
             log.warning("run %s: no recording matches the checkpoint", rep.run_id)
             return

@@ -1,9 +1,19 @@
 """The HTTP connection to the API: client construction, auth headers and the retry policy.
 
-Every call a worker makes goes through :func:`make_client`; uploads that must
-eventually arrive go through :class:`Retry`, which waits out API outages with
-capped exponential backoff and tells apart "try again later", "the run is not
-ours any more" and "you are wrong" (``docs/api.md``).
+Every call a worker makes goes through a :class:`Connection` (:func:`make_client`); how
+long it waits between tries is one of the named :class:`Backoff` profiles, and what an
+answer means is written once here (``docs/api.md``, "How a worker reads the answers"):
+
+- :data:`RETRY_STATUS`: try again later (an outage, a restart, a full server);
+- :data:`LOST_STATUS`: the run is not ours any more (another lease, deleted, failed);
+- :data:`CREDENTIAL_STATUS` (401, 403): the worker token or the run's lease is refused.
+  Before a run is held (a claim) that is final: ``ugarl worker`` exits with status 2,
+  since a wrong token does not fix itself. On a held run's calls it is retried like an
+  outage (a server restarted with another token is being fixed): the rows stay queued,
+  and if the lease expires meanwhile the 409 that follows stops the run;
+- any other 4xx: "you are wrong" (:class:`ApiRejected`), final.
+
+:class:`Retry` applies them to uploads that must eventually arrive.
 """
 
 from __future__ import annotations
@@ -13,7 +23,8 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import httpx
@@ -22,8 +33,10 @@ from worker.contract.records import LEASE_HEADER
 
 log = logging.getLogger("ugarl.worker")
 
-#: Status codes that mean "try again later" rather than "you are wrong".
-RETRY_STATUS = frozenset({401, 403, 408, 425, 429, 500, 502, 503, 504})
+#: The worker token or the run's lease is refused (see the module docstring).
+CREDENTIAL_STATUS = frozenset({401, 403})
+#: Status codes that mean "try again later" rather than "you are wrong" on a held run's calls.
+RETRY_STATUS = CREDENTIAL_STATUS | frozenset({408, 425, 429, 500, 502, 503, 504})
 #: Status codes on a worker endpoint that mean the run is no longer ours
 #: (another worker holds the lease, or the run was deleted).
 LOST_STATUS = frozenset({404, 409, 410})
@@ -77,6 +90,53 @@ def make_client(
     )
 
 
+@dataclass(frozen=True)
+class Backoff:
+    """A retry profile: waits from ``initial`` doubling up to ``maximum`` seconds, for at most
+    ``tries`` tries (None: until the API answers or the caller gives up)."""
+
+    initial: float
+    maximum: float
+    tries: int | None = None
+
+    def waits(self) -> Iterator[float]:
+        """The wait before each try after the first (ends after ``tries - 1`` waits)."""
+        delay, n = self.initial, 1
+        while self.tries is None or n < self.tries:
+            yield delay
+            delay, n = min(delay * 2, self.maximum), n + 1
+
+
+#: A held run's uploads, finish and downloads: wait out an outage of any length.
+HELD_RUN = Backoff(0.25, 10.0)
+#: An executor's claim of the run it was started for: the API may be restarting.
+CLAIM_RUN = Backoff(0.5, 8.0, tries=6)
+
+
+def polling(poll: float) -> Backoff:
+    """``ugarl worker``'s claims while the API is unreachable: from the poll period up to 30 s
+    (or the poll period, if longer), until it answers."""
+    return Backoff(poll, max(30.0, poll))
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Where the API is and what every call carries: the worker token and, for a claimed
+    run, its lease. ``timeout``: the default of a call's read (connects wait 5 s)."""
+
+    api: str
+    token: str | None = None
+    lease: str | None = None
+    timeout: float = 30.0
+
+    def client(self, timeout: float | None = None) -> httpx.Client:
+        return make_client(self.api, self.token, timeout or self.timeout, self.lease)
+
+    def for_run(self, lease: str | None) -> Connection:
+        """The same connection carrying a claimed run's lease."""
+        return replace(self, lease=lease)
+
+
 class RetryStats(Protocol):
     requests: int
     failed_requests: int
@@ -84,7 +144,7 @@ class RetryStats(Protocol):
 
 
 class Retry:
-    """Calls ``send`` until the API acknowledges it, with backoff from ``initial`` to ``maximum``.
+    """Calls ``send`` until the API acknowledges it, waiting as ``backoff`` says between tries.
 
     ``aborted`` stops the waiting (raises :class:`Aborted`); a status in
     :data:`LOST_STATUS` calls ``on_lost`` and raises :class:`Aborted`; any
@@ -93,15 +153,13 @@ class Retry:
 
     def __init__(
         self,
-        initial: float,
-        maximum: float,
+        backoff: Backoff,
         aborted: threading.Event,
         on_lost: Callable[[str], None],
         stats: RetryStats,
         label: str,
     ) -> None:
-        self.initial = initial
-        self.maximum = maximum
+        self.backoff = backoff
         self.aborted = aborted
         self.on_lost = on_lost
         self.stats = stats
@@ -119,7 +177,7 @@ class Retry:
         accept: frozenset[int] = frozenset(),
     ) -> httpx.Response:
         """``send()``'s response once it succeeded (or its status is in ``accept``)."""
-        delay = self.initial
+        waits = self.backoff.waits()
         attempt = 0
         while True:
             if self.aborted.is_set():
@@ -150,8 +208,10 @@ class Retry:
                 log.warning("%s: %s failed (%s); retrying with backoff", self.label, what, problem)
             else:
                 log.debug("%s: %s attempt %d failed (%s)", self.label, what, attempt, problem)
-            self._sleep(delay)
-            delay = min(delay * 2, self.maximum)
+            wait = next(waits, None)
+            if wait is None:
+                raise ApiRejected(f"{what}: gave up after {attempt} tries ({problem})")
+            self._sleep(wait)
 
 
 def error_detail(resp: httpx.Response) -> Any:

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 import httpx
 
-from worker.client.http import LOST_STATUS, make_client
+from worker.client.http import LOST_STATUS, Connection
 from worker.contract.protocol import HEARTBEAT_PATH, HeartbeatIn, HeartbeatOut, run_path
 
 log = logging.getLogger("ugarl.worker")
@@ -36,33 +36,28 @@ class HeartbeatStats(Protocol):
 class LeaseKeeper:
     """Renews the lease of run ``run_id`` every ``seconds`` on its own daemon thread.
 
-    ``progress()`` gives ``(env_steps, episodes)`` for each beat; ``on_cancelled()``
-    is called once when the server asks to stop, ``on_lost(why)`` when the run is
-    not ours any more.
+    ``conn`` carries the run's lease. ``progress()`` gives ``(env_steps, episodes)`` for
+    each beat; ``on_cancelled()`` is called once when the server asks to stop,
+    ``on_lost(why)`` when the run is not ours any more. A beat is not retried: the next
+    one comes a period later, and the lease outlives several missed beats.
     """
 
     def __init__(
         self,
-        api: str,
-        token: str | None,
+        conn: Connection,
         run_id: int,
         worker: str,
         *,
-        lease: str | None = None,
         seconds: float,
-        timeout: float,
         progress: Callable[[], tuple[int, int]],
         on_cancelled: Callable[[], None],
         on_lost: Callable[[str], None],
         stats: HeartbeatStats,
     ) -> None:
-        self.api = api
-        self.token = token
-        self.lease_token = lease
+        self.conn = conn
         self.run_id = run_id
         self.worker = worker
         self.seconds = seconds
-        self.timeout = timeout
         self.progress = progress
         self.on_cancelled = on_cancelled
         self.on_lost = on_lost
@@ -112,9 +107,7 @@ class LeaseKeeper:
 
     def _run(self) -> None:
         try:
-            with make_client(
-                self.api, self.token, min(self.timeout, 10.0), self.lease_token
-            ) as client:
+            with self.conn.client(min(self.conn.timeout, 10.0)) as client:
                 # A first beat right away: a run cancelled between claim and start
                 # stops before its first episode.
                 self._beat(client)

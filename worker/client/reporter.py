@@ -1,14 +1,15 @@
 """The HTTP reporter: a run's records and checkpoints streamed to the API.
 
 :class:`HttpReporter` is the :class:`worker.core.reporting.Reporter` of a run
-claimed from the API. The training thread only appends to a queue; a *sender*
-thread uploads the records in batches (every ``batch_seconds`` or
-``batch_records`` records) and the checkpoints in the same order, retrying
-through outages (:class:`worker.client.http.Retry`), so training never waits
-for the network. A :class:`worker.client.lease.LeaseKeeper` renews the lease
-and learns about cancellation or a lost lease; either makes
-:meth:`HttpReporter.should_stop` true, and the training loop polls that once
-per episode.
+claimed from the API. It puts three parts together, each with one job: the
+:class:`worker.client.spool.Outbox` (the training thread only appends to it;
+files are pinned in its spool), a *sender* thread that uploads the outbox in
+batches (every ``batch_seconds`` or ``batch_records`` records) and the files in
+the same order through the :data:`worker.client.http.HELD_RUN` retry profile,
+so training never waits for the network, and a
+:class:`worker.client.lease.LeaseKeeper` that renews the lease and learns about
+cancellation or a lost lease; either makes :meth:`HttpReporter.should_stop`
+true, and the training loop polls that once per episode.
 
 Guarantees, in order of importance:
 
@@ -27,21 +28,26 @@ Guarantees, in order of importance:
 
 from __future__ import annotations
 
-import collections
 import logging
 import os
-import shutil
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import httpx
 
-from worker.client.http import Aborted, ApiRejected, Retry, make_client, worker_id
+from worker.client.http import (
+    HELD_RUN,
+    Aborted,
+    ApiRejected,
+    Backoff,
+    Connection,
+    Retry,
+    worker_id,
+)
 from worker.client.lease import DEFAULT_HEARTBEAT, LeaseKeeper
+from worker.client.spool import FILE_KINDS, Item, Outbox
 from worker.contract.grids import encode_grid
 from worker.contract.numbers import jsonable
 from worker.contract.protocol import (
@@ -49,7 +55,6 @@ from worker.contract.protocol import (
     FINISH_PATH,
     RECORDING_PATH,
     RELEASE_PATH,
-    RESULT_KINDS,
     RESULTS_PATH,
     FinishIn,
     ReleaseIn,
@@ -67,15 +72,20 @@ log = logging.getLogger("ugarl.worker")
 #: (``batch_records``) go at once regardless.
 DEFAULT_BATCH_SECONDS = float(os.environ.get("UGARL_BATCH_SECONDS", "3"))
 
-#: Queue items that are files uploaded whole (PUT), in order with the records.
-FILE_KINDS = ("checkpoint", "recording")
 
+@dataclass(frozen=True)
+class ReporterOptions:
+    """How a reporter batches, beats and waits (``ugarl worker`` sets the first, second and
+    last from its flags)."""
 
-@dataclass
-class _Item:
-    kind: str  # "episodes" | "evaluations" | "grids" | "checkpoint" | "recording"
-    payload: Any  # a record, or (spooled_path, episode) for files
-    superseded: bool = False  # files: a newer one of the same kind is queued behind it
+    batch_seconds: float = DEFAULT_BATCH_SECONDS
+    heartbeat_seconds: float = DEFAULT_HEARTBEAT
+    batch_records: int = 50
+    max_request_records: int = 500
+    max_request_grids: int = 32
+    backoff: Backoff = HELD_RUN
+    #: After a signal, how long flushing may wait for the API before the worker exits.
+    shutdown_flush_timeout: float = 30.0
 
 
 @dataclass
@@ -101,61 +111,35 @@ class ReporterStats:
 class HttpReporter:
     """Streams a run's records, checkpoints and heartbeats to the API (see the module docstring).
 
-    Construct it right after the claim; :meth:`start` launches the threads. The
-    training thread only calls the :class:`worker.core.reporting.Reporter` methods;
-    the claim loop then calls :meth:`finish` (flush and post the final status),
-    :meth:`flush` alone (shutdown: leave the run for requeue) or :meth:`abort`
-    (lease lost: drop everything), and finally :meth:`close`.
+    ``conn`` carries the run's lease. Construct it right after the claim; :meth:`start`
+    launches the threads. The training thread only calls the
+    :class:`worker.core.reporting.Reporter` methods; the claim loop then calls
+    :meth:`finish` (flush and post the final status), :meth:`flush` and :meth:`release`
+    (shutdown: leave the run for requeue) or :meth:`abort` (lease lost: drop everything),
+    and finally :meth:`close`.
     """
 
     def __init__(
         self,
-        api: str,
+        conn: Connection,
         run_id: int,
         worker: str | None = None,
-        token: str | None = None,
         *,
-        batch_seconds: float = DEFAULT_BATCH_SECONDS,
-        batch_records: int = 50,
-        max_request_records: int = 500,
-        max_request_grids: int = 32,
-        heartbeat_seconds: float = DEFAULT_HEARTBEAT,
-        backoff_initial: float = 0.25,
-        backoff_max: float = 10.0,
+        options: ReporterOptions | None = None,
         spool_dir: Path | None = None,
         env_steps: int = 0,
         episodes: int = 0,
-        timeout: float = 30.0,
-        shutdown_flush_timeout: float = 30.0,
-        lease: str | None = None,
     ) -> None:
-        self.api = api
+        self.conn = conn
         self.run_id = run_id
         self.worker = worker or worker_id()
-        self.token = token
-        self.lease_token = lease  # the claim's; every call on the run carries it
-        self.batch_seconds = batch_seconds
-        self.batch_records = batch_records
-        self.max_request_records = max_request_records
-        self.max_request_grids = max_request_grids
-        self.heartbeat_seconds = heartbeat_seconds
-        self.backoff_initial = backoff_initial
-        self.backoff_max = backoff_max
-        self.timeout = timeout
-        self.shutdown_flush_timeout = shutdown_flush_timeout
-        self._own_spool = spool_dir is None
-        self.spool_dir = Path(spool_dir or tempfile.mkdtemp(prefix=f"ugarl-spool-{run_id}-"))
-        self.spool_dir.mkdir(parents=True, exist_ok=True)
+        self.options = opts = options or ReporterOptions()
+        self.outbox = Outbox(run_id, spool_dir, opts.batch_records)
 
-        # deque.append/popleft are atomic, so the training thread takes no lock.
-        self._queue: collections.deque[_Item] = collections.deque()
-        self._inflight = 0  # items taken off the queue but not acknowledged yet
-        self._wake = threading.Event()  # sender: a batch is full / flush requested
-        self._idle = threading.Condition()  # flush waits here for queue + inflight == 0
         self._closing = threading.Event()  # sender: exit once drained
         self._aborted = threading.Event()  # everything: stop now, drop what is queued
         self._stop = threading.Event()  # should_stop() for the training loop
-        self._finishing = False  # finish posted: the heartbeat may now see "lost"
+        self._finishing = False  # finish or release posted: the heartbeat may now see "lost"
 
         self.cancelled = False
         self.lost = False
@@ -170,21 +154,13 @@ class HttpReporter:
         self.acked_checkpoint: int | None = None
         self.stats = ReporterStats()
         self._retry = Retry(
-            backoff_initial,
-            backoff_max,
-            self._aborted,
-            self._mark_lost,
-            self.stats,
-            f"run {run_id}",
+            opts.backoff, self._aborted, self._mark_lost, self.stats, f"run {run_id}"
         )
-        self.lease = LeaseKeeper(
-            api,
-            token,
+        self.keeper = LeaseKeeper(
+            conn,
             run_id,
             self.worker,
-            lease=lease,
-            seconds=heartbeat_seconds,
-            timeout=timeout,
+            seconds=opts.heartbeat_seconds,
             progress=lambda: (self.env_steps, self.episodes),
             on_cancelled=self._on_cancelled,
             on_lost=self._mark_lost,
@@ -194,10 +170,6 @@ class HttpReporter:
 
     # ------------------------------------------------------------------ lifecycle
 
-    def client(self, timeout: float | None = None) -> httpx.Client:
-        """An HTTP client of the API that carries this run's lease."""
-        return make_client(self.api, self.token, timeout or self.timeout, self.lease_token)
-
     def start(self) -> HttpReporter:
         """Start the sender and heartbeat threads (idempotent)."""
         if self._sender_thread is not None:
@@ -206,7 +178,7 @@ class HttpReporter:
             target=self._sender, name=f"ugarl-sender-{self.run_id}", daemon=True
         )
         self._sender_thread.start()
-        self.lease.start()
+        self.keeper.start()
         return self
 
     def __enter__(self) -> HttpReporter:
@@ -223,17 +195,17 @@ class HttpReporter:
         self.episodes = int(row.get("episode", self.episodes - 1)) + 1
         if row.get("env_steps") is not None:
             self.env_steps = int(row["env_steps"])
-        self._put(_Item("episodes", row))
+        self._put(Item("episodes", row))
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def evaluation(self, row: Record) -> None:
         t0 = time.perf_counter()
-        self._put(_Item("evaluations", jsonable(row)))
+        self._put(Item("evaluations", jsonable(row)))
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def grid(self, grid: Record) -> None:
         t0 = time.perf_counter()
-        self._put(_Item("grids", encode_grid(grid)))
+        self._put(Item("grids", encode_grid(grid)))
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def checkpoint(self, path: Path, episode: int) -> None:
@@ -245,30 +217,8 @@ class HttpReporter:
         self._spool_file("recording", path, episode)
 
     def _spool_file(self, kind: str, path: Path, episode: int) -> None:
-        """Pin ``path`` in the spool directory and queue it.
-
-        The training loop rewrites the file before the sender may get to it
-        (the API can be down for minutes). Checkpoints and recordings are
-        replaced atomically (temp file + rename), so a hard link keeps this
-        version's bytes for free; a copy is the fallback across devices.
-        """
         t0 = time.perf_counter()
-        spooled = self.spool_dir / f"{kind}-{episode:09d}.bin"
-        spooled.unlink(missing_ok=True)
-        try:
-            os.link(path, spooled)
-        except OSError:
-            tmp = spooled.with_suffix(".tmp")
-            shutil.copyfile(path, tmp)
-            os.replace(tmp, spooled)
-        # Older files of this kind still waiting (API down) are obsolete: this one
-        # goes up after the same records and more. Drop their copies from the disk.
-        with self._idle:  # rare (every checkpoint_every episodes), so a lock is fine
-            for item in self._queue:
-                if item.kind == kind and not item.superseded:
-                    item.superseded = True
-                    item.payload[0].unlink(missing_ok=True)
-        self._put(_Item(kind, (spooled, int(episode))), wake=True)
+        self._put(self.outbox.spool(kind, path, episode), wake=True)
         self.stats.enqueue_seconds += time.perf_counter() - t0
 
     def should_stop(self) -> bool:
@@ -290,23 +240,33 @@ class HttpReporter:
 
     def pending(self) -> int:
         """Records and checkpoints not yet acknowledged by the API."""
-        return len(self._queue) + self._inflight
+        return self.outbox.pending()
+
+    def download(self, template: str, what: str, accept: frozenset[int]) -> httpx.Response:
+        """GET this run's ``template`` path (a checkpoint, a recording) with the upload's retry
+        profile: through API outages, unless the lease is lost; ``accept``: statuses returned
+        rather than refused."""
+        with self.conn.client(timeout=300.0) as client:
+            return self._retry(
+                lambda: client.get(run_path(template, self.run_id)), what, accept=accept
+            )
 
     def flush(self, timeout: float | None = None) -> bool:
         """Wait until everything queued so far is acknowledged; False on timeout, abort or lost."""
         deadline = None if timeout is None else time.monotonic() + timeout
-        self._wake.set()
-        with self._idle:
+        outbox = self.outbox
+        outbox.wake.set()
+        with outbox.idle:
             while self.pending() and not self._aborted.is_set():
                 if deadline is None and self.stop_requested:
                     # A signal arrived while we were waiting for the API: the
                     # worker must exit in bounded time.
-                    deadline = time.monotonic() + self.shutdown_flush_timeout
+                    deadline = time.monotonic() + self.options.shutdown_flush_timeout
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
                     return False
-                self._wake.set()
-                self._idle.wait(0.5 if remaining is None else min(0.5, remaining))
+                outbox.wake.set()
+                outbox.idle.wait(0.5 if remaining is None else min(0.5, remaining))
         return not self.pending() and not self._aborted.is_set()
 
     def finish(
@@ -333,7 +293,7 @@ class HttpReporter:
             traceback=clip_traceback(traceback_text),
         ).model_dump()
         try:
-            with self.client() as client:
+            with self.conn.client() as client:
                 self._retry(
                     lambda: client.post(run_path(FINISH_PATH, self.run_id), json=body), "finish"
                 )
@@ -348,10 +308,10 @@ class HttpReporter:
         the API acknowledged it. One try, bounded by the shutdown timeout: if it fails, the
         run is requeued when its lease expires, as before."""
         self._finishing = True  # from here on a "lost" heartbeat is expected
-        self.lease.stop()
+        self.keeper.stop()
         url = run_path(RELEASE_PATH, self.run_id)
         try:
-            with self.client(timeout=self.shutdown_flush_timeout) as client:
+            with self.conn.client(timeout=self.options.shutdown_flush_timeout) as client:
                 resp = client.post(url, json=ReleaseIn(worker=self.worker).model_dump())
         except httpx.HTTPError as exc:
             log.warning(
@@ -375,37 +335,31 @@ class HttpReporter:
         """Stop both threads now and drop everything queued (the lease is gone or we must exit)."""
         self._aborted.set()
         self._stop.set()
-        self._wake.set()
-        self.lease.stop()
-        with self._idle:
-            self._idle.notify_all()
+        self.outbox.wake.set()
+        self.keeper.stop()
+        self.outbox.notify()
 
     def close(self, timeout: float = 10.0) -> None:
         """Stop the threads (after :meth:`finish`/:meth:`flush`, or dropping what is left)."""
         self._closing.set()
-        self.lease.stop()
+        self.keeper.stop()
         if self.pending():
             # Whatever is still queued cannot be delivered by a reporter that
             # is going away; the run's lease expiry and resume re-create it.
             self._aborted.set()
-        self._wake.set()
+        self.outbox.wake.set()
         if self._sender_thread is not None:
             self._sender_thread.join(timeout)
-        self.lease.join(timeout)
-        if self._own_spool:
-            shutil.rmtree(self.spool_dir, ignore_errors=True)
+        self.keeper.join(timeout)
+        self.outbox.remove()
 
     # ------------------------------------------------------------------ internals
 
-    def _put(self, item: _Item, wake: bool = False) -> None:
+    def _put(self, item: Item, wake: bool = False) -> None:
         if self._aborted.is_set() or self.fatal:
             return
-        self._queue.append(item)
         self.stats.records += item.kind not in FILE_KINDS
-        # Waking the sender per record would cost the training thread GIL
-        # hand-offs; it wakes on its own every batch_seconds.
-        if wake or len(self._queue) >= self.batch_records:
-            self._wake.set()
+        self.outbox.put(item, wake)
 
     def _mark_lost(self, why: str) -> None:
         if self._finishing:
@@ -417,29 +371,6 @@ class HttpReporter:
             self.stop_ack_episodes = self.episodes
         self.abort()
 
-    def _take_batch(self) -> tuple[dict[str, list[Record]], int]:
-        """Pop records up to the next checkpoint (or the request cap); ordered, per kind."""
-        batch: dict[str, list[Record]] = {kind: [] for kind in RESULT_KINDS}
-        n = 0
-        # Under the lock so flush() never sees an item neither queued nor in flight.
-        with self._idle:
-            while self._queue and n < self.max_request_records:
-                item = self._queue[0]
-                if item.kind in FILE_KINDS:
-                    break
-                if item.kind == "grids" and len(batch["grids"]) >= self.max_request_grids:
-                    break
-                self._queue.popleft()
-                self._inflight += 1
-                batch[item.kind].append(item.payload)
-                n += 1
-        return batch, n
-
-    def _done(self, n: int) -> None:
-        with self._idle:
-            self._inflight -= n
-            self._idle.notify_all()
-
     def _sender(self) -> None:
         try:
             self._sender_loop()
@@ -447,13 +378,13 @@ class HttpReporter:
             self.stats.sender_cpu_seconds = time.thread_time()
 
     def _sender_loop(self) -> None:
-        with self.client() as client:
+        with self.conn.client() as client:
             try:
                 while not self._aborted.is_set():
-                    self._wake.wait(self.batch_seconds)
-                    self._wake.clear()
+                    self.outbox.wake.wait(self.options.batch_seconds)
+                    self.outbox.wake.clear()
                     self._drain(client)
-                    if self._closing.is_set() and not self._queue:
+                    if self._closing.is_set() and not self.outbox.queued():
                         break
             except Aborted:
                 pass
@@ -464,21 +395,19 @@ class HttpReporter:
                 log.exception("run %s: sender thread crashed", self.run_id)
                 self._give_up(f"reporter sender crashed: {type(exc).__name__}: {exc}")
             finally:
-                with self._idle:
-                    self._idle.notify_all()
+                self.outbox.notify()
 
     def _give_up(self, why: str) -> None:
         """The API refuses our records for good: stop training; the claim loop posts ``failed``."""
-        with self._idle:
+        with self.outbox.idle:
             self.fatal = why
-            self._queue.clear()
-            self._inflight = 0
+            self.outbox.drop()
             self._stop.set()
-            self._idle.notify_all()
 
     def _drain(self, client: httpx.Client) -> None:
-        while self._queue and not self._aborted.is_set():
-            batch, n = self._take_batch()
+        opts = self.options
+        while self.outbox.queued() and not self._aborted.is_set():
+            batch, n = self.outbox.take_batch(opts.max_request_records, opts.max_request_grids)
             if n:
                 # ResultsIn's fields; the records go as the loop emitted them (the API
                 # validates them: a rejected batch stops the run, see _give_up).
@@ -492,12 +421,8 @@ class HttpReporter:
                         self.acked_episodes,
                         1 + max(r.get("episode", -1) for r in batch["episodes"]),
                     )
-                self._done(n)
-            with self._idle:
-                item = None
-                if self._queue and self._queue[0].kind in FILE_KINDS:
-                    item = self._queue.popleft()
-                    self._inflight += 1
+                self.outbox.done(n)
+            item = self.outbox.take_file()
             if item is not None:
                 # A superseded file is skipped: the newer one queued behind
                 # it still goes after its rows, and an outage costs one upload.
@@ -507,23 +432,26 @@ class HttpReporter:
                     self._upload_checkpoint(client, item)
                 else:
                     self._upload_recording(client, item)
-                self._done(1)
+                self.outbox.done(1)
 
-    def _upload_checkpoint(self, client: httpx.Client, item: _Item) -> None:
+    def _put_file(self, client: httpx.Client, template: str, item: Item) -> httpx.Response:
         path, episode = item.payload
+        # Re-read per attempt: the file stays on disk until acknowledged.
+        return client.put(
+            run_path(template, self.run_id),
+            params={"episode": episode, "worker": self.worker},
+            content=path.read_bytes(),
+            headers={"Content-Type": "application/octet-stream"},
+        )
 
-        def send() -> httpx.Response:
-            # Re-read per attempt: the file stays on disk until acknowledged.
-            return client.put(
-                run_path(CHECKPOINT_PATH, self.run_id),
-                params={"episode": episode, "worker": self.worker},
-                content=path.read_bytes(),
-                headers={"Content-Type": "application/octet-stream"},
-            )
-
+    def _upload_checkpoint(self, client: httpx.Client, item: Item) -> None:
+        path, episode = item.payload
         try:
             size = path.stat().st_size
-            self._retry(send, f"checkpoint upload (episode {episode})")
+            self._retry(
+                lambda: self._put_file(client, CHECKPOINT_PATH, item),
+                f"checkpoint upload (episode {episode})",
+            )
         except FileNotFoundError:
             return  # superseded (and deleted) by a newer checkpoint while we retried
         except ApiRejected as exc:
@@ -546,20 +474,14 @@ class HttpReporter:
             "run %s: checkpoint at episode %d uploaded (%.1f kB)", self.run_id, episode, size / 1e3
         )
 
-    def _upload_recording(self, client: httpx.Client, item: _Item) -> None:
+    def _upload_recording(self, client: httpx.Client, item: Item) -> None:
         path, episode = item.payload
-
-        def send() -> httpx.Response:
-            return client.put(
-                run_path(RECORDING_PATH, self.run_id),
-                params={"episode": episode, "worker": self.worker},
-                content=path.read_bytes(),
-                headers={"Content-Type": "application/octet-stream"},
-            )
-
         try:
             size = path.stat().st_size
-            self._retry(send, f"recording upload (episode {episode})")
+            self._retry(
+                lambda: self._put_file(client, RECORDING_PATH, item),
+                f"recording upload (episode {episode})",
+            )
         except FileNotFoundError:
             return  # superseded (and deleted) by a newer recording while we retried
         except ApiRejected as exc:
@@ -568,10 +490,6 @@ class HttpReporter:
         else:
             self.stats.bytes_recordings += size
         path.unlink(missing_ok=True)
-
-    def heartbeat_once(self, client: httpx.Client) -> dict[str, Any] | None:
-        """One heartbeat now (see :class:`LeaseKeeper`); None if the API did not answer."""
-        return self.lease.beat_once(client)
 
     def _on_cancelled(self) -> None:
         self.cancelled = True

@@ -9,7 +9,15 @@ from dataclasses import dataclass
 import httpx
 import pytest
 
-from worker.client.http import Aborted, ApiRejected, Retry, api_base, auth_headers, make_client
+from worker.client.http import (
+    Aborted,
+    ApiRejected,
+    Backoff,
+    Retry,
+    api_base,
+    auth_headers,
+    make_client,
+)
 
 
 @dataclass
@@ -36,8 +44,7 @@ def answers(*items: int | Exception):
 def policy(lost: list[str] | None = None, aborted: threading.Event | None = None):
     stats = Stats()
     retry = Retry(
-        0.01,
-        0.04,
+        Backoff(0.01, 0.04),
         aborted or threading.Event(),
         (lost if lost is not None else []).append,
         stats,

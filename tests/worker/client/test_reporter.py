@@ -22,12 +22,13 @@ import pytest
 from tests.e2e.support import checkpoint_episode, create_run, get_run, metrics, stored_checkpoint
 from tests.support.records import TRAINABLE as TINY
 from tests.support.server import TOKEN, LiveServer, TcpGate, wait_until
-from worker.client.reporter import HttpReporter
+from worker.client.http import Backoff, Connection
+from worker.client.reporter import HttpReporter, ReporterOptions
 
 pytestmark = pytest.mark.slow
 
 WORKER = "unit-test:1"
-FAST = {"batch_seconds": 0.1, "backoff_initial": 0.05, "backoff_max": 0.4, "heartbeat_seconds": 0.3}
+FAST = ReporterOptions(batch_seconds=0.1, backoff=Backoff(0.05, 0.4), heartbeat_seconds=0.3)
 
 
 #: run id -> the lease token its claim gave out (the reporter sends it with every call)
@@ -88,13 +89,11 @@ def test_buffers_while_unreachable_then_delivers_everything(
 ):
     gate = TcpGate(live_server.port)  # closed: connection refused, the server keeps its state
     rep = HttpReporter(
-        gate.url,
+        Connection(gate.url, TOKEN, LEASES[claimed]),
         claimed,
         WORKER,
-        TOKEN,
         spool_dir=tmp_path / "spool",
-        lease=LEASES[claimed],
-        **FAST,
+        options=FAST,
     )
     rep.start()
     rng = np.random.default_rng(0)
@@ -133,7 +132,7 @@ def test_buffers_while_unreachable_then_delivers_everything(
         opened = time.monotonic()
         assert rep.flush(timeout=30)
         # Capped backoff: delivery resumes within one maximal delay of the API's return.
-        assert time.monotonic() - opened < FAST["backoff_max"] + 2.5
+        assert time.monotonic() - opened < FAST.backoff.maximum + 2.5
         assert rep.finish("succeeded")
     finally:
         rep.close()
@@ -164,13 +163,11 @@ def test_buffers_while_unreachable_then_delivers_everything(
 def test_checkpoints_follow_their_rows(live_server: LiveServer, api, claimed: int, tmp_path: Path):
     """With the API up, every checkpoint upload comes after the rows it covers."""
     rep = HttpReporter(
-        live_server.url,
+        Connection(live_server.url, TOKEN, LEASES[claimed]),
         claimed,
         WORKER,
-        TOKEN,
         spool_dir=tmp_path / "spool",
-        lease=LEASES[claimed],
-        **FAST,
+        options=FAST,
     )
     ckpt = tmp_path / "checkpoint.pt"
     with rep:
@@ -192,14 +189,11 @@ def test_hung_api_does_not_block_training(
 ):
     """A frozen server (SIGSTOP): requests time out and are retried; nothing is lost."""
     rep = HttpReporter(
-        live_server.url,
+        Connection(live_server.url, TOKEN, LEASES[claimed], timeout=1.0),
         claimed,
         WORKER,
-        TOKEN,
         spool_dir=tmp_path / "spool",
-        timeout=1.0,
-        lease=LEASES[claimed],
-        **FAST,
+        options=FAST,
     )
     assert live_server.proc is not None
     pid = live_server.proc.pid
@@ -224,13 +218,11 @@ def test_cancellation_reaches_should_stop(
     live_server: LiveServer, api, claimed: int, tmp_path: Path
 ):
     rep = HttpReporter(
-        live_server.url,
+        Connection(live_server.url, TOKEN, LEASES[claimed]),
         claimed,
         WORKER,
-        TOKEN,
         spool_dir=tmp_path / "spool",
-        lease=LEASES[claimed],
-        **FAST,
+        options=FAST,
     )
     with rep:
         for i in range(5):
@@ -250,13 +242,11 @@ def test_lost_lease_stops_without_uploading(
 ):
     """A reporter whose worker does not hold the lease stops at once and stores nothing."""
     rep = HttpReporter(
-        live_server.url,
+        Connection(live_server.url, TOKEN, "a-guessed-lease"),
         claimed,
         "intruder:2",
-        TOKEN,
         spool_dir=tmp_path / "s",
-        lease="a-guessed-lease",
-        **FAST,
+        options=FAST,
     )
     with rep:
         rep.episode(episode_row(0))
@@ -270,13 +260,11 @@ def test_lost_lease_stops_without_uploading(
 def test_rejected_records_stop_the_run(live_server: LiveServer, api, claimed: int, tmp_path: Path):
     """A record the API refuses for good (422) stops training and is reported, not retried."""
     rep = HttpReporter(
-        live_server.url,
+        Connection(live_server.url, TOKEN, LEASES[claimed]),
         claimed,
         WORKER,
-        TOKEN,
         spool_dir=tmp_path / "spool",
-        lease=LEASES[claimed],
-        **FAST,
+        options=FAST,
     )
     with rep:
         rep.episode({"episode": 0, "env_steps": -5})
