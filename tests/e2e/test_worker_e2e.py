@@ -223,6 +223,25 @@ def test_sigterm_flushes_and_leaves_run_for_requeue(live_server, api, spawn_work
     wait_until(lambda: not worker.group_alive(), 10, 0.1, "the worker's children to exit")
 
 
+def test_sigterm_to_the_process_group_leaves_run_for_requeue(live_server, api, spawn_worker):
+    """SIGTERM to the worker's whole process group (``kill -- -PGID``, systemd stopping the
+    service) reaches its collector process too: the collector leaves the signal to the
+    worker, so the run is given back as after a SIGTERM to the worker alone, not failed."""
+    run_id = create_run(api, {**TINY, "steps": 5000, "pipeline": True})
+    worker = spawn_worker()
+    wait_until(lambda: get_run(api, run_id)["episodes"] >= 2, 60, 0.1, "two episodes")
+    assert len(worker.group_alive()) >= 2, "the worker and its collector process"
+    os.killpg(worker.pid, signal.SIGTERM)
+    assert worker.wait(30) == 0, worker.log()
+    run = get_run(api, run_id)
+    assert (run["status"], run["worker"], run["error"]) == ("queued", None, None), run
+    rows = [r["episode"] for r in metrics(api, run_id)["episodes"]]
+    assert sorted(rows) == list(range(len(rows)))
+    assert checkpoint_episode(api, run_id) == len(rows)
+    assert "interrupted, requeued (flushed)" in worker.log()
+    wait_until(lambda: not worker.group_alive(), 10, 0.1, "the worker's children to exit")
+
+
 def test_worker_run_flag_trains_that_run_ahead_of_the_queue(live_server, api, spawn_worker):
     """`ugarl worker --run ID` trains the queued run ID, not the queue's first, then exits."""
     first, second = create_run(api, TINY), create_run(api, {**TINY, "seed": 1})

@@ -15,6 +15,7 @@ import logging
 import os
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 import traceback
@@ -74,6 +75,14 @@ def error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
 
 
+def _signalled_collector(exc: BaseException) -> bool:
+    """Whether ``exc`` says the collector process was ended by a signal."""
+    pipeline = sys.modules.get("worker.core.pipeline")  # loaded with train(); no torch here
+    return (
+        pipeline is not None and isinstance(exc, pipeline.CollectorDied) and exc.signal is not None
+    )
+
+
 _AT_FORK_REGISTERED = False
 
 
@@ -116,7 +125,8 @@ class Worker:
         if not _AT_FORK_REGISTERED:
             # train() forks its collector process; inheriting these handlers would
             # make the child swallow SIGTERM (it would only set flags in its copy
-            # of this object), so an orphaned child could only be SIGKILLed.
+            # of this object). The collector then ignores both signals on purpose,
+            # leaving them to this process, and dies with it (worker/core/pipeline.py).
             os.register_at_fork(after_in_child=_default_signals)
             _AT_FORK_REGISTERED = True
 
@@ -277,9 +287,15 @@ class Worker:
             log.error("run %s: %s; the server failed the run, nothing to train", rep.run_id, exc)
             return "not resumed: the server's checkpoint is unusable (the run is failed)"
         except Exception as exc:
-            error = error_text(exc)
-            tb = traceback.format_exc()
-            log.error("run %s failed: %s", rep.run_id, error)
+            if self.shutdown.is_set() and _signalled_collector(exc):
+                # A signal to the whole process group reached the collector too (before it
+                # could ignore it): an interruption like ours, resumed from the checkpoint.
+                log.warning("run %s: %s during shutdown; leaving it for requeue", rep.run_id, exc)
+                rep.request_stop()
+            else:
+                error = error_text(exc)
+                tb = traceback.format_exc()
+                log.error("run %s failed: %s", rep.run_id, error)
 
         if rep.lost:
             rep.abort()

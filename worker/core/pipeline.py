@@ -83,8 +83,12 @@ def _serve(
     # The fork copied the parent's end of the pipe; closing it here is what lets
     # recv() see EOF once the parent is gone.
     parent_end.close()
+    # SIGINT and SIGTERM are the parent's to handle: one sent to the whole process group
+    # (Ctrl-C, `kill -- -PGID`, systemd) must not end the collector before the learner has
+    # stopped at its cycle boundary. The child still ends with its parent (PDEATHSIG, EOF).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _die_with_parent(parent_pid)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     collector_process()
     collector: Collector | None = None
     try:
@@ -116,7 +120,11 @@ def _serve(
 
 
 class CollectorDied(RuntimeError):
-    """The collector process raised or exited."""
+    """The collector process raised or exited; ``signal``: the signal that ended it, if one did."""
+
+    def __init__(self, message: str, signal: int | None = None) -> None:
+        super().__init__(message)
+        self.signal = signal
 
 
 class ProcessCollector:
@@ -157,8 +165,11 @@ class ProcessCollector:
         try:
             status, payload = self._conn.recv()
         except (EOFError, OSError) as exc:
+            self._proc.join(timeout=1)  # its exit code is known once it is reaped
+            code = self._proc.exitcode
             raise CollectorDied(
-                f"the collector process exited (exit code {self._proc.exitcode})"
+                f"the collector process exited (exit code {code})",
+                signal=-code if code is not None and code < 0 else None,
             ) from exc
         if status == "error":
             summary, tb = payload
