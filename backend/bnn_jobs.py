@@ -76,7 +76,9 @@ class MoonsJobs:
             threading.Thread(
                 target=self._follow, args=(self._proc, self._counter), daemon=True
             ).start()
-            return self.state()
+            started = self.state()
+            assert started is not None  # the job set above
+            return started
 
     def _follow(self, proc: subprocess.Popen[str], job_id: int) -> None:
         timer = threading.Timer(TIMEOUT_SECONDS, proc.kill)

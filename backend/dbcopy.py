@@ -19,13 +19,14 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, Table, func, select, text, update
 
 from backend.db import Database, alembic_config
-from backend.models import ChangeCounter, EpisodeMetric, EvalMetric, Grid, Run, Sweep
+from backend.models import Base, ChangeCounter, EpisodeMetric, EvalMetric, Grid, Run, Sweep
 
 #: Tables in foreign-key order (parents first).
 TABLES: tuple[Table, ...] = tuple(
-    m.__table__  # type: ignore[misc]
-    for m in (Sweep, Run, EpisodeMetric, EvalMetric, Grid)
+    Base.metadata.tables[m.__tablename__] for m in (Sweep, Run, EpisodeMetric, EvalMetric, Grid)
 )
+#: The tables with a serial id.
+SERIAL: tuple[Table, ...] = TABLES[:2]
 #: Rows per INSERT batch.
 BATCH = 2000
 
@@ -70,7 +71,7 @@ def copy_database(
         target.migrate()
         counts: dict[str, int] = {}
         with source.read_engine.connect() as src, target.write_engine.begin() as dst:
-            for table in (Sweep.__table__, Run.__table__):
+            for table in SERIAL:
                 n = dst.scalar(select(func.count()).select_from(table)) or 0
                 if n:
                     raise CopyError(
@@ -112,7 +113,7 @@ def _copy_table(
 
 def _advance_sequences(dst: Connection) -> None:
     """Rows were inserted with their ids: move each serial sequence past the largest."""
-    for table in (Sweep.__table__, Run.__table__):
+    for table in SERIAL:
         dst.execute(
             text(
                 f"SELECT setval(pg_get_serial_sequence('{table.name}', 'id'), "

@@ -219,8 +219,8 @@ class Broadcaster:
     def publish(self, event: str, payload: dict[str, object]) -> None:
         """Send an event from any thread (route handlers run in a thread pool)."""
         ev = Event(event, json.dumps(payload))
-        if event == "run_deleted" and isinstance(payload.get("id"), int):
-            ev = Event(event, ev.data, None, payload["id"])
+        if event == "run_deleted" and isinstance(deleted := payload.get("id"), int):
+            ev = Event(event, ev.data, None, deleted)
         if self._loop is None or self._loop.is_closed():
             return
         try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 
 from alembic import context
+from sqlalchemy.engine import Connection
 
 from backend.models import Base
 
@@ -47,14 +48,14 @@ def run_migrations_online() -> None:
         db.dispose()
 
 
-def _run(connection: object) -> None:
+def _run(connection: Connection) -> None:
     # render_as_batch: SQLite cannot ALTER most things; batch mode copies tables.
     context.configure(connection=connection, target_metadata=target_metadata, render_as_batch=True)
     with context.begin_transaction():
         context.run_migrations()
     # Commit what begin_transaction left open on an externally supplied connection.
-    if getattr(connection, "in_transaction", lambda: False)():
-        connection.commit()  # type: ignore[attr-defined]
+    if connection.in_transaction():
+        connection.commit()
 
 
 if context.is_offline_mode():

@@ -9,13 +9,13 @@ scales with the cube of the training points.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
 #: Panels (a)-(f) of Fig. 2, in the paper's order.
 MoonModel = Literal["gp", "mc_dropout", "concrete_dropout", "ensemble", "svi", "kbnn"]
-MOON_MODELS: tuple[str, ...] = MoonModel.__args__  # type: ignore[attr-defined]
+MOON_MODELS: tuple[MoonModel, ...] = get_args(MoonModel)
 MOON_LABELS = {
     "gp": "Gaussian Process",
     "mc_dropout": "MC Dropout",

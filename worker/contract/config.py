@@ -234,7 +234,7 @@ class TrainConfig(BaseModel):
 
     # --- uncertainty-based sampling (paper IV-A) ---------------------------
     goal_selection: GoalSelection = Field(
-        None,  # type: ignore[assignment]  # resolved by _resolve_goal_selection
+        None,  # resolved by _resolve_goal_selection
         validate_default=True,
         description="How the exploration goal is picked from the candidates: highest variance "
         "(paper), in proportion to sigma, or uniform. Default: argmax, uniform for the nn critic.",
@@ -412,7 +412,7 @@ class TrainConfig(BaseModel):
     )
 
     record: RecordMode = Field(
-        None,  # type: ignore[assignment]  # resolved by _resolve_record
+        None,  # resolved by _resolve_record
         validate_default=True,
         description="Rerun recording (recording.rrd): 'all' = every training and evaluation "
         "episode in 3-D with its candidate goals and grids, 'evaluations' = evaluation episodes "

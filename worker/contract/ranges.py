@@ -42,7 +42,10 @@ class RangeError(ValueError):
 def _adapter(name: str) -> TypeAdapter[Any]:
     """A validator for one config field: its type plus its range constraints."""
     info = TrainConfig.model_fields[name]
-    annotated = Annotated[(info.annotation, *info.metadata)] if info.metadata else info.annotation
+    # a type expression built at run time: the checker cannot follow it, pydantic does
+    annotated: Any = (
+        Annotated[(info.annotation, *info.metadata)] if info.metadata else info.annotation
+    )
     return TypeAdapter(annotated)
 
 

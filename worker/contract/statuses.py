@@ -23,7 +23,7 @@ CANCELLED: RunStatus = "cancelled"
 FinishStatus = Literal["succeeded", "failed", "cancelled"]
 
 #: Every status, in lifecycle order (the database's CHECK constraint lists the same).
-RUN_STATUSES: tuple[RunStatus, ...] = RunStatus.__args__  # type: ignore[attr-defined]
+RUN_STATUSES: tuple[RunStatus, ...] = get_args(RunStatus)
 #: Statuses a run never leaves on its own (only ``retry`` or ``delete`` touch it).
 FINISHED_STATUSES: frozenset[str] = frozenset(get_args(FinishStatus))
 #: Statuses of a run that still needs or holds a worker.

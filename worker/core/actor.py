@@ -14,7 +14,8 @@ is the same for the ``max_action`` of 1.0 that every task uses.
 from __future__ import annotations
 
 import itertools
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, cast
 
 import torch
 import torch.nn.functional as F
@@ -46,6 +47,11 @@ class Actor(nn.Module):
         dims = [in_dim] + [hidden] * layers
         self.hidden_layers = nn.ModuleList(nn.Linear(i, o) for i, o in itertools.pairwise(dims))
         self.out = nn.Linear(hidden, act_dim)
+
+    @property
+    def linear_layers(self) -> list[nn.Linear]:
+        """Every linear layer, input first (``nn.ModuleList`` is typed as holding any Module)."""
+        return [*cast("Sequence[nn.Linear]", self.hidden_layers), self.out]
 
     def forward(self, x: Tensor) -> Tensor:
         """Actions ``max_action * tanh(MLP(x))``; x is ``[B, in]`` (or ``[in]``)."""

@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -118,11 +119,14 @@ def eval_episodes_per_cycle(cfg: TrainConfig) -> int:
 
 def task_dims(task: Task) -> Dims:
     space = task.env.observation_space
-    return Dims(
-        obs=space["observation"].shape[0],
-        goal=space["desired_goal"].shape[0],
-        act=task.env.action_space.shape[0],
+    assert isinstance(space, gym.spaces.Dict), "goal envs observe a dict"
+    obs, goal, act = (
+        space["observation"].shape,
+        space["desired_goal"].shape,
+        task.env.action_space.shape,
     )
+    assert obs is not None and goal is not None and act is not None, "Box spaces have shapes"
+    return Dims(obs=obs[0], goal=goal[0], act=act[0])
 
 
 class Collector:

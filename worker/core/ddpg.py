@@ -31,15 +31,16 @@ import contextlib
 import copy
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 from torch import nn
 
 from worker.contract.config import TrainConfig
-from worker.core.actor import make_actor
+from worker.core.actor import Actor, make_actor
 from worker.core.critics import Critic, make_critic, predictive
+from worker.core.critics.ensemble import EnsembleCritic
 from worker.core.device import resolve_device
 from worker.core.normalizer import Normalizer
 from worker.core.precision import full_precision, learner_autocast, resolve
@@ -79,7 +80,7 @@ class Policy:
         self.dims = dims
         #: Where the networks live: the CPU for rollouts, the learner's device for learning.
         self.device = torch.device("cpu") if device is None else device
-        self.actor: nn.Module = make_actor(cfg, dims.obs + dims.goal, dims.act).to(self.device)
+        self.actor: Actor = make_actor(cfg, dims.obs + dims.goal, dims.act).to(self.device)
         self.critic: Critic = make_critic(cfg, dims.obs + dims.goal + dims.act).to(self.device)
         self.o_norm = Normalizer(dims.obs, clip=cfg.norm_clip)
         self.g_norm = Normalizer(dims.goal, clip=cfg.norm_clip)
@@ -116,7 +117,7 @@ class Policy:
         if self._np_actor is None:
             self._np_actor = [
                 (lin.weight.detach().cpu().numpy().T.copy(), lin.bias.detach().cpu().numpy().copy())
-                for lin in [*self.actor.hidden_layers, self.actor.out]
+                for lin in self.actor.linear_layers
             ]
         h = self.inputs(o, g).numpy()
         *hidden, (w_out, b_out) = self._np_actor
@@ -299,7 +300,7 @@ class DDPG:
         if self.ensemble:
             if self.cfg.actor_q == "sample":
                 m = int(self.rng.integers(self.cfg.ensemble_size))
-                return self.critic.forward_member(xa, m)  # type: ignore[attr-defined]
+                return cast(EnsembleCritic, self.critic).forward_member(xa, m)
             return self.critic(xa).mean(0, keepdim=True)
         samples = (
             self.cfg.mc_samples if self.cfg.actor_q == "mean" and self.critic.stochastic else 1

@@ -38,7 +38,7 @@ def select_goal(scores: np.ndarray, rule: GoalSelection, rng: np.random.Generato
     raise ValueError(f"goal_selection: unknown rule {rule!r}")
 
 
-def score_summary(scores: np.ndarray, chosen: int) -> dict[str, float]:
+def score_summary(scores: np.ndarray, chosen: int) -> dict[str, float | None]:
     """Summary statistics of the candidate scores recorded with each episode."""
     return {
         "score_mean": float(scores.mean()),

@@ -200,7 +200,8 @@ def _claim_components(
                 svals, note = _bench_values(runs, claim, sel)
             else:
                 svals = _run_values(runs, fig, claim, measure, sel, metric)
-            for base_flt in claim.baseline or [None]:
+            bases: list[dict[str, Any] | None] = [*claim.baseline] if claim.baseline else [None]
+            for base_flt in bases:
                 if base_flt is None:
                     bvals: Values | None = None
                 elif bench:
@@ -314,7 +315,7 @@ def claim_results(runs: StudyRuns, figs: list[Figure]) -> list[dict[str, Any]]:
     """Every claim of ``figs`` with per-phase components, Holm-adjusted p and verdicts."""
     reg = runs.study.registration
     alpha = reg.alpha if reg is not None else 0.05
-    out = []
+    out: list[dict[str, Any]] = []
     for fig in figs:
         for claim in fig.claims:
             phases, note = _claim_components(runs, fig, claim, alpha)

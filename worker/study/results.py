@@ -231,7 +231,7 @@ def _heatmap_row(runs: StudyRuns, fig: Figure, flt: Filter) -> dict[str, Any]:
         key=lambda kv: (kv[1]["status"] != "succeeded", not runs.confirmatory(kv[1]), kv[0]),
     )
     row: dict[str, Any] = {"label": label(flt), "filter": flt, "seed": None, "run_id": None}
-    cells = []
+    cells: list[dict[str, Any]] = []
     for seed, run in order:
         if run["status"] not in ("succeeded", "running"):
             continue
@@ -271,12 +271,12 @@ def _table(runs: StudyRuns, fig: Figure) -> dict[str, Any]:
     base = None
     for flt in fig.lines:
         cfg = resolve(fig, flt, fig.task)
-        secs = [
+        times = [
             runs.source.wall_time(r["id"])
             for r in runs.of(cfg).values()
             if r["status"] == "succeeded"
         ]
-        secs = [s for s in secs if s is not None]
+        secs = [s for s in times if s is not None]
         med = statistics.median(secs) if secs else None
         if base is None:
             base = med

@@ -162,9 +162,9 @@ def wanted(
         raise StudyError(f"--where {shown}: selects none of the chosen figures' configs")
     for fig in study.figures:  # tag a config with every figure that draws it
         for cfg in figure_configs(fig):
-            w = out.get(config_key(cfg))
-            if w is not None and fig.id not in w.figures:
-                w.figures.append(fig.id)
+            found = out.get(config_key(cfg))
+            if found is not None and fig.id not in found.figures:
+                found.figures.append(fig.id)
     return out
 
 

@@ -194,10 +194,10 @@ class CsvSource:
             self._evals.setdefault(int(e["run_id"]), []).append(rec)
         self._grids: dict[tuple[int, int], Record] = {}
         for g in rows("grids.csv"):
-            rec = {k: json.loads(g[k]) if g[k] else None for k in GRID_COLUMNS[2:]}
-            rec["episode"] = int(g["episode"])
-            rec["values"] = np.asarray(rec["values"], dtype=np.float32).astype(np.float64)
-            self._grids[(int(g["run_id"]), rec["episode"])] = rec
+            grid: Record = {k: json.loads(g[k]) if g[k] else None for k in GRID_COLUMNS[2:]}
+            episode = grid["episode"] = int(g["episode"])
+            grid["values"] = np.asarray(grid["values"], dtype=np.float32).astype(np.float64)
+            self._grids[(int(g["run_id"]), episode)] = grid
         self._lists = {int(r["run_id"]): json.loads(r["episodes"]) for r in rows("grid_lists.csv")}
 
     def runs(self, tag: str) -> list[Record]:

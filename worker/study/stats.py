@@ -37,6 +37,9 @@ from typing import Any
 
 import numpy as np
 
+#: Seed values or differences: a list or a 1-D array.
+Values = Sequence[float] | np.ndarray
+
 CONFIDENCE = 0.95
 RESAMPLES = 9999
 OBSTACLE_RADIUS = 0.1
@@ -176,7 +179,7 @@ def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.mean(x, axis=axis)
 
 
-def mean_ci(values: Sequence[float], seed: int = 0, resamples: int = RESAMPLES) -> Interval:
+def mean_ci(values: Values, seed: int = 0, resamples: int = RESAMPLES) -> Interval:
     """Mean over seeds with a percentile-bootstrap 95% CI."""
     a = np.asarray([v for v in values if v is not None], dtype=np.float64)
     if len(a) == 0:
@@ -195,7 +198,7 @@ def mean_ci(values: Sequence[float], seed: int = 0, resamples: int = RESAMPLES) 
     return Interval(float(a.mean()), float(ci.low), float(ci.high), (len(a),))
 
 
-def mean_t_bands(columns: Sequence[Sequence[float]]) -> list[Interval]:
+def mean_t_bands(columns: Sequence[Values]) -> list[Interval]:
     """Mean and 95% t-interval of each column (the points of a curve); no band below 2."""
     out = []
     for col in columns:
@@ -208,9 +211,7 @@ def mean_t_bands(columns: Sequence[Sequence[float]]) -> list[Interval]:
     return out
 
 
-def compare_ci(
-    a_values: Sequence[float], b_values: Sequence[float], ratio: bool = False, seed: int = 0
-) -> Interval:
+def compare_ci(a_values: Values, b_values: Values, ratio: bool = False, seed: int = 0) -> Interval:
     """mean(a) - mean(b) (or mean(a) / mean(b)), each group resampled on its own."""
     a = np.asarray([v for v in a_values if v is not None], dtype=np.float64)
     b = np.asarray([v for v in b_values if v is not None], dtype=np.float64)
@@ -246,7 +247,7 @@ EXACT_FLIPS_MAX_N = 16
 RANDOM_FLIPS = 65_536
 
 
-def t_interval(d: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float]:
+def t_interval(d: Values, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Student-t interval for the mean of ``d`` (n - 1 degrees of freedom); needs n >= 2."""
     a = np.asarray(d, dtype=np.float64)
     n = len(a)
@@ -256,7 +257,7 @@ def t_interval(d: Sequence[float], confidence: float = CONFIDENCE) -> tuple[floa
     return float(a.mean() - half), float(a.mean() + half)
 
 
-def t_pvalues(d: Sequence[float], reference: float = 0.0) -> tuple[float, float]:
+def t_pvalues(d: Values, reference: float = 0.0) -> tuple[float, float]:
     """One-sided p-values of the one-sample t-test of mean(d) against ``reference``:
     (H1: mean > reference, H1: mean < reference). With no spread the data decide alone."""
     a = np.asarray(d, dtype=np.float64) - reference
@@ -274,9 +275,7 @@ def t_pvalues(d: Sequence[float], reference: float = 0.0) -> tuple[float, float]
     return float(dist.sf(t)), float(dist.cdf(t))
 
 
-def sign_flip_pvalues(
-    d: Sequence[float], reference: float = 0.0, seed: int = 0
-) -> tuple[float, float]:
+def sign_flip_pvalues(d: Values, reference: float = 0.0, seed: int = 0) -> tuple[float, float]:
     """Exact sign-flip permutation test of mean(d) against ``reference``: under H0 each
     d_i - reference is symmetric about 0, so all 2^n sign patterns are equally likely.
     Returns one-sided p-values (H1: mean > reference, H1: mean < reference), each the share
@@ -300,7 +299,7 @@ def sign_flip_pvalues(
 
 
 def welch_interval(
-    a: Sequence[float], b: Sequence[float], confidence: float = CONFIDENCE
+    a: Values, b: Values, confidence: float = CONFIDENCE
 ) -> tuple[float, float, float]:
     """mean(a) - mean(b) with Welch's t-interval: (estimate, low, high); needs 2 per group."""
     x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
@@ -314,9 +313,7 @@ def welch_interval(
     return est, float(est - half), float(est + half)
 
 
-def welch_pvalues(
-    a: Sequence[float], b: Sequence[float], shift: float = 0.0
-) -> tuple[float, float]:
+def welch_pvalues(a: Values, b: Values, shift: float = 0.0) -> tuple[float, float]:
     """One-sided Welch t-test p-values of mean(a) - mean(b) against ``shift``."""
     x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     va, vb = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
@@ -329,9 +326,7 @@ def welch_pvalues(
     return float(dist.sf(diff / se)), float(dist.cdf(diff / se))
 
 
-def two_sample_permutation_pvalues(
-    a: Sequence[float], b: Sequence[float], shift: float = 0.0
-) -> tuple[float, float]:
+def two_sample_permutation_pvalues(a: Values, b: Values, shift: float = 0.0) -> tuple[float, float]:
     """Exact permutation test of mean(a) - mean(b) against ``shift`` (every split of the
     pooled values into groups of the two sizes): one-sided p-values (greater, less)."""
     x = np.asarray(a, dtype=np.float64) - shift
@@ -384,7 +379,7 @@ class MeanTest:
 
 
 def mean_test(
-    d: Sequence[float],
+    d: Values,
     hold_reference: float,
     contra_reference: float,
     hold_above: bool = True,
@@ -413,8 +408,8 @@ def mean_test(
 
 
 def unpaired_test(
-    a: Sequence[float],
-    b: Sequence[float],
+    a: Values,
+    b: Values,
     hold_reference: float,
     contra_reference: float,
     hold_above: bool = True,

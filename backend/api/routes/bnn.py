@@ -23,7 +23,7 @@ router = APIRouter(prefix="/bnn", tags=["bnn"])
 def start(cfg: MoonsConfig, request: Request) -> dict[str, Any]:
     """Start a Fig. 2 job; 409 while another one runs."""
     try:
-        return jobs_of(request.app.state).start(cfg)  # type: ignore[return-value]
+        return jobs_of(request.app.state).start(cfg)
     except JobBusy as e:
         raise HTTPException(status_code=409, detail=str(e)) from None
 

@@ -254,7 +254,7 @@ def run_moons(cfg: MoonsConfig, on_progress: Progress | None = None) -> dict[str
     data = moons_data(cfg)
     xs, ys, points = grid_points(np.r_[data["x"], data["x_test"]], cfg.grid)
     far = far_mask(points, data["x"])
-    panels = []
+    panels: list[dict[str, Any]] = []
     total = len(cfg.models)
     for index, name in enumerate(cfg.models):
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -63,9 +64,14 @@ class ConcreteDropoutCritic(Critic):
         self.temperature = temperature
         self.linears = nn.ModuleList(nn.Linear(i, o) for i, o in mlp_dims(in_dim, hidden, layers))
         # The layers that have a dropout in front of them.
-        self._dropped = list(self.linears) if input_dropout else list(self.linears[1:])
+        self._dropped = list(self.lins) if input_dropout else list(self.lins[1:])
         logit = math.log(p) - math.log1p(-p)
         self.p_logits = nn.Parameter(torch.full((len(self._dropped),), logit))
+
+    @property
+    def lins(self) -> Sequence[nn.Linear]:
+        """The linear layers, typed (``nn.ModuleList`` is typed as holding any ``Module``)."""
+        return cast("Sequence[nn.Linear]", self.linears)
 
     def dropout_rates(self) -> list[float]:
         return torch.sigmoid(self.p_logits.detach()).tolist()
@@ -80,7 +86,7 @@ class ConcreteDropoutCritic(Critic):
         u = (k + 1/2) / 65536, k = 0..65535: never 0 or 1, so logit(u) is finite without the
         reference code's eps, and |logit(u)| <= 11.8.
         """
-        w = self.linears[0].weight
+        w = self.lins[0].weight
         dims = [lin.in_features for lin in self._dropped]
         sizes = [samples * batch * d for d in dims]
         n = sum(sizes)
@@ -137,7 +143,7 @@ class ConcreteDropoutCritic(Critic):
                 return draws[i].mul_(-inv_t).add_(offsets[i]).sigmoid_()
             return torch.sigmoid(torch.add(offsets[i], draws[i], alpha=-inv_t))
 
-        first = self.linears[0]
+        first = self.lins[0]
         if self.input_dropout:
             i = next(it)
             xb, kb = blocks(x.unsqueeze(0).expand(s, b, -1), keep(i), s)
@@ -149,8 +155,8 @@ class ConcreteDropoutCritic(Critic):
                 # A copy, never a view: with b = 1 an expanded reshape has stride 0 over the
                 # samples, and the in-place mask/ReLU below would write one row S times.
                 z = z.repeat(s, 1)
-        last = len(self.linears) - 1
-        for layer, lin in enumerate(self.linears[1:], start=1):
+        last = len(self.lins) - 1
+        for layer, lin in enumerate(self.lins[1:], start=1):
             i = next(it)
             # relu_ on z itself, not a view of it (see masks.masked_relu). With autograd, the
             # gradient of keep needs relu(z): keep it, multiply out of place.

@@ -12,6 +12,7 @@ rate so E[mask * scale] = 1 exactly.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -61,9 +62,14 @@ class MCDropoutCritic(Critic):
         self.p = drops / LANES
         self._scale = 1.0 / (1.0 - self.p)
         # Widths of the dropped activations, one per dropout layer.
-        self._mask_dims = [lin.in_features for lin in self.linears]
+        self._mask_dims = [lin.in_features for lin in self.lins]
         if not input_dropout:
             self._mask_dims = self._mask_dims[1:]
+
+    @property
+    def lins(self) -> Sequence[nn.Linear]:
+        """The linear layers, typed (``nn.ModuleList`` is typed as holding any ``Module``)."""
+        return cast("Sequence[nn.Linear]", self.linears)
 
     def dropout_rates(self) -> list[float]:
         return [self.p] * len(self._mask_dims)
@@ -76,8 +82,8 @@ class MCDropoutCritic(Critic):
         All layers' masks come from one buffer of 64-bit random words, each split into four
         16-bit lanes: one RNG call and one comparison for the whole forward.
         """
-        device = self.linears[0].weight.device
-        dtype = compute_dtype(self.linears[0].weight)
+        device = self.lins[0].weight.device
+        dtype = compute_dtype(self.lins[0].weight)
         sizes = [samples * batch * d for d in self._mask_dims]
         n = sum(sizes)
         lanes = random_lanes(n, device, generator)
@@ -116,7 +122,7 @@ class MCDropoutCritic(Critic):
             masks = list(noise)
         check_noise(masks, s, b, self._mask_dims)
         it = iter(masks)
-        first = self.linears[0]
+        first = self.lins[0]
         if self.input_dropout:
             m = next(it)  # [S, G, in]: rows in G blocks
             h = (x.view(1, m.shape[1], -1, self.in_dim) * m.unsqueeze(2)).view(s * b, -1)
@@ -129,8 +135,8 @@ class MCDropoutCritic(Critic):
                 # A copy, never a view: with b = 1 an expanded reshape has stride 0 over the
                 # samples, and the in-place mask/ReLU below would write one row S times.
                 z = z.repeat(s, 1)
-        last = len(self.linears) - 1
-        for k, lin in enumerate(self.linears[1:], start=1):
+        last = len(self.lins) - 1
+        for k, lin in enumerate(self.lins[1:], start=1):
             h = masked_relu(z, next(it), s)
             w, alpha = self._scaled(lin.weight)
             if k < last:

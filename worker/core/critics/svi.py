@@ -33,6 +33,7 @@ computed by :meth:`Critic.mean_var` / :meth:`SVICritic.mean_var` with ``cfg.mc_s
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -86,6 +87,11 @@ class SVICritic(Critic):
             for i, o in mlp_dims(in_dim, hidden, layers)
         )
 
+    @property
+    def lins(self) -> Sequence[LinearReparameterization]:
+        """The linear layers, typed (``nn.ModuleList`` is typed as holding any ``Module``)."""
+        return cast("Sequence[LinearReparameterization]", self.linears)
+
     def sample_noise(
         self, samples: int, batch: int = 1, generator: torch.Generator | None = None
     ) -> list[Tensor]:
@@ -95,7 +101,7 @@ class SVICritic(Critic):
         them here with the learner's generator, so they are part of its checkpointed state.
         """
         out = []
-        for lin in self.linears:
+        for lin in self.lins:
             mu_w = lin.mu_weight
             kw = {"generator": generator, "device": mu_w.device, "dtype": mu_w.dtype}
             out.append(torch.randn((samples, *mu_w.shape), **kw))
@@ -112,10 +118,10 @@ class SVICritic(Critic):
         ``w = mu + softplus(rho) * eps`` (differentiable in mu and rho); ``noise`` replays
         :meth:`sample_noise`."""
         eps = list(self.sample_noise(samples, 1, generator) if noise is None else noise)
-        if len(eps) != 2 * len(self.linears):
-            raise ValueError(f"noise must be sample_noise(S): {2 * len(self.linears)} tensors")
+        if len(eps) != 2 * len(self.lins):
+            raise ValueError(f"noise must be sample_noise(S): {2 * len(self.lins)} tensors")
         out = []
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(self.lins):
             w = lin.mu_weight + F.softplus(lin.rho_weight) * eps[2 * k]  # [S, out, in]
             b = lin.mu_bias + F.softplus(lin.rho_bias) * eps[2 * k + 1]  # [S, out]
             out.append((w.transpose(1, 2), b.unsqueeze(1)))
@@ -158,7 +164,7 @@ class SVICritic(Critic):
         multiplied by its number of elements.
         """
         terms = []
-        for lin in self.linears:
+        for lin in self.lins:
             for mu, rho, prior_mu, prior_sigma in (
                 (lin.mu_weight, lin.rho_weight, lin.prior_weight_mu, lin.prior_weight_sigma),
                 (lin.mu_bias, lin.rho_bias, lin.prior_bias_mu, lin.prior_bias_sigma),

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import io
 from dataclasses import dataclass, field
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -91,7 +92,7 @@ class Task:
 
         Moves the target site too, so renders show the chosen goal.
         """
-        u = self.env.unwrapped
+        u: Any = self.env.unwrapped  # a gymnasium-robotics Fetch env: untyped attributes
         goal = np.array(goal, dtype=np.float64).reshape(3)
         u.goal = goal
         u._render_callback()  # moves the "target0" site to the goal
@@ -138,7 +139,7 @@ def make_task(cfg: TrainConfig) -> Task:
             max_episode_steps=horizon,
         )
     assert env.spec is not None and env.spec.max_episode_steps == horizon
-    u = env.unwrapped
+    u: Any = env.unwrapped  # a gymnasium-robotics Fetch env: untyped attributes
     obstacle = None
     if cfg.has_obstacle:
         lo, hi = u.obstacle_box

@@ -69,7 +69,11 @@ DEFAULT_OBSTACLE_SIZE = (0.03, 0.03, 0.08)
 _SETTLE_STEPS = 20  # env steps to move the gripper onto a non-default plane at setup
 
 
-def obstacle_xml(pos: Sequence[float], size: Sequence[float]) -> str:
+#: A point or half-extents in metres: a list or a [3] array.
+Vec3 = Sequence[float] | np.ndarray
+
+
+def obstacle_xml(pos: Vec3, size: Vec3) -> str:
     """MJCF text of reach.xml plus a static box obstacle (centre ``pos``, half-extents ``size``).
 
     Includes and mesh/texture directories are made absolute so the file loads
@@ -100,7 +104,9 @@ def obstacle_xml(pos: Sequence[float], size: Sequence[float]) -> str:
     return src.replace("</worldbody>", body + "\t</worldbody>", 1)
 
 
-def write_obstacle_xml(pos: Sequence[float], size: Sequence[float]) -> str:
+def write_obstacle_xml(
+    pos: Sequence[float] | np.ndarray, size: Sequence[float] | np.ndarray
+) -> str:
     """Write :func:`obstacle_xml` into a cache dir (content-addressed, atomic); return its path."""
     text = obstacle_xml(pos, size)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
@@ -129,6 +135,9 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
             without an obstacle the stock Reach reward and 0.05 m threshold apply).
         horizon: episode length T, used for ``info["is_safe_success"]`` on the last step.
     """
+
+    #: set by the Fetch base class at reset (the start of the gripper); re-read for 2-D tasks
+    initial_gripper_xpos: np.ndarray
 
     def __init__(
         self,
@@ -394,7 +403,7 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
 
 def _register() -> None:
     entry = f"{__name__}:FetchReachVariantEnv"
-    specs = {
+    specs: dict[str, tuple[dict[str, Any], int]] = {
         "ugarl/FetchReach2D-v0": ({"planar": True}, 50),
         "ugarl/FetchReachObstacle-v0": ({"obstacle_pos": DEFAULT_OBSTACLE_POS}, 100),
         "ugarl/FetchReachObstacle2D-v0": (

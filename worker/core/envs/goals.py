@@ -16,6 +16,7 @@ with ``alpha1 = 1, alpha2 = 0`` it is the plain Fetch reward ``-(d > threshold)`
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,8 +48,9 @@ class GoalDistribution:
     exclude_high: np.ndarray | None = None
 
     @classmethod
-    def from_env(cls, env: object) -> GoalDistribution:
-        """Read the distribution's parameters off an (unwrapped) Fetch env."""
+    def from_env(cls, env: Any) -> GoalDistribution:
+        """Read the distribution's parameters off an (unwrapped) Fetch env (gymnasium-robotics'
+        envs are untyped: their attributes are read as they are)."""
         u = getattr(env, "unwrapped", env)
         has_object = bool(u.has_object)
         obstacle = getattr(u, "obstacle_box", None)
@@ -81,6 +83,7 @@ class GoalDistribution:
         """[3] upper corner of the goal region."""
         hi = self.center + self.target_range
         if self.has_object:
+            assert self.height_offset is not None, "object tasks have the table's height"
             hi = hi + self.target_offset
             hi[2] = self.height_offset + (AIR_HEIGHT if self.target_in_the_air else 0.0)
         if self.fixed_z is not None:
