@@ -68,6 +68,10 @@ def test_concurrent_claimers_never_get_the_same_run(db: Database, settings: Sett
             )
 
 
+OPERATIONS = ("claim", "beat", "upload", "cancel", "sweep", "expire")
+ROUNDS = 15
+
+
 def test_mixed_writers_do_not_deadlock(db: Database, settings: Settings) -> None:
     """Claims, heartbeats, uploads, cancels, sweep cancels and lease expiry, all at once."""
     queue(db, 10)
@@ -89,7 +93,7 @@ def test_mixed_writers_do_not_deadlock(db: Database, settings: Settings) -> None
         held: dict[int, str] = {}  # run -> its lease token
         try:
             while not stop.is_set():
-                op = rng.choice(("claim", "beat", "upload", "cancel", "sweep", "expire"))
+                op = rng.choice(OPERATIONS)
                 sweep_id = new_sweep() if op == "sweep" else 0
                 with db.write() as s, contextlib.suppress(Conflict):  # a lost race is a 409
                     if op == "claim" and (got := leases.claim(s, worker, settings)) is not None:
@@ -130,9 +134,13 @@ def test_mixed_writers_do_not_deadlock(db: Database, settings: Settings) -> None
     threads = [threading.Thread(target=actor, args=(i,)) for i in range(6)]
     for t in threads:
         t.start()
-    time.sleep(8.0)
+    # Until every kind of write has raced the others ROUNDS times (or one failed), not a fixed time.
+    deadline = time.monotonic() + 120
+    while not stop.wait(0.05) and time.monotonic() < deadline:
+        if len(done) == len(OPERATIONS) and min(done.values()) >= ROUNDS:
+            break
     stop.set()
     for t in threads:
         t.join(60)
     assert not errors, repr(errors[0])
-    assert sum(done.values()) > 50, done
+    assert set(done) == set(OPERATIONS) and min(done.values()) >= ROUNDS, done
