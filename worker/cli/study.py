@@ -30,7 +30,10 @@ from worker.study.model import Filter, Study, StudyError
 from worker.study.select import parse_seeds, parse_where, wanted
 from worker.study.source import CsvSource, RecordingSource
 
-DESCRIPTION = "Run a study (studies/<name>.toml) through the API, follow it, write its report."
+DESCRIPTION = (
+    "Run a study (studies/<name>.toml) through the API, follow it, write its report; record its "
+    "registration commit for images without git history."
+)
 
 
 def _only(text: str | None) -> list[str] | None:
@@ -122,7 +125,20 @@ def cmd_report(args: argparse.Namespace, study: Study, client: httpx.Client) -> 
     return 0
 
 
-COMMANDS = {"run": cmd_run, "status": cmd_status, "report": cmd_report}
+def cmd_record(args: argparse.Namespace, study: Study, client: httpx.Client) -> int:
+    """Write studies/<name>.registration.json from git, for checkouts and images without it."""
+    from worker.study.registration import write_record
+
+    try:
+        record = write_record(study, study_path(args.study))
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {record}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "status": cmd_status, "report": cmd_report, "record": cmd_record}
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:

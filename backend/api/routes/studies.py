@@ -127,7 +127,13 @@ async def get_study(
     def work() -> dict[str, Any]:
         with db.read() as session:
             try:
-                return compute(study, DbSource(session), chosen, _only(only))
+                return compute(
+                    study,
+                    DbSource(session),
+                    chosen,
+                    _only(only),
+                    study_file=settings.studies_dir / f"{name}.toml",
+                )
             except StudyError as exc:
                 raise Invalid.at(["query", "only"], str(exc)) from None
 
