@@ -132,11 +132,9 @@ def test_open_streams_do_not_hold_the_shutdown(tmp_path_factory: pytest.TempPath
     server = LiveServer(tmp_path_factory.mktemp("events-stop"))
     server.start()
     streams = [Stream(server.url + "/api/events") for _ in range(3)]
-    t0 = time.monotonic()
     code = server.stop()
-    elapsed = time.monotonic() - t0
     for s in streams:
         s.close()
     assert code == 0
-    # The graceful-shutdown timeout is 5 s; closing the streams first ends well before.
-    assert elapsed < 4.0, elapsed
+    # The server closed the streams itself: uvicorn's graceful-shutdown timeout never fired.
+    assert "timeout graceful shutdown exceeded" not in server.log()
