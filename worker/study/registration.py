@@ -79,11 +79,25 @@ def _git_first_commit(marker: str, relpath: str, repo: str) -> tuple[str, str] |
         if "not a git repository" in out.stderr:
             raise NoHistory(out.stderr.strip()[:200])
         return f"git log failed: {out.stderr.strip()[:200]}"
+    if is_shallow(repo):  # its oldest commit "adds" every line: git's answer would be wrong
+        raise NoHistory(f"{repo} is a shallow clone: its history may not reach the registration")
     lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
     if not lines:
         return f"no commit of {relpath} adds '{marker}' yet (the registration is not committed)"
     commit, when = lines[0].split(" ", 1)
     return commit, when
+
+
+def is_shallow(repo: str) -> bool:
+    """Whether ``repo`` is a shallow clone (``git clone --depth``)."""
+    out = subprocess.run(
+        ["git", "-C", repo, "rev-parse", "--is-shallow-repository"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    return out.stdout.strip() == "true"
 
 
 def record_path(study_file: Path) -> Path:

@@ -11,7 +11,13 @@ import pytest
 
 from worker.study.load import list_studies, load_study
 from worker.study.model import STUDIES_DIR
-from worker.study.registration import find_registration, record_path, write_record
+from worker.study.registration import (
+    REPO,
+    find_registration,
+    is_shallow,
+    record_path,
+    write_record,
+)
 
 
 def _registered() -> list[str]:
@@ -28,9 +34,12 @@ def test_every_record_agrees_with_git(name: str) -> None:
     history: a clean clone)."""
     study = load_study(name)
     path = STUDIES_DIR / f"{name}.toml"
+    record = json.loads(record_path(path).read_text())
+    assert record["id"] == study.registration.id  # type: ignore[union-attr]
+    if is_shallow(str(REPO)):
+        return  # a shallow clone's history cannot confirm the commit; a full clone checks it
     from_git = find_registration(study, path)
     assert from_git is not None and from_git.source == "git" and from_git.commit, from_git
-    record = json.loads(record_path(path).read_text())
     assert (record["id"], record["commit"], record["committed_at"]) == (
         from_git.id,
         from_git.commit,
