@@ -30,5 +30,6 @@ __all__ = [
 ]
 
 
-class ClaimOut(protocol.ClaimOut):
-    run: RunOut
+# The claim's answer, run as the API's run object (no docstring: the schema stays as it was).
+class ClaimOut(protocol.ClaimOut[RunOut]):
+    pass

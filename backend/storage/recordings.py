@@ -69,6 +69,6 @@ def resume_recording(session: Session, holder: LeaseHolder, *, data_dir: Path) -
     run_id = holder.run_id
     episode = held(session, holder.named(None), lock=False).checkpoint_episode
     path = recordings(data_dir, run_id).get(episode) if episode is not None else None
-    if path is None:
+    if path is None or episode is None:
         raise NotFound(f"run {run_id} has no recording for its checkpoint")
     return path, episode

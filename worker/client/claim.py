@@ -185,7 +185,7 @@ class Worker:
                         return 2  # nothing is held yet: a wrong token will not fix itself
                     self.shutdown.wait(self.opts.poll)
                     continue
-                claim = ClaimOut.model_validate(resp.json()).model_dump()
+                claim = ClaimOut[dict[str, Any]].model_validate(resp.json()).model_dump()
                 self.run_claim(claim)
                 self.runs_done += 1
                 if self.opts.once:
@@ -218,7 +218,7 @@ class Worker:
             log.info("run %s is not queued any more; nothing to train", run_id)
             return f"run {run_id} is not queued any more"
         resp.raise_for_status()
-        return self.run_claim(ClaimOut.model_validate(resp.json()).model_dump())
+        return self.run_claim(ClaimOut[dict[str, Any]].model_validate(resp.json()).model_dump())
 
     def run_claim(self, claim: dict[str, Any]) -> str:
         """Train one claimed run end to end; returns what happened (for logs and tests)."""

@@ -33,6 +33,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import httpx
@@ -412,10 +413,8 @@ class HttpReporter:
                 # ResultsIn's fields; the records go as the loop emitted them (the API
                 # validates them: a rejected batch stops the run, see _give_up).
                 body = {"worker": self.worker, **batch}
-                self._retry(
-                    lambda body=body: client.post(run_path(RESULTS_PATH, self.run_id), json=body),
-                    f"upload of {n} records",
-                )
+                send = partial(client.post, run_path(RESULTS_PATH, self.run_id), json=body)
+                self._retry(send, f"upload of {n} records")
                 if batch["episodes"]:
                     self.acked_episodes = max(
                         self.acked_episodes,

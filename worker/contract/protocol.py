@@ -9,7 +9,7 @@ as query parameters.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Generic, TypeVar
 
 from pydantic import BaseModel, Field
 
@@ -80,11 +80,15 @@ class ClaimedCheckpoint(BaseModel):
     episode: int = Field(description="The checkpoint covers episodes < episode.")
 
 
-class ClaimOut(BaseModel):
+#: How a claim's answer holds the run: a plain dict for the client, the API's RunOut for the server.
+RunT = TypeVar("RunT")
+
+
+class ClaimOut(BaseModel, Generic[RunT]):
     """A claim's answer (200; 204 when nothing is queued). ``run`` is the run object of
     ``GET /api/runs/{id}`` (the server declares its schema)."""
 
-    run: dict[str, Any]
+    run: RunT
     checkpoint: ClaimedCheckpoint | None = Field(description="Resume from it (null: start fresh).")
     lease: str = Field(
         description="The lease token: every later call on this run sends it as X-Ugarl-Lease."
