@@ -75,7 +75,7 @@ class LocalExecutor:
             env[LOCAL_POOL_ENV] = self.instance
         # Make `worker` importable even without an editable install.
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
-        self.procs[i] = subprocess.Popen(
+        self.procs[i] = proc = subprocess.Popen(
             self.command(),
             env=env,
             cwd=REPO_ROOT,
@@ -85,7 +85,7 @@ class LocalExecutor:
             preexec_fn=_die_with_parent if sys.platform == "linux" else None,
         )
         self.started_at[i] = time.monotonic()
-        log.info("worker %d started (pid %d)", i, self.procs[i].pid)  # type: ignore[union-attr]
+        log.info("worker %d started (pid %d)", i, proc.pid)
 
     def start(self) -> None:
         """Spawn and supervise from one long-lived thread.

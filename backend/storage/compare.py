@@ -111,8 +111,8 @@ def load_points(
     for chunk in np.split(arr, bounds):
         rid = int(chunk[0, 0])
         x, y = chunk[:, 1], chunk[:, 2]
-        order = np.argsort(x, kind="stable")
-        out[rid] = (x[order], y[order])
+        by_x = np.argsort(x, kind="stable")
+        out[rid] = (x[by_x], y[by_x])
     return out
 
 
@@ -181,15 +181,20 @@ def _unique_rows(a: np.ndarray, return_counts: bool = False) -> Any:
     a = np.asarray(a, dtype=np.int64)
     base = int(a.max(initial=0)) + 1
     if a.ndim != 2 or a.shape[1] == 0 or a.shape[1] * math.log2(max(base, 2)) > 62:
-        out = np.unique(a, axis=0, return_inverse=True, return_counts=return_counts)
-        return (out[0], np.asarray(out[1]).ravel(), *out[2:])
+        if return_counts:
+            rows, inverse, counts = np.unique(a, axis=0, return_inverse=True, return_counts=True)
+            return rows, np.asarray(inverse).ravel(), counts
+        rows, inverse = np.unique(a, axis=0, return_inverse=True)
+        return rows, np.asarray(inverse).ravel()
     weights = base ** np.arange(a.shape[1] - 1, -1, -1, dtype=np.int64)
     codes = a @ weights
-    _, index, inverse, *counts = np.unique(
-        codes, return_index=True, return_inverse=True, return_counts=return_counts
-    )
-    rows = a[index]
-    return (rows, inverse.ravel(), *counts) if return_counts else (rows, inverse.ravel())
+    if return_counts:
+        _, index, inverse, counts = np.unique(
+            codes, return_index=True, return_inverse=True, return_counts=True
+        )
+        return a[index], inverse.ravel(), counts
+    _, index, inverse = np.unique(codes, return_index=True, return_inverse=True)
+    return a[index], inverse.ravel()
 
 
 def bootstrap_percentiles(

@@ -48,7 +48,7 @@ def _json(row: dict[str, Any]) -> str:
 
 def _grid_values(g: GridRecord, index: int) -> bytes:
     rows, cols = g.shape
-    loc = ["body", "grids", index]
+    loc: list[str | int] = ["body", "grids", index]
     if g.values_b64 is not None:
         try:
             return decode_grid_bytes(g.values_b64, g.shape)

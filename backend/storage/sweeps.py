@@ -58,7 +58,7 @@ def sweep_run_ids(session: Session, sweep_id: int) -> list[int]:
 
 def status_counts(session: Session, sweep_ids: Sequence[int]) -> dict[int, dict[str, int]]:
     """status -> count per sweep, every status present."""
-    out = {sid: dict.fromkeys(RUN_STATUSES, 0) for sid in sweep_ids}
+    out: dict[int, dict[str, int]] = {sid: {s: 0 for s in RUN_STATUSES} for sid in sweep_ids}
     if not sweep_ids:
         return out
     rows = session.execute(
@@ -67,7 +67,8 @@ def status_counts(session: Session, sweep_ids: Sequence[int]) -> dict[int, dict[
         .group_by(Run.sweep_id, Run.status)
     )
     for sid, status, n in rows:
-        out[sid][status] = n
+        if sid is not None:  # the query selects the sweeps' runs only
+            out[sid][status] = n
     return out
 
 

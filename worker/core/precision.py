@@ -52,9 +52,11 @@ def resolve(setting: str, device: torch.device | None = None) -> Precision:
         if device is not None and device.type == "cuda":
             return "bfloat16" if torch.cuda.is_bf16_supported() else "float32"
         return "bfloat16" if native_bfloat16() else "float32"
-    if setting not in ("float32", "bfloat16"):
-        raise ValueError(f"unknown learner precision {setting!r}")
-    return setting  # type: ignore[return-value]
+    if setting == "float32":
+        return "float32"
+    if setting == "bfloat16":
+        return "bfloat16"
+    raise ValueError(f"unknown learner precision {setting!r}")
 
 
 def learner_autocast(

@@ -21,12 +21,12 @@ _NAMES = {"nn": "NN", "mc_dropout": "MC Dropout", "ensemble": "Deep Ensemble"}
 
 def label(flt: Filter) -> str:
     """A line's legend: 'MC Dropout p=0.2 ρ=1', 'argmax', 'NN' ..."""
-    parts = []
+    parts: list[str] = []
     for k, v in flt.items():
         if k == "task":
             continue
         if k == "critic":
-            parts.append(_NAMES.get(v, v))
+            parts.append(_NAMES.get(v, str(v)))
         elif k == "dropout":
             parts.append(f"p={v:g}")
         elif k == "ucb_rho":

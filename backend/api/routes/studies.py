@@ -86,7 +86,7 @@ async def list_all(reads: LightReadsDep, settings: SettingsDep) -> Response:
     key = ("studies", *(_stamp(p) for p in paths))
 
     def read(session: Session) -> dict[str, Any]:
-        out = []
+        out: list[dict[str, Any]] = []
         for path in paths:
             try:
                 study = load_study(path)

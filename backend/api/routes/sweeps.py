@@ -62,7 +62,7 @@ def create_sweep(
         items=items,
         code_version=code_version,
     )
-    counts = {**dict.fromkeys(RUN_STATUSES, 0), "queued": len(created)}
+    counts: dict[str, int] = {**{s: 0 for s in RUN_STATUSES}, "queued": len(created)}
     return {"sweep": sweep_out(sweep, counts), "runs": [run_out(r) for r in created]}
 
 

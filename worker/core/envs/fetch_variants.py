@@ -250,7 +250,8 @@ class FetchReachVariantEnv(MujocoFetchReachEnv):
             if k in (g1, g2) and self._robot_geom[g2 if g1 == k else g1]
         ]
         if touching:
-            lo, hi = self.obstacle_box  # type: ignore[misc]
+            assert self.obstacle_box is not None  # contacts with the obstacle: it exists
+            lo, hi = self.obstacle_box
             raise ValueError(
                 f"obstacle_pos/obstacle_size: the box {lo.round(3)}..{hi.round(3)} "
                 "touches the robot in its start pose"
