@@ -72,6 +72,7 @@ def _exec_form(argument: str) -> list[str]:
     return value
 
 
+@pytest.mark.slow
 def test_compose_file_validates_against_the_compose_spec(tmp_path: Path) -> None:
     out = _validate(COMPOSE)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -162,6 +162,7 @@ def named_modules(text: str) -> set[str]:
             if m.group(1).rsplit(".", 1)[-1] not in SUFFIXES}  # fmt: skip
 
 
+@pytest.mark.slow
 def test_every_named_module_exists() -> None:
     missing = []
     for path, text in _texts():
@@ -180,6 +181,7 @@ def test_a_stale_module_is_found() -> None:
     assert named_modules("``worker.py`` and worker.core.train.") == {"worker.core.train"}
 
 
+@pytest.mark.slow
 def test_every_named_path_exists() -> None:
     missing = []
     for path, text in _texts():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
@@ -11,6 +12,7 @@ from backend.db import Database, alembic_config
 from backend.models import Base
 
 
+@pytest.mark.slow
 def test_migrations_match_the_models(database_url: str) -> None:
     db = Database.open(database_url)
     try:

@@ -82,6 +82,7 @@ def _rows(url: str) -> dict[str, list[tuple[Any, ...]]]:
         db.dispose()
 
 
+@pytest.mark.slow
 def test_copy_sqlite_to_postgresql_keeps_every_row(
     tmp_path: Path, postgres_cluster: PostgresCluster
 ) -> None:
@@ -142,6 +143,7 @@ def test_copy_sqlite_to_postgresql_keeps_every_row(
     assert _rows(back)["episode_metrics"] == rows["episode_metrics"]
 
 
+@pytest.mark.slow
 def test_copy_refuses_a_used_target_and_an_old_source(
     tmp_path: Path, postgres_cluster: PostgresCluster
 ) -> None:

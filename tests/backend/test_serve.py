@@ -19,6 +19,7 @@ from backend.settings import REPO_ROOT, Settings, SettingsError
 from tests.support.server import REPO, LiveServer, ugarl_command
 
 
+@pytest.mark.slow
 @pytest.mark.single_store
 def test_first_start_creates_the_database_in_wal_mode(tmp_path: Path) -> None:
     server = LiveServer(tmp_path / "fresh", db_path=tmp_path / "fresh" / "sub" / "experiments.db")
@@ -81,6 +82,7 @@ def test_bind_check(host: str, token: str | None, ok: bool) -> None:
             s.check_bind()
 
 
+@pytest.mark.slow
 def test_serve_does_not_import_torch() -> None:
     code = (
         "import sys; from ugarl import main; main.build_parser().parse_args(['serve']); "
@@ -93,6 +95,7 @@ def test_serve_does_not_import_torch() -> None:
     assert out.stdout.strip() == "False"
 
 
+@pytest.mark.slow
 def test_cli_lists_serve() -> None:
     out = subprocess.run(
         [*ugarl_command(), "serve", "--help"],
@@ -105,6 +108,7 @@ def test_cli_lists_serve() -> None:
         assert flag in out.stdout
 
 
+@pytest.mark.slow
 def test_missing_frontend_is_a_clear_error(tmp_path: Path) -> None:
     missing = tmp_path / "missing"
     server = LiveServer(tmp_path / "nofront", env={"UGARL_FRONTEND_DIR": str(missing)})
@@ -120,6 +124,7 @@ def test_missing_frontend_is_a_clear_error(tmp_path: Path) -> None:
         server.stop()
 
 
+@pytest.mark.slow
 def test_serve_starts_and_stops_local_workers(tmp_path: Path) -> None:
     psutil = pytest.importorskip("psutil")
     server = LiveServer(tmp_path / "workers", args=["--workers", "1"])
@@ -153,6 +158,7 @@ def test_bound_socket_is_tcp_so_responses_are_not_delayed() -> None:
         sock.close()
 
 
+@pytest.mark.slow
 def test_second_server_on_the_same_database_is_refused(tmp_path: Path) -> None:
     first = LiveServer(tmp_path / "one").start()
     try:

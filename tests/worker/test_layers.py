@@ -140,6 +140,7 @@ def _violations() -> list[str]:
     return bad
 
 
+@pytest.mark.slow
 def test_every_import_points_down() -> None:
     assert _source_files()
     bad = _violations()
@@ -195,6 +196,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+@pytest.mark.slow
 def test_no_circle_between_modules() -> None:
     cycles = _cycles(_graph())
     assert not cycles, "\n".join(" <-> ".join(c) for c in cycles)

@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import anyio
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.support.app import app_client
@@ -41,6 +42,7 @@ def _with_the_door_held(client: TestClient, then: object) -> object:
     return client.portal.call(main)
 
 
+@pytest.mark.slow
 def test_reads_wait_then_503_while_health_and_workers_are_answered(tmp_path: Path) -> None:
     with app_client(tmp_path, admitted_reads=1, admission_wait_seconds=0.3) as client:
         (run,) = create_runs(client, 1)

@@ -69,6 +69,7 @@ def _mutations(rid: int) -> list[tuple[str, str, dict[str, Any]]]:
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("headers", BAD_HEADERS, ids=lambda h: h.get("Authorization", "none")[:16])
 def test_unauthorised_calls_get_401_and_change_nothing(
     server: LiveServer, run_id: int, headers: dict[str, str]
@@ -82,6 +83,7 @@ def test_unauthorised_calls_get_401_and_change_nothing(
     assert _state(server) == before
 
 
+@pytest.mark.slow
 def test_with_a_token_every_api_read_needs_it(server: LiveServer) -> None:
     with server.client() as api:
         (run,) = api.post("/runs", json={"config": TINY}).json()["runs"]
@@ -146,6 +148,7 @@ def _serve(tmp: Any, *args: str, token: str = "") -> subprocess.Popen[str]:
     )
 
 
+@pytest.mark.slow
 def test_open_non_loopback_bind_is_refused(tmp_path: Any) -> None:
     proc = _serve(tmp_path, "--host", "0.0.0.0")
     out, _ = proc.communicate(timeout=60)
@@ -154,6 +157,7 @@ def test_open_non_loopback_bind_is_refused(tmp_path: Any) -> None:
     assert not (tmp_path / "e.db").exists()  # refused before touching anything
 
 
+@pytest.mark.slow
 def test_non_loopback_bind_with_token_starts(tmp_path: Any) -> None:
     proc = _serve(tmp_path, "--host", "0.0.0.0", token="t0k3n")
     try:
@@ -172,6 +176,7 @@ def test_non_loopback_bind_with_token_starts(tmp_path: Any) -> None:
     assert proc.returncode == 0
 
 
+@pytest.mark.slow
 def test_a_signed_recording_url_stands_in_for_the_token(server: LiveServer, run_id: int) -> None:
     """The Rerun viewer fetches the recording by URL; the signed query is its only credential."""
     from backend.signing import signed_query

@@ -14,6 +14,7 @@ pytestmark = pytest.mark.single_store  # no database involved
 SMALL = {"models": ["gp", "kbnn"], "n_samples": 80, "grid": 10, "samples": 10}
 
 
+@pytest.mark.slow
 def test_a_job_runs_alone_reports_progress_and_returns_the_figure(api: httpx.Client) -> None:
     resp = api.post("/bnn/moons", json=SMALL)
     assert resp.status_code == 201, resp.text
@@ -48,6 +49,7 @@ def test_a_request_over_the_caps_is_refused_by_field(api: httpx.Client) -> None:
     assert resp.status_code == 422
 
 
+@pytest.mark.slow
 def test_a_running_job_can_be_cancelled(api: httpx.Client) -> None:
     resp = api.post("/bnn/moons", json={"models": ["kbnn"], "n_samples": 1000})
     assert resp.status_code == 201, resp.text

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import anyio
 import httpx
+import pytest
 from fastapi.testclient import TestClient
 
 from backend.api.reads import url_key
@@ -29,6 +30,7 @@ def _twice(api: httpx.Client, path: str, **params: object) -> httpx.Response:
     return again
 
 
+@pytest.mark.slow
 def test_every_read_sees_the_write_before_it(api: httpx.Client) -> None:
     a, b = create_runs(api, 2, tags=["cache"])
     listed = _twice(api, "/runs", tag="cache").json()
@@ -60,6 +62,7 @@ def test_every_read_sees_the_write_before_it(api: httpx.Client) -> None:
     assert _twice(api, f"/runs/{a['id']}").json()["status"] == "succeeded"
 
 
+@pytest.mark.slow
 def test_an_answer_is_kept_before_a_slow_reader_has_it(tmp_path: Path) -> None:
     """A large answer whose first reader stalls is kept at once, so the requests that arrive
     while it is still being sent are not built again (each rebuild of a 2,000-row CSV took a
@@ -93,6 +96,7 @@ def test_an_answer_is_kept_before_a_slow_reader_has_it(tmp_path: Path) -> None:
         assert client.get(path.removeprefix("/api")).status_code == 200
 
 
+@pytest.mark.slow
 def test_concurrent_requests_of_one_heavy_answer_build_it_once(tmp_path: Path) -> None:
     """Forty clients asking at once for one run's CSV: one build, forty equal answers."""
     with app_client(tmp_path) as client:

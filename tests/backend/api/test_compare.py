@@ -223,6 +223,7 @@ def test_compare_matches_reference(
         _check_group(group, data, metric, smooth)
 
 
+@pytest.mark.slow
 def test_compare_ci_exact_when_aligned(server: LiveServer, data: dict[str, Any]) -> None:
     """Seeds 0 and 2 share step points; over their common span the CI is the documented one."""
     aligned = [

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+import pytest
 
 from tests.support.records import TINY, episode_row, eval_row
 from tests.support.server import LiveServer
@@ -21,6 +22,7 @@ WRITERS = 4
 READERS = 20
 
 
+@pytest.mark.slow
 def test_writers_and_readers_together(tmp_path: Path) -> None:
     server = LiveServer(tmp_path / "load").start()
     grid = {

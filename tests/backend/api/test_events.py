@@ -75,6 +75,7 @@ class Stream:
         self._stop.set()
 
 
+@pytest.mark.slow
 def test_status_and_progress_changes_are_pushed(server: LiveServer) -> None:
     stream = Stream(server.url + "/api/events")
     try:
@@ -109,6 +110,7 @@ def test_status_and_progress_changes_are_pushed(server: LiveServer) -> None:
         stream.close()
 
 
+@pytest.mark.slow
 def test_reconnect_with_last_event_id_catches_up(server: LiveServer) -> None:
     with server.client() as api:
         (run,) = api.post("/runs", json={"config": TINY}).json()["runs"]
@@ -128,6 +130,7 @@ def test_reconnect_with_last_event_id_catches_up(server: LiveServer) -> None:
             second.close()
 
 
+@pytest.mark.slow
 def test_open_streams_do_not_hold_the_shutdown(tmp_path_factory: pytest.TempPathFactory) -> None:
     server = LiveServer(tmp_path_factory.mktemp("events-stop"))
     server.start()

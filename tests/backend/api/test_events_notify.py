@@ -39,6 +39,7 @@ def listening(database_url: str) -> bool:
         engine.dispose()
 
 
+@pytest.mark.slow
 def test_a_change_is_pushed_without_waiting_for_the_poll(
     tmp_path: Path, postgres_cluster: PostgresCluster
 ) -> None:

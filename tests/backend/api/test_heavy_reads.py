@@ -69,6 +69,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     s.stop()
 
 
+@pytest.mark.slow
 def test_metrics_are_streamed_in_chunks_and_complete(server: Server) -> None:
     with server.client() as api:
         rid = _filled_run(api, 6000)
@@ -102,6 +103,7 @@ def _stalled_reader(server: Server, path: str) -> socket.socket:
     return s
 
 
+@pytest.mark.slow
 def test_heavy_reads_queue_then_503_and_stalled_readers_are_cut_off(server: Server) -> None:
     with server.client() as api:
         rid = _filled_run(api, 30_000)
@@ -191,6 +193,7 @@ def _read_events(url: str, headers: dict[str, str], n: int, out: list[list[int]]
     out.append(got)
 
 
+@pytest.mark.slow
 def test_sse_streams_share_one_change_feed(tmp_path: Path) -> None:
     with InProcessServer(tmp_path) as srv:
         statements: list[str] = []

@@ -9,6 +9,7 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.support.app import app_client
@@ -29,6 +30,7 @@ def _queue(api: TestClient, **headers: str) -> int:
     return resp.json()["runs"][0]["id"]
 
 
+@pytest.mark.slow
 def test_workers_need_the_worker_token_and_users_the_user_token(tmp_path: Path) -> None:
     with app_client(tmp_path, token="user-token", worker_token="worker-token", leases=False) as api:
         user = {"Authorization": "Bearer user-token"}
@@ -46,6 +48,7 @@ def test_workers_need_the_worker_token_and_users_the_user_token(tmp_path: Path) 
         assert _claim(api)["lease"]
 
 
+@pytest.mark.slow
 def test_every_call_on_a_claimed_run_needs_its_lease_and_others_change_nothing(
     tmp_path: Path,
 ) -> None:
@@ -134,6 +137,7 @@ def test_checkpoint_size_and_checksum_are_recorded_and_checked_at_download(
         assert run["checkpoint_episode"] == 2  # kept, so the error and the UI can name it
 
 
+@pytest.mark.slow
 def test_a_missing_checkpoint_fails_the_run_then_retry_from_scratch_clears_its_rows(
     tmp_path: Path,
 ) -> None:

@@ -17,6 +17,7 @@ import subprocess
 from pathlib import Path
 
 import httpx
+import pytest
 
 from tests.support.records import TINY, create_runs, episode_row
 from tests.support.server import REPO, LiveServer, ugarl_command, wait_until
@@ -31,6 +32,7 @@ def _status_kb(pid: int, field: str) -> int:
     raise AssertionError(f"no {field} in /proc/{pid}/status")
 
 
+@pytest.mark.slow
 def test_a_study_request_names_at_most_max_study_seeds(start_server) -> None:
     server: LiveServer = start_server(env={"UGARL_MAX_SWEEP_RUNS": "5"})
     with server.client() as api:
@@ -124,6 +126,7 @@ def test_a_released_run_is_queued_at_once_and_its_lease_stops_working(
     assert resp.status_code == 200 and resp.json()["status"] == "cancelled"
 
 
+@pytest.mark.slow
 def test_a_checkpoint_the_server_lost_ends_the_workers_run_without_lease_lost(
     start_server, tmp_path: Path
 ) -> None:

@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from tests.support.records import create_runs
 from tests.support.server import LiveServer
 
@@ -54,6 +56,7 @@ async def call(
             writer.close()
 
 
+@pytest.mark.slow
 def test_two_hundred_concurrent_reads_are_all_answered_and_workers_stay_served(
     tmp_path: Path,
 ) -> None:

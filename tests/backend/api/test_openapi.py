@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 from openapi_spec_validator import validate
 
@@ -22,6 +23,7 @@ NOT_JSON = {
 }
 
 
+@pytest.mark.slow
 def test_every_json_route_declares_its_response_model(app: TestClient) -> None:
     spec = app.get("http://localhost/openapi.json").json()
     missing = []
@@ -49,6 +51,7 @@ def test_schema_lists_the_run_statuses(app: TestClient) -> None:
     }
 
 
+@pytest.mark.slow
 def test_the_document_is_valid_openapi_and_every_error_has_the_error_body(app: TestClient) -> None:
     """A client generator reads the document as the version it declares; each error status a
     route declares carries the one error body (the statuses themselves: test_fuzz.py)."""

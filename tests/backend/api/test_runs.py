@@ -6,6 +6,7 @@ from __future__ import annotations
 import uuid
 
 import httpx
+import pytest
 
 from tests.support.records import TINY, create_runs
 from worker.contract.config import TrainConfig
@@ -132,6 +133,7 @@ def test_schema_has_every_field_and_defaults(api: httpx.Client) -> None:
     assert schema["properties"]["grid_size"]["maximum"] == 128
 
 
+@pytest.mark.slow
 def test_ui_and_plotly_are_served(shared_server) -> None:
     index = httpx.get(shared_server.url + "/")
     assert index.status_code == 200
@@ -143,6 +145,7 @@ def test_ui_and_plotly_are_served(shared_server) -> None:
     assert httpx.get(shared_server.url + "/static/%2e%2e/backend/db.py").status_code == 404
 
 
+@pytest.mark.slow
 def test_openapi_and_docs_render(shared_server) -> None:
     spec = httpx.get(shared_server.url + "/openapi.json")
     assert spec.status_code == 200

@@ -84,6 +84,7 @@ def wait_for(pred: Callable[[], Any], timeout: float = 10.0) -> Any:
     pytest.fail("timed out")
 
 
+@pytest.mark.slow
 def test_claim_is_atomic_under_concurrency(api: httpx.Client, wserver: LiveServer) -> None:
     server = wserver
     runs = create_runs(api, 40)
@@ -173,6 +174,7 @@ def test_delete_running_needs_cancel_first(api: httpx.Client) -> None:
     assert api.post(f"/worker/runs/{rid}/heartbeat", json={"worker": "w"}).status_code == 404
 
 
+@pytest.mark.slow
 def test_lease_expiry_requeues_then_fails_after_max_attempts(lease_server: LiveServer) -> None:
     with lease_server.client() as api:
         (run,) = create_runs(api, 1)
@@ -201,6 +203,7 @@ def test_lease_expiry_requeues_then_fails_after_max_attempts(lease_server: LiveS
         assert claim(api, "w3") is None
 
 
+@pytest.mark.slow
 def test_expired_lease_is_requeued_on_claim(start_server: StartServer) -> None:
     # The periodic check is effectively off: the claim itself must notice the expiry.
     server = start_server(env={"UGARL_LEASE_SECONDS": "0.5", "UGARL_LEASE_CHECK_SECONDS": "3600"})
@@ -214,6 +217,7 @@ def test_expired_lease_is_requeued_on_claim(start_server: StartServer) -> None:
         assert again["run"]["worker"] == "alive"
 
 
+@pytest.mark.slow
 def test_heartbeats_keep_a_run(lease_server: LiveServer) -> None:
     with lease_server.client() as api:
         (run,) = create_runs(api, 1)
@@ -431,6 +435,7 @@ def dead_local_worker() -> str:
     return f"{socket.gethostname()}:{proc.pid}"
 
 
+@pytest.mark.slow
 def test_restart_requeues_the_runs_of_workers_that_are_gone(start_server: StartServer) -> None:
     server = start_server()
     dead, remote = dead_local_worker(), "another-host:4242"

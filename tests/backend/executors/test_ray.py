@@ -123,6 +123,7 @@ def worker_node_ids(cluster: Cluster) -> set[str]:
     return {n.node_id for n in cluster.worker_nodes}
 
 
+@pytest.mark.slow
 def test_sweep_of_four_runs_succeeds_within_the_clusters_cpus(
     cluster: Cluster, server: RayServer
 ) -> None:
@@ -160,6 +161,7 @@ def test_sweep_of_four_runs_succeeds_within_the_clusters_cpus(
     wait_for(lambda: server.health()["tasks"] == {"running": 0, "waiting": 0}, 10, "idle tasks")
 
 
+@pytest.mark.slow
 def test_cancel_stops_the_ray_task_within_the_grace_period(
     cluster: Cluster, server: RayServer
 ) -> None:
@@ -190,6 +192,7 @@ def test_cancel_stops_the_ray_task_within_the_grace_period(
     assert run["episodes"] < 20_000 // HORIZON
 
 
+@pytest.mark.slow
 def test_a_dead_node_s_run_resumes_from_its_checkpoint_on_the_other_node(
     cluster: Cluster, server: RayServer
 ) -> None:
@@ -232,6 +235,7 @@ def test_a_dead_node_s_run_resumes_from_its_checkpoint_on_the_other_node(
         cluster.add_node(num_cpus=2, object_store_memory=80 * MiB, node_ip_address="127.0.0.1")
 
 
+@pytest.mark.slow
 def test_the_local_executor_and_the_server_never_import_ray() -> None:
     code = (
         "import sys, backend.serve, backend.app, backend.executors.local, ugarl.main\n"

@@ -15,6 +15,8 @@ import time
 from collections import Counter
 from datetime import timedelta
 
+import pytest
+
 from backend.db import Database
 from backend.errors import Conflict
 from backend.models import Run, utcnow
@@ -29,6 +31,7 @@ from worker.contract.records import EpisodeRecord
 CLAIMERS = 8
 
 
+@pytest.mark.slow
 def test_concurrent_claimers_never_get_the_same_run(db: Database, settings: Settings) -> None:
     ids = queue(db, 60)
     claimed: list[tuple[str, int]] = []
@@ -72,6 +75,7 @@ OPERATIONS = ("claim", "beat", "upload", "cancel", "sweep", "expire")
 ROUNDS = 15
 
 
+@pytest.mark.slow
 def test_mixed_writers_do_not_deadlock(db: Database, settings: Settings) -> None:
     """Claims, heartbeats, uploads, cancels, sweep cancels and lease expiry, all at once."""
     queue(db, 10)

@@ -75,6 +75,7 @@ def test_cancel_and_delete(db: Database, settings: Settings) -> None:
         assert s.query(Run).count() == 0
 
 
+@pytest.mark.slow
 def test_sweep_csv_prefixes_rows_with_the_grid_fields(db: Database, settings: Settings) -> None:
     sid, ids = _sweep(db, 2)
     for rid in ids:

@@ -8,11 +8,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from ugarl.main import main
 
 ROOT = Path(__file__).resolve().parents[3]
 
 
+@pytest.mark.slow
 def test_moons_writes_png_and_csvs(tmp_path: Path) -> None:
     rc = main(
         ["bnn", "moons", "--models", "gp,kbnn", "--n-samples", "120", "--grid", "12",
@@ -27,6 +30,7 @@ def test_moons_writes_png_and_csvs(tmp_path: Path) -> None:
     assert (tmp_path / "fig2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_moons_json_lines_report_progress_then_the_result() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "ugarl.main", "bnn", "moons", "--json", "--models", "gp",

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SMALL = [
     "--task", "reach_2d", "--hidden", "32", "--layers", "2", "--batch-size", "32",
     "--n-candidates", "32", "--grid-size", "4", "--eval-every", "2", "--eval-episodes", "1",
@@ -27,6 +29,7 @@ def lines(path: Path) -> list[dict]:
     return [json.loads(x) for x in path.read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_train_writes_a_run_folder_and_resumes(tmp_path: Path) -> None:
     out = tmp_path / "run"
     done = ugarl(
@@ -61,6 +64,7 @@ def test_train_writes_a_run_folder_and_resumes(tmp_path: Path) -> None:
     assert "Traceback" not in other.stderr
 
 
+@pytest.mark.slow
 def test_bad_flags_name_the_field_before_training(tmp_path: Path) -> None:
     done = ugarl(
         "train", "--critic", "ensemble", "--ucb-rho", "0.5", "--dropout", "1.5",

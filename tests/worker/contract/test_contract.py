@@ -15,6 +15,7 @@ import pytest
 from worker.contract import grids, naming, numbers, statuses
 
 
+@pytest.mark.slow
 def test_contract_is_torch_free() -> None:
     code = (
         "import sys, worker, worker.contract\n"

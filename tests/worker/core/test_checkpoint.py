@@ -53,6 +53,7 @@ def _plain(value: Any) -> bool:
     return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("critic", ["mc_dropout", "ensemble", "concrete_dropout"])
 def test_every_part_of_a_checkpoint_is_tensors_or_plain_data(tmp_path: Path, critic: str) -> None:
     cfg = TrainConfig(critic=critic, checkpoint_every=2, **{**SMALL, "steps": 200})
@@ -82,6 +83,7 @@ def test_a_pickle_payload_is_refused_and_never_runs(tmp_path: Path) -> None:
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_a_truncated_or_foreign_file_is_refused_with_a_clear_error(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="nn", **{**SMALL, "steps": 100})
     train(cfg, tmp_path, NullReporter())
@@ -129,6 +131,7 @@ def _episode_rows(rows: list[tuple[str, Any]], start: int) -> list[Any]:
     return [r for kind, r in rows if kind == "episode" and r["episode"] >= start]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("pipeline", "stop_after"), [(True, 3), (True, 13), (False, 5)])
 def test_a_graceful_stop_resumes_exactly_like_an_uninterrupted_run(
     tmp_path: Path, pipeline: bool, stop_after: int

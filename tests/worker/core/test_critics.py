@@ -253,6 +253,7 @@ def _grads(c: torch.nn.Module, q: torch.Tensor) -> list[torch.Tensor]:
     return [p.grad.clone() for p in c.parameters() if p.grad is not None]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", [MCDropoutCritic, ConcreteDropoutCritic])
 @pytest.mark.parametrize("s", [1, 3])
 @pytest.mark.parametrize("input_dropout", [True, False])
@@ -312,6 +313,7 @@ def test_mc_gradients_flow_to_all_layers() -> None:
 # --------------------------------------------------------------------------- ensemble
 
 
+@pytest.mark.slow
 def test_ensemble_members_initialised_independently_like_linear() -> None:
     ens = EnsembleCritic(IN, 256, L, members=5)
     for w, b in zip(ens.weights, ens.biases, strict=True):
@@ -333,6 +335,7 @@ def test_ensemble_members_initialised_independently_like_linear() -> None:
     assert (ens.sigma(x) > 0).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shared", [True, False])
 def test_ensemble_equals_separate_sequentials_with_gradients(shared: bool) -> None:
     m, b = 4, 24
@@ -387,6 +390,7 @@ def test_mean_var_chunking_is_exact(monkeypatch: pytest.MonkeyPatch) -> None:
 # --------------------------------------------------------------------------- concrete dropout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_concrete_batched_equals_reference_loop(dtype: torch.dtype) -> None:
     s, b = 6, 21
@@ -429,6 +433,7 @@ def test_concrete_regulariser_matches_formula() -> None:
     np.testing.assert_allclose(c.dropout_rates(), [0.1, 0.2, 0.3, 0.4], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_concrete_rates_learn_and_stay_in_unit_interval() -> None:
     # input_dropout=True: one learned rate per weight layer, the input layer's included.
     cfg = TrainConfig(

@@ -342,6 +342,7 @@ def test_safe_success_is_lost_after_a_collision() -> None:
     task.close()
 
 
+@pytest.mark.slow
 def test_contacts_within_a_step_are_not_missed() -> None:
     """Grazing passes along the box face touch it only in some of a step's 20 sub-steps."""
     task = make_task(cfg("reach_obstacle_2d"))
@@ -467,6 +468,7 @@ def _rollout(task: Task, episodes: int = 3, steps: int = 10) -> np.ndarray:
     return np.concatenate(trace)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ("reach", "push", "reach_2d", "reach_obstacle"))
 def test_seeding_is_deterministic(name: str) -> None:
     a, b, c = (

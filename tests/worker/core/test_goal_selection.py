@@ -13,6 +13,7 @@ def test_argmax_picks_highest_variance_candidate() -> None:
         assert select_goal(scores, "argmax", rng) == int(np.argmax(scores))
 
 
+@pytest.mark.slow
 def test_proportional_samples_with_sigma_frequencies() -> None:
     rng = np.random.default_rng(1)
     scores = np.array([0.0, 1.0, 2.0, 7.0])

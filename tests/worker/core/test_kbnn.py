@@ -94,6 +94,7 @@ def test_relu_moments_against_monte_carlo(mu: float, var: float) -> None:
     assert abs(var * slope - cov) < 5 * ((a - a.mean()) * (z - z.mean())).std() / math.sqrt(n)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("mu", "var"), CASES)
 def test_probit_moments_against_monte_carlo(mu: float, var: float) -> None:
     """The sigmoid's closed forms are exact for Phi(lambda a): check them tightly."""
@@ -118,6 +119,7 @@ def test_sigmoid_moments_within_the_probit_approximation(mu: float, var: float) 
     assert abs(v.sqrt() - z.std()) < 0.02
 
 
+@pytest.mark.slow
 def test_layer_forward_moments_against_sampling() -> None:
     """A ReLU layer with Gaussian weights and a Gaussian input: E[a], Cov(a) exact; the
     output's mean and variance exact (moment matching); its covariance to first order."""
@@ -149,6 +151,7 @@ def test_layer_forward_moments_against_sampling() -> None:
     torch.testing.assert_close(c_out[0], torch.cov(out.T), rtol=0, atol=0.05)
 
 
+@pytest.mark.slow
 def test_kbnn_learns_xor_like_data_without_gradients() -> None:
     """A small ReLU KBNN classifies a non-linear problem after a few online passes, and a
     network whose backward pass did nothing (zero-epoch fit) cannot."""

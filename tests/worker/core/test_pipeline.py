@@ -18,6 +18,7 @@ CFG = TrainConfig(task="reach_2d", critic="mc_dropout", hidden=32, layers=2, n_c
                   grid_size=4, eval_every=2, eval_episodes=1)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_process_and_inline_collectors_agree() -> None:
     inline, proc = InlineCollector(CFG), ProcessCollector(CFG)
     try:
@@ -55,6 +56,7 @@ def alive(pid: int) -> bool:
     return "State:\tZ" not in status
 
 
+@pytest.mark.slow
 def test_collector_dies_with_a_sigkilled_parent() -> None:
     script = (
         "from worker.core.pipeline import ProcessCollector\n"

@@ -77,6 +77,7 @@ def flat(module: torch.nn.Module) -> torch.Tensor:
     return torch.cat([p.detach().flatten() for p in module.parameters()])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("critic", ["nn", "mc_dropout", "ensemble"])
 def test_bfloat16_update_follows_the_float32_update(critic: str) -> None:
     """Same state, same batch: the parameter steps point the same way, losses agree."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.support.recordings import column, read
 from worker.contract.config import TrainConfig
@@ -53,6 +54,7 @@ def test_default_record_mode_per_task() -> None:
     assert TrainConfig(task="push", record="off").record == "off"
 
 
+@pytest.mark.slow
 def test_a_short_run_records_every_documented_entity(tmp_path: Path) -> None:
     c = cfg()
     train(c, tmp_path)
@@ -104,6 +106,7 @@ def test_a_scripted_collision_is_a_contact_point(tmp_path: Path) -> None:
     np.testing.assert_allclose(points, o[1:, :3][collision], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_a_resumed_run_continues_the_recording_once(tmp_path: Path) -> None:
     first = cfg(steps=400)
     train(first, tmp_path)
@@ -123,11 +126,13 @@ def test_colours_span_viridis() -> None:
     assert got.dtype == np.uint8
 
 
+@pytest.mark.slow
 def test_off_writes_no_recording(tmp_path: Path) -> None:
     train(cfg(steps=200, record="off"), tmp_path)
     assert not (tmp_path / "recording.rrd").exists()
 
 
+@pytest.mark.slow
 def test_checkpoints_do_not_leak_threads(tmp_path: Path) -> None:
     """A 300k-step run checkpoints ~120 times in one long-lived worker: threads stay bounded."""
     import os

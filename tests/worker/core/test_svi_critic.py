@@ -52,6 +52,7 @@ def test_forward_is_the_sampled_networks_of_the_library_layers() -> None:
     assert abs(float(eps.mean())) < 0.1 and abs(float(eps.std()) - 1.0) < 0.1
 
 
+@pytest.mark.slow
 def test_same_generator_same_networks_and_library_forward_has_same_law() -> None:
     critic = SVICritic(IN, H, L)
     x = torch.randn(5, IN)
@@ -123,6 +124,7 @@ def test_make_critic_and_a_ddpg_update_with_svi() -> None:
     assert agent.batch_sigma(buf) > 0
 
 
+@pytest.mark.slow
 def test_svi_learns_a_regression_and_is_more_uncertain_away_from_data() -> None:
     """Trained on y = sin(3x) for x in [-1, 1], its predictive std is larger at x = 3 than
     inside the data, and its mean fits the data; an untrained critic does not fit."""

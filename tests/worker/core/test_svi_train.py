@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.worker.core.test_train import SMALL, Recorder, strip_time
 from worker.contract.config import TrainConfig
@@ -13,6 +14,7 @@ from worker.contract.grids import decode_grid_values
 from worker.core.train import train
 
 
+@pytest.mark.slow
 def test_svi_runs_are_deterministic_and_draw_uncertainty_grids(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="svi", **{**SMALL, "steps": 300})
     assert cfg.goal_selection == "argmax"
@@ -29,6 +31,7 @@ def test_svi_runs_are_deterministic_and_draw_uncertainty_grids(tmp_path: Path) -
     assert sigmas and min(sigmas) > 0
 
 
+@pytest.mark.slow
 def test_svi_resume_equals_uninterrupted_training(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="svi", checkpoint_every=4, **{**SMALL, "steps": 500})
     full = Recorder(keep_checkpoint_at=4, dest=tmp_path / "at4.pt")

@@ -60,6 +60,7 @@ def strip_time(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
 
 
+@pytest.mark.slow
 def test_records_cover_every_episode_with_the_documented_fields(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="mc_dropout", dropout=0.2, **SMALL)
     rec = Recorder()
@@ -92,6 +93,7 @@ def test_records_cover_every_episode_with_the_documented_fields(tmp_path: Path) 
     assert json.loads((tmp_path / "config.json").read_text()) == cfg.model_dump(mode="json")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("critic", ["mc_dropout", "ensemble", "concrete_dropout"])
 def test_same_seed_same_metrics(tmp_path: Path, critic: str) -> None:
     cfg = TrainConfig(critic=critic, **{**SMALL, "steps": 300})
@@ -106,6 +108,7 @@ def test_same_seed_same_metrics(tmp_path: Path, critic: str) -> None:
     assert strip_time(other.episodes) != strip_time(a.episodes)
 
 
+@pytest.mark.slow
 def test_pipelined_and_sequential_loops_are_both_deterministic(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="nn", pipeline=False, **{**SMALL, "steps": 200})
     a, b = Recorder(), Recorder()
@@ -114,6 +117,7 @@ def test_pipelined_and_sequential_loops_are_both_deterministic(tmp_path: Path) -
     assert strip_time(a.episodes) == strip_time(b.episodes)
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted_training(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="mc_dropout", checkpoint_every=4, **{**SMALL, "steps": 500})
     full = Recorder(keep_checkpoint_at=4, dest=tmp_path / "at4.pt")
@@ -131,6 +135,7 @@ def test_resume_equals_uninterrupted_training(tmp_path: Path) -> None:
 SPREAD = {**SMALL, "eval_every": 4, "eval_episodes": 3, "steps": 600}  # 2 + 1 per epoch
 
 
+@pytest.mark.slow
 def test_spread_evaluations_equal_evaluating_at_once(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -146,6 +151,7 @@ def test_spread_evaluations_equal_evaluating_at_once(
     assert strip_time(spread.episodes) == strip_time(at_once.episodes)
 
 
+@pytest.mark.slow
 def test_resume_with_an_evaluation_pending_reports_it(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="nn", checkpoint_every=4, **SPREAD)
     full = Recorder(keep_checkpoint_at=4, dest=tmp_path / "at4.pt")
@@ -158,6 +164,7 @@ def test_resume_with_an_evaluation_pending_reports_it(tmp_path: Path) -> None:
     assert strip_time(resumed.episodes) == strip_time(full.episodes[4:])
 
 
+@pytest.mark.slow
 def test_resume_rejects_a_checkpoint_of_another_config(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="nn", **{**SMALL, "steps": 100})
     train(cfg, tmp_path, NullReporter())
@@ -165,6 +172,7 @@ def test_resume_rejects_a_checkpoint_of_another_config(tmp_path: Path) -> None:
         train(cfg.model_copy(update={"seed": 3}), tmp_path / "x", resume=tmp_path / "checkpoint.pt")
 
 
+@pytest.mark.slow
 def test_cancellation_stops_within_one_episode(tmp_path: Path) -> None:
     class StopAfter(Recorder):
         def should_stop(self) -> bool:
@@ -179,6 +187,7 @@ def test_cancellation_stops_within_one_episode(tmp_path: Path) -> None:
     assert rec.checkpoints[-1] == len(rec.episodes)
 
 
+@pytest.mark.slow
 def test_divergence_stops_with_a_clear_error_and_keeps_the_checkpoint(tmp_path: Path) -> None:
     class CorruptAfterFirstCheckpoint(Recorder):
         """Turns the critic's weights to inf once a good checkpoint exists (a blow-up)."""
@@ -202,6 +211,7 @@ def test_divergence_stops_with_a_clear_error_and_keeps_the_checkpoint(tmp_path: 
     assert all(torch.isfinite(v).all() for v in good["agent"]["critic"].values())
 
 
+@pytest.mark.slow
 def test_run_folder_reporter_writes_json_lines(tmp_path: Path) -> None:
     cfg = TrainConfig(critic="mc_dropout", **{**SMALL, "steps": 200})
     rep = RunFolderReporter(tmp_path)
@@ -225,6 +235,7 @@ class KeepingFolder(RunFolderReporter):
             shutil.copy(path, self.dest)
 
 
+@pytest.mark.slow
 def test_run_folder_resumed_with_an_evaluation_pending_lists_every_epoch_once(
     tmp_path: Path,
 ) -> None:
@@ -262,6 +273,7 @@ def test_nn_learns_reach_2d(tmp_path: Path) -> None:
     assert result.final_test_success is not None and result.final_test_success >= 0.8
 
 
+@pytest.mark.slow
 def test_the_learners_burst_flushes_denormals_and_nothing_else_does(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

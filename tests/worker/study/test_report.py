@@ -8,6 +8,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from worker.study import figures
 from worker.study.load import load_study
 from worker.study.registration import RegistrationCommit
@@ -29,6 +31,7 @@ def _fig(fid: str) -> dict[str, Any]:
     return next(f for f in _result()["figures"] if f["id"] == fid)
 
 
+@pytest.mark.slow
 def test_heatmaps_share_one_colour_scale_with_a_colour_bar() -> None:
     for fid in ("fig3a", "fig5a"):
         out = figures.heatmaps_figure(_fig(fid))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+
 from worker.study.load import load_study
 from worker.study.report import markdown
 from worker.study.results import StudyRuns, compute, progress
@@ -32,6 +34,7 @@ class Stored:
         return None
 
 
+@pytest.mark.slow
 def test_unfinished_runs_are_listed_by_line_status_and_seeds() -> None:
     study = load_study("paper")
     uniform = resolve(study.figure("ablation-goal-selection"), {"goal_selection": "uniform"})

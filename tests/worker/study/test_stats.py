@@ -29,6 +29,7 @@ def test_mean_ci_equals_the_exact_bootstrap() -> None:
     assert stats.mean_t_bands([x])[0].estimate == iv.estimate
 
 
+@pytest.mark.slow
 def test_difference_and_ratio_ci_equal_the_exact_two_sample_bootstrap() -> None:
     a, b = [0.6, 0.7, 0.9, 1.0], [0.3, 0.5, 0.6, 0.65]
     d = stats.compare_ci(a, b)
@@ -187,6 +188,7 @@ def _coverage(draw, n: int, trials: int, interval) -> float:
     return hits / trials
 
 
+@pytest.mark.slow
 def test_the_registered_interval_covers_at_n5_and_the_bootstrap_does_not() -> None:
     """The paired t-interval at n = 5 covers the true mean difference >= 90% of the time
     (nominal 95%) for normal and for skewed differences; the percentile bootstrap, the old
