@@ -9,7 +9,7 @@ RAY_STAMP := $(VENV)/.installed-ray
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: run test lint format bench chromium postgres node clean
+.PHONY: run test check lint format bench chromium postgres node clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -54,6 +54,7 @@ run: $(STAMP)
 lint: $(STAMP) $(JS_STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 	$(BIOME) check --error-on-warnings frontend
 
 format: $(STAMP) $(JS_STAMP)
@@ -64,6 +65,11 @@ format: $(STAMP) $(JS_STAMP)
 
 test: $(STAMP) $(RAY_STAMP) chromium postgres lint
 	$(PY) -m pytest -q
+
+# The development loop: lint (with the type checker) and the fast tests, under 3 minutes on
+# 2 cores; `make test` runs everything, browsers, learning and end-to-end tests included.
+check: $(STAMP) $(RAY_STAMP) postgres lint
+	$(PY) -m pytest -q -m "not slow and not browser"
 
 bench: $(STAMP)
 	$(VENV)/bin/ugarl bench
