@@ -75,4 +75,4 @@ bench: $(STAMP)
 	$(VENV)/bin/ugarl bench
 
 clean:
-	rm -rf $(VENV) node_modules artifacts .pytest_cache .ruff_cache
+	rm -rf $(VENV) node_modules artifacts .pytest_cache .ruff_cache .mypy_cache
