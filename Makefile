@@ -66,10 +66,10 @@ format: $(STAMP) $(JS_STAMP)
 test: $(STAMP) $(RAY_STAMP) chromium postgres lint
 	$(PY) -m pytest -q
 
-# The development loop: lint (with the type checker) and the fast tests, under 3 minutes on
-# 2 cores; `make test` runs everything, browsers, learning and end-to-end tests included.
+# The development loop: lint (with the type checker) and the fast tests on SQLite; `make test`
+# runs everything on both stores, browsers, learning and end-to-end tests included.
 check: $(STAMP) $(RAY_STAMP) postgres lint
-	$(PY) -m pytest -q -m "not slow and not browser"
+	UGARL_TEST_STORES=sqlite $(PY) -m pytest -q -m "not slow and not browser"
 
 bench: $(STAMP)
 	$(VENV)/bin/ugarl bench

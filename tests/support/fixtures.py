@@ -7,6 +7,7 @@ engine gets its own.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,12 @@ from tests.support.postgres import PostgresCluster
 from tests.support.server import LiveServer
 from tests.support.stores import databases_from, new_database_url
 
-STORES = ("sqlite", "postgresql")
+ALL_STORES = ("sqlite", "postgresql")
+#: The engines the backend tests run on: both by default (``make test``, CI); ``make check``
+#: sets ``UGARL_TEST_STORES=sqlite`` for a fast loop.
+STORES = tuple(os.environ.get("UGARL_TEST_STORES", ",".join(ALL_STORES)).split(","))
+if not STORES or not set(STORES) <= set(ALL_STORES):
+    raise ValueError(f"UGARL_TEST_STORES={','.join(STORES)}: give some of {', '.join(ALL_STORES)}")
 
 
 @pytest.fixture(scope="session")
