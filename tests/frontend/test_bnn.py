@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
 from tests.frontend.conftest import screenshot
 from tests.support.server import LiveServer
+
+# Real Chromium: in `make test`, not in `make check`.
+pytestmark = pytest.mark.browser
 
 
 def test_bnn_page_trains_and_draws_the_grid(page, server: LiveServer) -> None:

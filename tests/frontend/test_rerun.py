@@ -5,8 +5,13 @@ from __future__ import annotations
 import re
 from urllib.parse import unquote, urlsplit
 
+import pytest
+
 from tests.frontend.conftest import TINY, screenshot
 from tests.support.server import LiveServer, wait_until
+
+# Real Chromium: in `make test`, not in `make check`.
+pytestmark = pytest.mark.browser
 
 LOCAL = {"127.0.0.1", "localhost", "[::1]", "::1"}
 #: What the viewer's page asks the internet for (blocked here: nothing leaves the machine).
