@@ -68,7 +68,7 @@ test: $(STAMP) $(RAY_STAMP) chromium postgres lint
 
 # The development loop: lint (with the type checker) and the fast tests on SQLite; `make test`
 # runs everything on both stores, browsers, learning and end-to-end tests included.
-check: $(STAMP) $(RAY_STAMP) postgres lint
+check: $(STAMP) $(RAY_STAMP) chromium postgres lint
 	UGARL_TEST_STORES=sqlite $(PY) -m pytest -q -m "not slow and not browser"
 
 bench: $(STAMP)
