@@ -88,6 +88,9 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
     submitted: list[dict[str, Any]] = []
     finished: list[dict[str, Any]] = []
     unfinished: dict[tuple[str, str, str], list[int]] = {}
+    left_steps: dict[tuple[str, str, str], int] = {}  # steps still to train, per line and status
+    left_seconds: dict[tuple[str, str, str], float] = {}
+    cost = study.cost
     versions: dict[str, int] = {}  # code version -> finished runs it trained
     for w in wants.values():
         have = runs.of(w.config)
@@ -101,6 +104,11 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
             if run["status"] != "succeeded":
                 key = (w.config["task"], _config_label(w.config), run["status"])
                 unfinished.setdefault(key, []).append(seed)
+                left = max(0, int(w.config["steps"]) - int(run.get("env_steps") or 0))
+                left_steps[key] = left_steps.get(key, 0) + left
+                if cost is not None:
+                    rest = cost.seconds_of({**w.config, "steps": left})
+                    left_seconds[key] = left_seconds.get(key, 0.0) + rest
             else:
                 version = run.get("code_version") or "unknown"
                 versions[version] = versions.get(version, 0) + 1
@@ -117,7 +125,6 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
             if r["status"] == "succeeded"
         )
         figures[fig.id] = {"done": done, "total": sum(len(v) for v in per.values())}
-    cost = study.cost
     missing_seconds = sum(cost.seconds_of(c) for c in missing) if cost else None
     by_task: dict[str, dict[str, Any]] = {}
     for c in missing:
@@ -142,9 +149,21 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
         "missing_wall_hours": None if missing_seconds is None else missing_seconds / 3600,
         "missing_by_task": by_task,
         "unfinished": [
-            {"task": t, "line": line, "status": st, "seeds": seeds}
+            {
+                "task": t,
+                "line": line,
+                "status": st,
+                "seeds": seeds,
+                "steps_left": left_steps[(t, line, st)],
+                "cpu_hours_left": None
+                if cost is None
+                else left_seconds[(t, line, st)] * cost.cores / 3600,
+            }
             for (t, line, st), seeds in sorted(unfinished.items())
         ],
+        "unfinished_cpu_hours": None
+        if cost is None
+        else sum(left_seconds.values()) * cost.cores / 3600,
         "missing_lines": _missing_lines(missing),
         "eta_seconds": _eta(submitted, finished, counts["running"]),
         "code_versions": dict(sorted(versions.items(), key=lambda kv: -kv[1])),

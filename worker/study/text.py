@@ -10,7 +10,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from worker.study.figures import METRIC_NAMES, _steps
-from worker.study.model import Study
+from worker.study.model import Cost, Study
 from worker.study.tables import _table_md
 from worker.study.text_format import fmt as _fmt
 
@@ -351,22 +351,46 @@ def _seeds(c: Mapping[str, Any]) -> str:
     return ", ".join(map(str, c["seeds"]))
 
 
+def _pricing_md(cost: Cost) -> str:
+    factors = ", ".join(f"{k} {v:g}x" for k, v in cost.critic_factor.items())
+    return (
+        f"Priced from a measured run: {cost.task} / {cost.critic}, {_steps(cost.steps)} "
+        f"steps in {cost.seconds:,.0f} s using {cost.cores} cores; other critics scale by "
+        f"their measured wall-time ratio ({factors}), budgets linearly in steps (the Reach "
+        "family the same way; on a quiet machine a Reach NN run of 10,000 steps took 43 s, "
+        "docs/benchmarks_train.md, about the same cost per step)."
+    )
+
+
 def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
     prog = result["progress"]
+    cost = study.cost
     lines = ["## Registered runs still to run, and what they cost", ""]
+    if cost is not None:
+        lines += [_pricing_md(cost), ""]
     if prog["unfinished"]:
+        priced = cost is not None and prog.get("unfinished_cpu_hours") is not None
         lines += [
             "Submitted but not finished when the report was written (their figures use the "
-            "seeds that did finish; statistics only finished runs):",
+            "seeds that did finish; statistics only finished runs); steps left are the budget "
+            "less the steps the runs recorded:",
             "",
-            "| task | line | status | seeds |",
-            "| --- | --- | --- | --- |",
+            "| task | line | status | seeds | steps left |" + (" CPU-hours |" if priced else ""),
+            "| --- | --- | --- | --- | ---: |" + (" ---: |" if priced else ""),
             *(
-                f"| {u['task']} | {u['line']} | {u['status']} | {', '.join(map(str, u['seeds']))} |"
+                f"| {u['task']} | {u['line']} | {u['status']} | {', '.join(map(str, u['seeds']))} "
+                f"| {_steps(u['steps_left'])} |"
+                + (f" {u['cpu_hours_left']:.1f} |" if priced else "")
                 for u in prog["unfinished"]
             ),
             "",
         ]
+        if priced:
+            lines += [
+                "Left to train of the submitted runs: "
+                f"{prog['unfinished_cpu_hours']:.1f} CPU-hours.",
+                "",
+            ]
     if not prog["missing"]:
         return [*lines, "Every registered run of the study was submitted.", ""]
     lines += [
@@ -381,16 +405,8 @@ def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
         ),
         "",
     ]
-    cost = study.cost
     if cost is not None:
-        factors = ", ".join(f"{k} {v:g}x" for k, v in cost.critic_factor.items())
         lines += [
-            f"Priced from a measured run: {cost.task} / {cost.critic}, {_steps(cost.steps)} "
-            f"steps in {cost.seconds:,.0f} s using {cost.cores} cores; other critics scale by "
-            f"their measured wall-time ratio ({factors}), budgets linearly in steps (the Reach "
-            "family the same way; on a quiet machine a Reach NN run of 10,000 steps took 43 s, "
-            "docs/benchmarks_train.md, about the same cost per step).",
-            "",
             "| task | steps per run | runs (critic: count) | wall hours | CPU-hours |",
             "| --- | ---: | --- | ---: | ---: |",
         ]

@@ -42,8 +42,9 @@ def test_unfinished_runs_are_listed_by_line_status_and_seeds() -> None:
     runs = [
         {"id": 1, "status": "cancelled", "tags": ["study:paper"], "config": {**rho3, "seed": 2}},
         {"id": 2, "status": "queued", "tags": ["study:paper"], "config": {**uniform, "seed": 0}},
-        {"id": 3, "status": "queued", "tags": ["study:paper"], "config": {**uniform, "seed": 4}},
-    ]
+        {"id": 3, "status": "queued", "tags": ["study:paper"], "config": {**uniform, "seed": 4},
+         "env_steps": 2_500},
+    ]  # fmt: skip
     source = Stored(runs)
     p = progress(study, StudyRuns(study, source, [0, 1, 2, 3, 4]))
     rows = [(u["task"], u["line"], u["status"], u["seeds"]) for u in p["unfinished"]]
@@ -52,8 +53,17 @@ def test_unfinished_runs_are_listed_by_line_status_and_seeds() -> None:
         ("reach_obstacle", "MC Dropout p=0.2 ρ=3", "cancelled", [2]),
     ]
     assert p["counts"]["cancelled"] == 1 and p["missing"] == p["total"] - 3
+    # Steps left: the budget less what each run recorded, priced by the study's measured run.
+    assert [u["steps_left"] for u in p["unfinished"]] == [10_000 + 7_500, 10_000]
+    cost = study.cost
+    assert cost is not None
+    mc = cost.seconds * cost.critic_factor["mc_dropout"] / cost.critic_factor[cost.critic]
+    per_step_h = mc / cost.steps * cost.cores / 3600
+    assert p["unfinished"][0]["cpu_hours_left"] == pytest.approx(17_500 * per_step_h)
+    assert p["unfinished_cpu_hours"] == pytest.approx(27_500 * per_step_h)
     md = markdown(study, compute(study, source), api=None)
-    assert "| reach_obstacle | MC Dropout p=0.2 ρ=3 | cancelled | 2 |" in md
+    assert "| reach_obstacle | MC Dropout p=0.2 ρ=3 | cancelled | 2 | 10,000 |" in md
+    assert f"Left to train of the submitted runs: {27_500 * per_step_h:.1f} CPU-hours." in md
 
 
 def test_the_report_says_which_code_trained_the_finished_runs() -> None:
