@@ -314,6 +314,10 @@ class Cost(_Strict):
         )
         return self.seconds * cfg["steps"] / self.steps * factor
 
+    def cpu_hours(self, wall_seconds: float) -> float:
+        """CPU-hours of ``wall_seconds`` spent keeping ``cores`` cores busy."""
+        return wall_seconds * self.cores / 3600
+
 
 class Registration(_Strict):
     """The analysis rules, fixed in a dated commit before the runs that decide the claims.

@@ -137,7 +137,7 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
         if cost is not None:
             sec = cost.seconds_of(c)
             t["wall_hours"] += sec / 3600
-            t["cpu_hours"] += sec * cost.cores / 3600
+            t["cpu_hours"] += cost.cpu_hours(sec)
     return {
         "total": total,
         "done": counts["succeeded"],
@@ -145,7 +145,7 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
         "missing": len(missing),
         "missing_cpu_hours": None
         if cost is None or missing_seconds is None
-        else missing_seconds * cost.cores / 3600,
+        else cost.cpu_hours(missing_seconds),
         "missing_wall_hours": None if missing_seconds is None else missing_seconds / 3600,
         "missing_by_task": by_task,
         "unfinished": [
@@ -157,13 +157,13 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
                 "steps_left": left_steps[(t, line, st)],
                 "cpu_hours_left": None
                 if cost is None
-                else left_seconds[(t, line, st)] * cost.cores / 3600,
+                else cost.cpu_hours(left_seconds[(t, line, st)]),
             }
             for (t, line, st), seeds in sorted(unfinished.items())
         ],
         "unfinished_cpu_hours": None
         if cost is None
-        else sum(left_seconds.values()) * cost.cores / 3600,
+        else cost.cpu_hours(sum(left_seconds.values())),
         "missing_lines": _missing_lines(missing),
         "eta_seconds": _eta(submitted, finished, counts["running"]),
         "code_versions": dict(sorted(versions.items(), key=lambda kv: -kv[1])),

@@ -369,7 +369,7 @@ def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
     if cost is not None:
         lines += [_pricing_md(cost), ""]
     if prog["unfinished"]:
-        priced = cost is not None and prog.get("unfinished_cpu_hours") is not None
+        priced = prog.get("unfinished_cpu_hours") is not None
         lines += [
             "Submitted but not finished when the report was written (their figures use the "
             "seeds that did finish; statistics only finished runs); steps left are the budget "
