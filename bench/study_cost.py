@@ -12,8 +12,15 @@ Usage (on a quiet machine; about 15 minutes per rep at push / 50,000 steps on 2 
         --out docs/reproduction/cost/ensemble-cost.csv
 
 Each finished run appends a row (rep, critic, task, steps, seed, seconds, started_at, load1,
-final_test_success) so an interrupted benchmark keeps what it measured; ``--resume`` skips
-the (rep, critic) rows the file already has.
+final_test_success, probe_ms_before, probe_ms_after) so an interrupted benchmark keeps what it
+measured; ``--resume`` skips the (rep, critic) rows the file already has.
+
+The probe is the machine's state beside each run: one fixed ``nn`` update
+(``bench_critics.ddpg_update``), median thread CPU over ``PROBE_CALLS`` calls, timed just
+before and just after the run. The host of this VM has changed speed threefold within an hour
+(docs/benchmarks_floor.md) while hot matrix products kept their rate, so a wall time alone
+cannot tell a slower critic from a slower machine; a rep whose probes differ says the machine
+moved under it. The registered claim reads ``seconds`` only; the probes are for the reader.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -30,6 +38,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench_critics import ddpg_update  # noqa: E402  (bench/bench_critics.py)
 from common import machine  # noqa: E402  (bench/common.py)
 
 from worker.contract.config import TrainConfig  # noqa: E402
@@ -44,8 +53,31 @@ COLUMNS = (
     "started_at",
     "load1",
     "final_test_success",
+    "probe_ms_before",
+    "probe_ms_after",
 )
 CRITICS = ("nn", "mc_dropout", "ensemble")
+PROBE_CALLS = 200
+PROBE_WARMUP = 20
+
+
+def probe_ms(calls: int = PROBE_CALLS, warmup: int = PROBE_WARMUP) -> float:
+    """Median thread-CPU milliseconds of one fixed ``nn`` update (bfloat16, one torch thread)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        update = ddpg_update("nn", "bfloat16")  # as docs/benchmarks_floor.md measured it
+        cpu = []
+        for i in range(warmup + calls):
+            c0 = time.thread_time()
+            update()
+            if i >= warmup:
+                cpu.append(time.thread_time() - c0)
+    finally:
+        torch.set_num_threads(before)
+    return 1000 * statistics.median(cpu)
 
 
 def order(rep: int, critics: tuple[str, ...]) -> list[str]:
@@ -54,11 +86,29 @@ def order(rep: int, critics: tuple[str, ...]) -> list[str]:
     return list(critics[k:] + critics[:k])
 
 
-def done_rows(path: Path) -> set[tuple[int, str]]:
+def read_rows(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
-        return set()
+        return []
     with path.open(newline="", encoding="utf-8") as f:
-        return {(int(r["rep"]), r["critic"]) for r in csv.DictReader(f)}
+        return list(csv.DictReader(f))
+
+
+def upgrade(path: Path, rows: list[dict[str, str]]) -> None:
+    """Rewrite a file of an older layout (fewer columns) in ``COLUMNS``, old cells kept, new
+    ones empty, so that resumed rows line up with the header."""
+    with path.open(newline="", encoding="utf-8") as f:
+        header = next(csv.reader(f), [])
+    if tuple(header) == COLUMNS:
+        return
+    unknown = set(header) - set(COLUMNS)
+    if unknown:
+        raise SystemExit(f"{path}: unknown columns {sorted(unknown)}; not resuming into it")
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with tmp.open("w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, COLUMNS, restval="", lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,8 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     from worker.core.train import train
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    have = done_rows(args.out) if args.resume else set()
     fresh = not args.out.is_file() or not args.resume
+    have: set[tuple[int, str]] = set()
+    if not fresh:
+        rows = read_rows(args.out)
+        upgrade(args.out, rows)
+        have = {(int(r["rep"]), r["critic"]) for r in rows}
     print(f"machine: {machine()}", flush=True)
     with args.out.open("w" if fresh else "a", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
@@ -87,18 +141,25 @@ def main(argv: list[str] | None = None) -> int:
                 if (rep, critic) in have:
                     continue
                 cfg = TrainConfig(task=args.task, critic=critic, steps=args.steps, seed=rep)
+                probe_before = probe_ms()
                 started = datetime.now(UTC).isoformat()
                 load1 = os.getloadavg()[0]
                 with tempfile.TemporaryDirectory() as tmp:
                     t = time.perf_counter()
                     result = train(cfg, Path(tmp), NullReporter())
                     seconds = time.perf_counter() - t
+                probe_after = probe_ms()
                 w.writerow(
                     [rep, critic, args.task, args.steps, rep, f"{seconds:.3f}", started,
-                     f"{load1:.2f}", result.final_test_success]
+                     f"{load1:.2f}", result.final_test_success, f"{probe_before:.3f}",
+                     f"{probe_after:.3f}"]
                 )  # fmt: skip
                 f.flush()
-                print(f"rep {rep} {critic}: {seconds:.1f} s (load {load1:.2f})", flush=True)
+                print(
+                    f"rep {rep} {critic}: {seconds:.1f} s (load {load1:.2f}; probe "
+                    f"{probe_before:.2f} -> {probe_after:.2f} ms)",
+                    flush=True,
+                )
     return 0
 
 
