@@ -341,9 +341,13 @@ class Worker:
         the bytes received are checked against the same SHA-256.
         """
         dest = work / f"run{rep.run_id}-checkpoint-episode{episode}.pt"
-        resp = rep.download(CHECKPOINT_PATH, "checkpoint download", accept=frozenset({404, 410}))
-        if resp.status_code == 410:  # the server failed the run itself; our lease is not lost
-            rep.end_quietly()
+        resp = rep.download(
+            CHECKPOINT_PATH,
+            "checkpoint download",
+            accept=frozenset({404}),
+            ends_run=frozenset({410}),  # the server failed the run itself; our lease is not lost
+        )
+        if resp.status_code == 410:
             raise CheckpointGone(str(error_detail(resp)))
         if resp.status_code == 404:
             # Training is deterministic, so starting over re-creates identical rows.

@@ -141,6 +141,11 @@ class HttpReporter:
         self._aborted = threading.Event()  # everything: stop now, drop what is queued
         self._stop = threading.Event()  # should_stop() for the training loop
         self._finishing = False  # finish or release posted: the heartbeat may now see "lost"
+        # A download that may end the run (``download(ends_run=...)``) holds back a "lost"
+        # until its answer says whether the server ended the run or the lease went elsewhere.
+        self._lost_lock = threading.Lock()
+        self._defer_lost = False
+        self._deferred_lost: str | None = None
 
         self.cancelled = False
         self.lost = False
@@ -243,14 +248,46 @@ class HttpReporter:
         """Records and checkpoints not yet acknowledged by the API."""
         return self.outbox.pending()
 
-    def download(self, template: str, what: str, accept: frozenset[int]) -> httpx.Response:
+    def download(
+        self,
+        template: str,
+        what: str,
+        accept: frozenset[int],
+        ends_run: frozenset[int] = frozenset(),
+    ) -> httpx.Response:
         """GET this run's ``template`` path (a checkpoint, a recording) with the upload's retry
         profile: through API outages, unless the lease is lost; ``accept``: statuses returned
-        rather than refused."""
-        with self.conn.client(timeout=300.0) as client:
-            return self._retry(
-                lambda: client.get(run_path(template, self.run_id)), what, accept=accept
-            )
+        rather than refused.
+
+        ``ends_run``: statuses by which the server says it ended the run itself in answer (a
+        checkpoint it cannot serve: it failed the run). Then the reporter ends quietly, and a
+        "lost" that a heartbeat brought while the request was in flight was that ending, not a
+        lease gone elsewhere; with any other outcome such a "lost" is applied on return.
+        """
+        with self._lost_lock:
+            self._defer_lost, self._deferred_lost = bool(ends_run), None
+        try:
+            with self.conn.client(timeout=300.0) as client:
+                resp = self._retry(
+                    lambda: client.get(run_path(template, self.run_id)),
+                    what,
+                    accept=accept | ends_run,
+                )
+        except BaseException:
+            self._settle_lost(ended=False)
+            raise
+        self._settle_lost(ended=resp.status_code in ends_run)
+        return resp
+
+    def _settle_lost(self, ended: bool) -> None:
+        """After a download that may end the run: end quietly if the server ended it, else
+        apply a "lost" held back meanwhile."""
+        with self._lost_lock:
+            why, self._defer_lost, self._deferred_lost = self._deferred_lost, False, None
+        if ended:
+            self.end_quietly()
+        elif why is not None:
+            self._mark_lost(why)
 
     def flush(self, timeout: float | None = None) -> bool:
         """Wait until everything queued so far is acknowledged; False on timeout, abort or lost."""
@@ -365,6 +402,10 @@ class HttpReporter:
     def _mark_lost(self, why: str) -> None:
         if self._finishing:
             return  # a finished run is not ours any more; that is expected
+        with self._lost_lock:
+            if self._defer_lost:
+                self._deferred_lost = self._deferred_lost or why
+                return
         if not self.lost:
             log.warning("run %s: lease lost (%s); stopping without finishing", self.run_id, why)
         self.lost = True

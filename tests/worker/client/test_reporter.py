@@ -21,8 +21,9 @@ import pytest
 
 from tests.e2e.support import checkpoint_episode, create_run, get_run, metrics, stored_checkpoint
 from tests.support.records import TRAINABLE as TINY
+from tests.support.records import episode_row as plain_episode_row
 from tests.support.server import TOKEN, LiveServer, TcpGate, wait_until
-from worker.client.http import Backoff, Connection
+from worker.client.http import Aborted, Backoff, Connection
 from worker.client.reporter import HttpReporter, ReporterOptions
 
 pytestmark = pytest.mark.slow
@@ -273,3 +274,77 @@ def test_rejected_records_stop_the_run(live_server: LiveServer, api, claimed: in
         assert rep.finish("failed", rep.fatal)
     run = get_run(api, claimed)
     assert run["status"] == "failed" and "422" in run["error"]
+
+
+class _SlowCheckpointAnswers(Connection):
+    """The real connection, with the answer to a checkpoint GET held ``hold()`` on arrival:
+    the heartbeats go on meanwhile, as they do while a large checkpoint streams in."""
+
+    hold: Any = None
+
+    def client(self, timeout: float | None = None) -> httpx.Client:
+        client = super().client(timeout)
+
+        def on_response(resp: httpx.Response) -> None:
+            if resp.request.method == "GET" and resp.request.url.path.endswith("/checkpoint"):
+                self.hold()
+
+        client.event_hooks["response"] = [*client.event_hooks["response"], on_response]
+        return client
+
+
+def test_a_heartbeat_crossing_the_download_that_fails_the_run_is_not_a_lost_lease(
+    live_server: LiveServer, api, claimed: int, caplog: pytest.LogCaptureFixture
+):
+    """The server fails the run while answering the checkpoint GET (410: the file is gone);
+    heartbeats that arrive before the worker reads that answer say "lost". The reporter ends
+    quietly: the run was ended by the server, the lease never went elsewhere."""
+    rows = {"worker": WORKER, "episodes": [plain_episode_row(e) for e in range(3)]}
+    assert api.post(f"/worker/runs/{claimed}/results", json=rows).status_code == 200
+    put = api.put(
+        f"/worker/runs/{claimed}/checkpoint",
+        params={"episode": 3, "worker": WORKER},
+        content=b"checkpoint bytes",
+    )
+    assert put.status_code == 200, put.text
+    for path in live_server.data_dir.rglob("ckpt-*"):
+        path.unlink()
+    conn = _SlowCheckpointAnswers(live_server.url, TOKEN, LEASES[claimed])
+    rep = HttpReporter(conn, claimed, WORKER, options=FAST)
+    beats_after_failure: list[int] = []
+
+    def hold() -> None:  # until two heartbeats were answered after the run failed
+        assert get_run(api, claimed)["status"] == "failed"
+        seen = rep.stats.heartbeats
+        wait_until(lambda: rep.stats.heartbeats >= seen + 2, 10, 0.02, "two heartbeats")
+        beats_after_failure.append(rep.stats.heartbeats - seen)
+
+    conn.hold = hold
+    with rep, caplog.at_level("WARNING", logger="worker.client"):
+        resp = rep.download(
+            "/worker/runs/{run_id}/checkpoint", "checkpoint download",
+            accept=frozenset({404}), ends_run=frozenset({410}),
+        )  # fmt: skip
+        assert resp.status_code == 410, resp.text
+        assert beats_after_failure and beats_after_failure[0] >= 2  # the race was run
+        assert rep.stopping and not rep.lost
+    assert "lease lost" not in caplog.text, caplog.text
+
+
+def test_a_lease_lost_during_a_download_is_applied_when_it_returns(
+    live_server: LiveServer, api, claimed: int, tmp_path: Path
+):
+    """The held-back "lost" is not dropped: a download by a worker that does not hold the
+    lease stops it as lost, whatever the download's own answer."""
+    rep = HttpReporter(
+        Connection(live_server.url, TOKEN, "a-guessed-lease"), claimed, "intruder:2",
+        spool_dir=tmp_path / "s", options=FAST,
+    )  # fmt: skip
+    with rep:
+        with pytest.raises(Aborted):
+            rep.download(
+                "/worker/runs/{run_id}/checkpoint", "checkpoint download",
+                accept=frozenset({404}), ends_run=frozenset({410}),
+            )  # fmt: skip
+        assert rep.lost and rep.stopping
+    assert get_run(api, claimed)["worker"] == WORKER
