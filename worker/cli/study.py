@@ -27,7 +27,7 @@ from worker.client.http import make_client
 from worker.client.studies import ApiSource, missing, submit_missing
 from worker.study.load import load_study, study_path
 from worker.study.model import Filter, Study, StudyError
-from worker.study.select import parse_seeds, parse_where, wanted
+from worker.study.select import parse_seeds, parse_where, queue_order, wanted
 from worker.study.source import CsvSource, RecordingSource
 
 DESCRIPTION = (
@@ -56,17 +56,16 @@ def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int
     only, seeds = _only(args.only), parse_seeds(args.seeds) if args.seeds else None
     where = _where(args.where)
     if args.dry_run:
-        subs = missing(client, study, only, seeds, where, args.fresh)
-        for sub in subs:
-            c = sub.config
+        queued = queue_order(missing(client, study, only, seeds, where, args.fresh))
+        for q in queued:
+            c = q.sub.config
             p = f" p={c['dropout']}" if c["critic"] in ("mc_dropout", "concrete_dropout") else ""
-            line = f"{c['task']}/{c['critic']}{p} ({c['steps']} steps)"
-            if sub.seeds:
-                print(f"would queue {line}, seeds {sub.seeds}")
-            for seed, run_id in sub.continues.items():
-                print(f"would continue #{run_id} to {line}, seed {seed}")
-        n = sum(len(s.seeds) + len(s.continues) for s in subs)
-        print(f"{n} run(s) would be submitted (dry run)")
+            line = f"{c['task']}/{c['critic']}{p} ({c['steps']} steps), seed {q.seed}"
+            if q.continues is None:
+                print(f"would queue {line}")
+            else:
+                print(f"would continue #{q.continues} to {line}")
+        print(f"{len(queued)} run(s) would be submitted (dry run), in this order")
         return 0
     created = submit_missing(client, study, only, seeds, where, args.fresh)
     if not created:

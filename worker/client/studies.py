@@ -1,7 +1,7 @@
 """The study commands' side of the API: read a study's results, submit its missing runs.
 
 :class:`ApiSource` is ``worker.study.source.Source`` over the public read endpoints;
-:func:`submit_missing` posts, per distinct config, the seeds the study lacks
+:func:`submit_missing` posts, run by run in ``select.queue_order``, the seeds the study lacks
 (``POST /api/runs`` with the tags ``study:<name>`` and ``figure:<id>``), or continues a
 seed's shorter run when the study's budget was raised (``POST /api/runs/{id}/continue``).
 """
@@ -16,7 +16,7 @@ import numpy as np
 from worker.client.sweeps import format_api_error
 from worker.contract.grids import decode_grid_values
 from worker.study.model import Filter, Study, StudyError
-from worker.study.select import Submission, group_runs, plan, study_tag
+from worker.study.select import Submission, group_runs, plan, queue_order, study_tag
 from worker.study.source import Record
 
 
@@ -99,13 +99,15 @@ def submit_missing(
 ) -> list[dict[str, Any]]:
     """Submit what the study lacks (nothing twice); returns the created run records.
 
-    Seeds with a shorter succeeded run are continued from it (``select.plan``)."""
+    Seeds with a shorter succeeded run are continued from it (``select.plan``). Runs are
+    queued one by one in ``select.queue_order`` (seed by seed within a budget), so that the
+    configs a claim pairs by seed finish as pairs."""
     created = []
-    for sub in missing(client, study, only, seeds, where, fresh):
-        what = f"{sub.config['task']}/{sub.config['critic']}"
-        if sub.seeds:
-            created.extend(_post(client, "/runs", sub.body(), what)["runs"])
-        for seed, run_id in sub.continues.items():
-            path = f"/runs/{run_id}/continue"
-            created.append(_post(client, path, sub.continue_body(), f"{what} seed {seed}"))
+    for run in queue_order(missing(client, study, only, seeds, where, fresh)):
+        what = f"{run.sub.config['task']}/{run.sub.config['critic']} seed {run.seed}"
+        if run.continues is None:
+            created.extend(_post(client, "/runs", run.body(), what)["runs"])
+        else:
+            path = f"/runs/{run.continues}/continue"
+            created.append(_post(client, path, run.sub.continue_body(), what))
     return created

@@ -288,6 +288,38 @@ def plan(
     return out
 
 
+@dataclass(frozen=True)
+class QueuedRun:
+    """One run of a submission: ``seed`` of ``sub.config``, new or continuing run ``continues``."""
+
+    sub: Submission
+    seed: int
+    continues: int | None = None
+
+    def body(self) -> dict[str, Any]:
+        """``POST /api/runs`` for this seed alone."""
+        return {**self.sub.body(), "seeds": [self.seed]}
+
+
+def queue_order(subs: Iterable[Submission]) -> list[QueuedRun]:
+    """The runs of ``subs`` in the order to queue them (workers take the oldest first).
+
+    Runs of one budget (task and steps) stay together, budgets in the order the study names
+    them; within a budget, seed by seed: every config's run of a seed before any run of the
+    next. Claims pair configs by seed, so a study stopped halfway has whole pairs rather than
+    some lines finished and the lines they are compared with not started.
+    """
+    groups: dict[tuple[str, int], list[QueuedRun]] = {}
+    for sub in subs:
+        runs = [QueuedRun(sub, seed) for seed in sub.seeds]
+        runs += [QueuedRun(sub, seed, run_id) for seed, run_id in sub.continues.items()]
+        groups.setdefault((sub.config["task"], int(sub.config["steps"])), []).extend(runs)
+    out: list[QueuedRun] = []
+    for runs in groups.values():
+        out += sorted(runs, key=lambda r: r.seed)  # stable: configs of a seed in study order
+    return out
+
+
 def parse_seeds(text: str) -> list[int]:
     """``0:5`` (stop excluded), ``0:10:2`` or ``0,1,4``: the contract's range syntax."""
     try:

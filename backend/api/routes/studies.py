@@ -8,7 +8,6 @@ queues the study's missing runs, like ``ugarl study run``.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -31,7 +30,7 @@ from worker.contract.naming import run_name
 from worker.study.load import list_studies, load_study
 from worker.study.model import Study, StudyError
 from worker.study.results import StudyRuns, compute, progress
-from worker.study.select import group_runs, parse_seeds, plan, study_tag
+from worker.study.select import QueuedRun, group_runs, parse_seeds, plan, queue_order, study_tag
 
 router = APIRouter(tags=["studies"])
 
@@ -140,9 +139,13 @@ async def get_study(
     return json_response(await heavy(reads, work))
 
 
-def _configs(config: dict[str, Any], seeds: Iterable[int]) -> list[dict[str, Any]]:
-    """The validated config of every seed (422 naming the field, before anything is queued)."""
-    return [validate_config({**config, "seed": seed}) for seed in seeds]
+def _batch(q: QueuedRun) -> run_store.QueueBatch:
+    """One run of a launch, new or continuing ``q.continues``; its config validated (422
+    naming the field, before anything is queued)."""
+    cfg = validate_config({**q.sub.config, "seed": q.seed})
+    if q.continues is None:
+        return run_store.QueueBatch(tags=q.sub.tags, new=[(cfg, run_name(cfg))])
+    return run_store.QueueBatch(tags=q.sub.tags, continues=[(q.continues, cfg)])
 
 
 @router.post(
@@ -178,17 +181,8 @@ def launch(
             ["query", "seeds"],
             f"{count} runs to queue; the limit is max_sweep_runs={settings.max_sweep_runs}",
         )
-    batches = [
-        run_store.QueueBatch(
-            tags=sub.tags,
-            new=[(cfg, run_name(cfg)) for cfg in _configs(sub.config, sub.seeds)],
-            continues=[
-                (run_id, validate_config({**sub.config, "seed": seed}))
-                for seed, run_id in sub.continues.items()
-            ],
-        )
-        for sub in subs
-    ]
+    # Run by run in the study's queue order (seed by seed within a budget), as `ugarl study run`.
+    batches = [_batch(q) for q in queue_order(subs)]
     # One transaction: a refusal midway (a source that cannot be continued) queues nothing.
     created = run_store.queue_batches(
         session, batches, data_dir=settings.data_dir, code_version=code_version

@@ -15,6 +15,7 @@ from worker.study.select import (
     parse_seeds,
     parse_where,
     plan,
+    queue_order,
     resolve,
     wanted,
 )
@@ -168,6 +169,28 @@ def test_sweep_seeds_say_what_runs_and_an_empty_list_only_draws() -> None:
     # An explicit --seeds replaces the study's seeds where a sweep names none (Reach).
     reach = plan(study, group_runs(study, []), ["fig3b"], [10, 11])
     assert all(s.seeds == [10, 11] for s in reach) and len(reach) == 3
+
+
+def test_queue_order_queues_seed_by_seed_within_a_budget() -> None:
+    """Push's NN, MC and Ensemble lines queue as pairs (seed 5 of each, then seed 6, ...);
+    budgets stay apart in the study's order; a continuation takes its seed's place."""
+    study = load_study("paper")
+    subs = plan(study, group_runs(study, []), ["fig4"], [5, 6, 7])
+    order = [(q.sub.config["task"], q.sub.config["critic"], q.seed) for q in queue_order(subs)]
+    assert len(order) == sum(len(s.seeds) for s in subs)
+    push = [o for o in order if o[0] == "push"]
+    assert push == [("push", c, s) for s in (5, 6, 7) for c in ("nn", "mc_dropout", "ensemble")]
+    tasks = [t for t, _, _ in order]
+    assert tasks == sorted(tasks, key=tasks.index)  # each task's runs together
+    assert tasks[0] == subs[0].config["task"]
+    (nn,) = (s for s in subs if s.config["task"] == "push" and s.config["critic"] == "nn")
+    nn.seeds.remove(6)
+    nn.continues[6] = 41
+    redone = [(q.sub.config["task"], q.sub.config["critic"], q.seed, q.continues)
+              for q in queue_order(subs) if q.sub.config["task"] == "push"]  # fmt: skip
+    assert redone[3:6] == [("push", "nn", 6, 41), ("push", "mc_dropout", 6, None),
+                           ("push", "ensemble", 6, None)]  # fmt: skip
+    assert queue_order(subs)[0].body()["seeds"] == [queue_order(subs)[0].seed]
 
 
 def test_registration_and_measures_validate() -> None:
