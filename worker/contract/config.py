@@ -224,6 +224,15 @@ class TrainConfig(BaseModel):
         "networks or all M members.",
         json_schema_extra=_ui("bayes", critics=UNCERTAIN_CRITICS),
     )
+    learner_masks: Literal["network", "row"] = Field(
+        "network",
+        description="Dropout masks of the learner's target and actor passes: 'network' = one "
+        "sampled network per update shared by the batch's rows (eqs. 5/6 read literally, "
+        "fewer random draws); 'row' = a mask per row, as a dropout layer draws it, so the "
+        "noise of the TD targets and of the actor's gradient averages over the batch. Each "
+        "row's expectation is the same either way.",
+        json_schema_extra=_ui("bayes", critics=DROPOUT_CRITICS),
+    )
     ucb_rho: float = Field(
         0.0,
         ge=0,
@@ -460,6 +469,14 @@ class TrainConfig(BaseModel):
                 f"eq. 11 applies to mc_dropout and concrete_dropout only, not to critic '{critic}'"
             )
         return rho
+
+    @field_validator("learner_masks")
+    @classmethod
+    def _masks_need_dropout(cls, masks: str, info: ValidationInfo) -> str:
+        critic = info.data.get("critic")
+        if masks != "network" and critic is not None and critic not in DROPOUT_CRITICS:
+            raise ValueError(f"per-row masks need a dropout critic, not critic '{critic}'")
+        return masks
 
     @field_validator("goal_selection", mode="before")
     @classmethod
