@@ -103,6 +103,14 @@ class TrainConfig(BaseModel):
         "gradient at 1/N or 1/M of the cost); 'mean' = the mean over mc_samples sampled "
         "networks or all M members.",
     )
+    learner_masks: Literal["network", "row"] = Field(
+        "network",
+        description="Dropout masks of the learner's target and actor passes: 'network' = one "
+        "sampled network per update shared by the batch's rows (eqs. 5/6 read literally, "
+        "fewer random draws); 'row' = a mask per row, as a dropout layer draws it, so the "
+        "noise of the TD targets and of the actor's gradient averages over the batch. Each "
+        "row's expectation is the same either way.",
+    )
     ucb_rho: float = Field(
         0.0,
         ge=0,
@@ -236,6 +244,14 @@ class TrainConfig(BaseModel):
                 f"eq. 11 applies to mc_dropout and concrete_dropout only, not to critic '{critic}'"
             )
         return rho
+
+    @field_validator("learner_masks")
+    @classmethod
+    def _masks_need_dropout(cls, masks: str, info: ValidationInfo) -> str:
+        critic = info.data.get("critic")
+        if masks != "network" and critic is not None and critic not in UCB_CRITICS:
+            raise ValueError(f"per-row masks need a dropout critic, not critic '{critic}'")
+        return masks
 
     @field_validator("goal_selection", mode="before")
     @classmethod

@@ -253,8 +253,9 @@ class DDPG:
         block per update's batch, so every update regresses on targets from its own
         sampled target networks. Each row's target is an unbiased estimate of eq. 7 either
         way and the critic's loss gradient is linear in y, so its expectation is that of
-        eq. 7 exactly; the rows of a batch share their target noise. Per-row masks would
-        draw ``B * units`` random masks per update for the same expectation.
+        eq. 7 exactly; the rows of a batch share their target noise. ``learner_masks='row'``
+        draws a mask per row instead (``B * units`` random masks per update, the same
+        expectation, noise that averages over the batch).
         """
         with torch.no_grad():
             a2 = self.actor_targ(x2)
@@ -263,7 +264,8 @@ class DDPG:
                 q2 = self.critic_targ(xa2)  # [M, B]: member m's target on its batch
             else:
                 s = self.cfg.target_samples
-                noise = self.critic_targ.sample_noise(s, networks, self.generator)
+                rows = xa2.shape[1] if self.cfg.learner_masks == "row" else networks
+                noise = self.critic_targ.sample_noise(s, rows, self.generator)
                 q2 = self.critic_targ(xa2[0], samples=s, noise=noise)
                 q2 = q2.mean(0, keepdim=True)  # [1, B] MC mean of eq. 7
             return torch.clamp(r + self.cfg.gamma * q2, self.clip_low, 0.0)
@@ -294,7 +296,8 @@ class DDPG:
         ``'mean'``: ``mc_samples`` sampled networks or all M members. A sampled dropout
         network theta ~ q(theta) is one set of masks per unit shared by the batch's rows
         (``shared_masks``, eqs. 5/6 as written): each row's Q has the same distribution as
-        with per-row masks, and the per-row random draws are skipped.
+        with per-row masks, and the per-row random draws are skipped; ``learner_masks='row'``
+        draws them (a mask per row, the gradient's noise averaging over the batch).
         """
         if self.ensemble:
             if self.cfg.actor_q == "sample":
@@ -304,7 +307,8 @@ class DDPG:
         samples = (
             self.cfg.mc_samples if self.cfg.actor_q == "mean" and self.critic.stochastic else 1
         )
-        q = self.critic(xa, samples=samples, generator=self.generator, shared_masks=True)
+        shared = self.cfg.learner_masks == "network"
+        q = self.critic(xa, samples=samples, generator=self.generator, shared_masks=shared)
         return q.mean(0, keepdim=True)
 
     def update(self, b: Batch) -> dict[str, float]:

@@ -201,6 +201,44 @@ def test_dropout_actor_q_is_one_sampled_network_for_the_batch() -> None:
     assert q[0, 7] == q[0, 3]
 
 
+def test_row_masks_give_each_row_its_own_network_in_target_and_actor() -> None:
+    """``learner_masks='row'``: the draw has a mask per row (G = B), replayed exactly; two
+    equal rows then get different values, and the batch's mean target varies less between
+    draws than with one shared network."""
+    a = agent(critic="mc_dropout", dropout=0.3, target_samples=2, learner_masks="row")
+    x, u, r = inputs()
+    xa = torch.cat([x[0], u[0]], -1)
+    xa[7] = xa[3]
+    replay = torch.Generator()
+    replay.set_state(a.generator.get_state())
+    q = a.actor_q(xa)
+    assert torch.equal(q, a.critic(xa, 1, noise=a.critic.sample_noise(1, B, replay)))
+    assert q[0, 7] != q[0, 3]
+
+    x2 = x.clone()
+    x2[0, 7] = x2[0, 3]
+    state = a.generator.get_state()
+    y = a.td_target(r, x2)
+    a.generator.set_state(state)
+    with torch.no_grad():
+        xa2 = torch.cat([x2[0], a.actor_targ(x2[0])], -1)
+        q2 = a.critic_targ(xa2, 2, noise=a.critic_targ.sample_noise(2, B, a.generator))
+    ref = torch.clamp(r[0] + a.cfg.gamma * q2.mean(0), -1 / (1 - a.cfg.gamma), 0.0)
+    assert torch.allclose(y[0], ref, atol=1e-6)
+
+    def spread(masks: str) -> float:  # std over draws of the batch's mean target
+        b = agent(critic="mc_dropout", dropout=0.3, learner_masks=masks)
+        return torch.stack([b.td_target(r, x).mean() for _ in range(200)]).std().item()
+
+    assert spread("row") < 0.5 * spread("network")
+
+
+def test_row_masks_need_a_dropout_critic() -> None:
+    with pytest.raises(ValueError, match="per-row masks need a dropout critic"):
+        TrainConfig(critic="ensemble", learner_masks="row")
+    assert TrainConfig(critic="concrete_dropout", learner_masks="row").learner_masks == "row"
+
+
 def test_ensemble_actor_q_samples_one_member_unbiasedly() -> None:
     a = agent(critic="ensemble", ensemble_size=4)
     x, u, _ = inputs()
