@@ -132,7 +132,7 @@ def test_raising_a_study_budget_continues_its_shorter_runs(
 
     raised = _study(tmp_path, 600)
     dry = _ugarl("study", "run", raised, "--seeds", "0", "--dry-run", *auth)
-    line = "reach_2d/mc_dropout p=0.1 (600 steps), seed 0"
+    line = "reach_2d/mc_dropout/s0 (600 steps)"
     assert f"would continue #{short[0]} to {line}" in dry.stdout, dry.stdout + dry.stderr
     done = _ugarl("study", "run", raised, "--seeds", "0", *auth)
     assert done.returncode == 0, done.stderr

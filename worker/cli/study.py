@@ -58,9 +58,7 @@ def cmd_run(args: argparse.Namespace, study: Study, client: httpx.Client) -> int
     if args.dry_run:
         queued = queue_order(missing(client, study, only, seeds, where, args.fresh))
         for q in queued:
-            c = q.sub.config
-            p = f" p={c['dropout']}" if c["critic"] in ("mc_dropout", "concrete_dropout") else ""
-            line = f"{c['task']}/{c['critic']}{p} ({c['steps']} steps), seed {q.seed}"
+            line = f"{q.name} ({q.sub.config['steps']} steps)"
             if q.continues is None:
                 print(f"would queue {line}")
             else:

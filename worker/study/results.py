@@ -26,7 +26,8 @@ from worker.study.source import Source
 
 def _config_label(cfg: Mapping[str, Any]) -> str:
     """The label of a config by the fields a study varies (critic, rate, rho, goal rule, and
-    the deviation checks' input dropout, N and alpha2 where they differ from the default)."""
+    the deviation checks' input dropout, N, learner masks and alpha2 where they differ from the
+    default)."""
     flt: dict[str, Any] = {"critic": cfg["critic"]}
     if cfg["critic"] in ("mc_dropout", "concrete_dropout"):
         flt["dropout"] = cfg["dropout"]
@@ -38,6 +39,8 @@ def _config_label(cfg: Mapping[str, Any]) -> str:
             flt["input_dropout"] = True
         if cfg.get("mc_samples", 10) != 10:
             flt["mc_samples"] = cfg["mc_samples"]
+        if cfg.get("learner_masks", "network") != "network":
+            flt["learner_masks"] = cfg["learner_masks"]
     if cfg.get("alpha2", 1.0) != 1.0:
         flt["alpha2"] = cfg["alpha2"]
     return label(flt)

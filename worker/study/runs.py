@@ -39,6 +39,8 @@ def label(flt: Filter) -> str:
             parts.append(f"N={v}")
         elif k == "input_dropout":
             parts.append("input dropout" if v else "no input dropout")
+        elif k == "learner_masks":
+            parts.append("row masks" if v == "row" else "network masks")
         else:
             parts.append(f"{k}={v}")
     return " ".join(parts) or str(flt.get("task", "all"))

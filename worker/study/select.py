@@ -16,6 +16,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from worker.contract.config import TrainConfig
+from worker.contract.naming import run_name
 from worker.contract.ranges import RangeError, parse_values
 from worker.study.model import Figure, Filter, Study, StudyError
 
@@ -296,9 +297,24 @@ class QueuedRun:
     seed: int
     continues: int | None = None
 
+    @property
+    def name(self) -> str:
+        """The run's name: task, critic, the fields where its config leaves the defaults of its
+        task and critic (``push/mc_dropout/dropout=0.2/learner_masks=row/s5``), the seed; so
+        the study's configs of one task and critic are told apart on the dashboard."""
+        return run_name({**self.sub.config, "seed": self.seed}, distinguishing(self.sub.config))
+
     def body(self) -> dict[str, Any]:
         """``POST /api/runs`` for this seed alone."""
-        return {**self.sub.body(), "seeds": [self.seed]}
+        return {**self.sub.body(), "seeds": [self.seed], "name": self.name}
+
+
+def distinguishing(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The fields of a normalised config that differ from the defaults of its task and critic
+    (its seed and budget aside), in the config's field order."""
+    default = TrainConfig(task=cfg["task"], critic=cfg["critic"]).model_dump(mode="json")
+    skip = {"task", "critic", "seed", "steps"}
+    return {k: v for k, v in cfg.items() if k not in skip and k in default and v != default[k]}
 
 
 def queue_order(subs: Iterable[Submission]) -> list[QueuedRun]:

@@ -26,7 +26,6 @@ from backend.settings import Settings
 from backend.storage import runs as run_store
 from backend.storage.studies import DbSource
 from backend.validation import validate_config
-from worker.contract.naming import run_name
 from worker.study.load import list_studies, load_study
 from worker.study.model import Study, StudyError
 from worker.study.results import StudyRuns, compute, progress
@@ -144,7 +143,7 @@ def _batch(q: QueuedRun) -> run_store.QueueBatch:
     naming the field, before anything is queued)."""
     cfg = validate_config({**q.sub.config, "seed": q.seed})
     if q.continues is None:
-        return run_store.QueueBatch(tags=q.sub.tags, new=[(cfg, run_name(cfg))])
+        return run_store.QueueBatch(tags=q.sub.tags, new=[(cfg, q.name)])
     return run_store.QueueBatch(tags=q.sub.tags, continues=[(q.continues, cfg)])
 
 

@@ -26,8 +26,9 @@ LONG = {"push", "slide", "pick_and_place"}
 def test_paper_study_validates_and_dedupes_its_configs() -> None:
     study = load_study("paper")
     w = wanted(study)
-    # 26 Reach-family configs (what the study server runs) + 3 x 7 long-task configs.
-    assert len(w) == 47
+    # 26 Reach-family configs (what the study server runs) + 3 x 7 long-task configs + Push's
+    # per-row mask check.
+    assert len(w) == 48
     assert sum(1 for x in w.values() if x.config["task"] not in LONG) == 26
     # Fig. 3b's MC Dropout line is the argmax line of the goal-selection ablation: one config.
     fig3b, abl = study.figure("fig3b"), study.figure("ablation-goal-selection")
@@ -191,6 +192,22 @@ def test_queue_order_queues_seed_by_seed_within_a_budget() -> None:
     assert redone[3:6] == [("push", "nn", 6, 41), ("push", "mc_dropout", 6, None),
                            ("push", "ensemble", 6, None)]  # fmt: skip
     assert queue_order(subs)[0].body()["seeds"] == [queue_order(subs)[0].seed]
+
+
+def test_queued_runs_are_named_by_what_sets_them_apart() -> None:
+    """Configs of one task and critic get names that differ (the server's default name would
+    be push/mc_dropout/s5 for all three); the defaults of the task and critic are left out."""
+    study = load_study("paper")
+    subs = plan(study, group_runs(study, []), ["fig4", "deviation-learner-masks"], [5])
+    names = {q.name for q in queue_order(subs) if q.sub.config["task"] == "push"}
+    assert names == {
+        "push/nn/s5",
+        "push/ensemble/s5",
+        "push/mc_dropout/dropout=0.2/s5",
+        "push/mc_dropout/dropout=0.2/learner_masks=row/s5",
+    }
+    first = queue_order(subs)[0]
+    assert first.body()["name"] == first.name and first.name.endswith("/s5")
 
 
 def test_registration_and_measures_validate() -> None:
