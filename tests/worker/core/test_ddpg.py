@@ -188,40 +188,32 @@ def test_numpy_acting_matches_the_torch_actor() -> None:
     assert noisy.shape == (DIMS.act,) and np.all(np.abs(noisy) <= 1.0)
 
 
-def test_dropout_actor_q_is_one_sampled_network_for_the_batch() -> None:
-    a = agent(critic="mc_dropout", dropout=0.3)
+@pytest.mark.parametrize(("masks", "groups"), [("network", 1), ("row", B)])
+def test_dropout_actor_q_draws_its_masks_per_group(masks: str, groups: int) -> None:
+    """The actor's Q, replayed exactly: ``'network'`` is one sampled network theta ~ q(theta)
+    for the batch (one mask group), so two equal rows get equal values; ``'row'`` a mask per
+    row (G = B), so they differ."""
+    a = agent(critic="mc_dropout", dropout=0.3, learner_masks=masks)
     x, u, _ = inputs()
     xa = torch.cat([x[0], u[0]], -1)
     xa[7] = xa[3]
     replay = torch.Generator()
     replay.set_state(a.generator.get_state())
     q = a.actor_q(xa)
-    masks = a.critic.sample_noise(1, 1, replay)  # one network theta ~ q(theta)
-    assert torch.equal(q, a.critic(xa, 1, noise=masks))
-    assert q[0, 7] == q[0, 3]
+    assert torch.equal(q, a.critic(xa, 1, noise=a.critic.sample_noise(1, groups, replay)))
+    assert bool(q[0, 7] == q[0, 3]) == (masks == "network")
 
 
-def test_row_masks_give_each_row_its_own_network_in_target_and_actor() -> None:
-    """``learner_masks='row'``: the draw has a mask per row (G = B), replayed exactly; two
-    equal rows then get different values, and the batch's mean target varies less between
-    draws than with one shared network."""
+def test_row_masks_give_each_row_its_own_target_networks() -> None:
+    """``learner_masks='row'``: eq. 7's target draws a mask per row (G = B), replayed exactly,
+    and the batch's mean target varies less between draws than with one shared network."""
     a = agent(critic="mc_dropout", dropout=0.3, target_samples=2, learner_masks="row")
-    x, u, r = inputs()
-    xa = torch.cat([x[0], u[0]], -1)
-    xa[7] = xa[3]
-    replay = torch.Generator()
-    replay.set_state(a.generator.get_state())
-    q = a.actor_q(xa)
-    assert torch.equal(q, a.critic(xa, 1, noise=a.critic.sample_noise(1, B, replay)))
-    assert q[0, 7] != q[0, 3]
-
-    x2 = x.clone()
-    x2[0, 7] = x2[0, 3]
+    x, _, r = inputs()
     state = a.generator.get_state()
-    y = a.td_target(r, x2)
+    y = a.td_target(r, x)
     a.generator.set_state(state)
     with torch.no_grad():
-        xa2 = torch.cat([x2[0], a.actor_targ(x2[0])], -1)
+        xa2 = torch.cat([x[0], a.actor_targ(x[0])], -1)
         q2 = a.critic_targ(xa2, 2, noise=a.critic_targ.sample_noise(2, B, a.generator))
     ref = torch.clamp(r[0] + a.cfg.gamma * q2.mean(0), -1 / (1 - a.cfg.gamma), 0.0)
     assert torch.allclose(y[0], ref, atol=1e-6)
