@@ -50,7 +50,9 @@ def _verdict_cell(v: str | None, n: int, p_holm: float | None, reason: str | Non
     extra = [f"n = {n}"] if n else []
     if p_holm is not None and n >= 2:
         extra.append(f"Holm p {_p(p_holm)}")
-    if v == "inconclusive" and reason and n < 2:
+    if v == "inconclusive" and reason and n == 1:
+        extra = ["n = 1: one pair, no test"]
+    elif v == "inconclusive" and reason and n < 2:
         extra = ["no registered run yet" if "registered seeds" in reason else "no runs yet"]
     return f"**{v}**" + (f" ({', '.join(extra)})" if extra else "")
 

@@ -15,7 +15,7 @@ from worker.study.load import load_study
 from worker.study.registration import RegistrationCommit
 from worker.study.results import compute
 from worker.study.source import CsvSource
-from worker.study.text import markdown
+from worker.study.text import _verdict_cell, markdown
 
 DATA = Path(__file__).resolve().parents[3] / "docs" / "reproduction" / "data"
 NONE = RegistrationCommit("paired-holm-2026-12-20b", None, None, "not in this test")
@@ -78,3 +78,14 @@ def test_sections_follow_their_figure() -> None:
     first = md.index("## Table I (extra)")
     assert md.index("## Fig. 4") < first < md.index("## Fig. 5a")
     assert md.count("## Table I (extra)") == 2
+
+
+def test_the_verdict_table_says_one_pair_is_not_none() -> None:
+    """A claim with one pair reads 'n = 1', not 'no registered run yet' (Push at seed 5)."""
+    reason = "no confirmatory result yet: fewer than 2 pairs of the registered seeds (5) ran"
+    assert (
+        _verdict_cell("inconclusive", 1, None, reason)
+        == "**inconclusive** (n = 1: one pair, no test)"
+    )
+    assert "no registered run yet" in _verdict_cell("inconclusive", 0, None, reason)
+    assert _verdict_cell("holds", 5, 0.01, None) == "**holds** (n = 5, Holm p 0.01)"
