@@ -193,7 +193,7 @@ def _verdicts_md(result: dict[str, Any]) -> list[str]:
     for c in result["claims"]:
         if c["family"] == "exploratory":
             continue
-        pairs = c["pairs"] if any(min(p["n"]) > 1 for p in c["pairs"]) else c["post_hoc_pairs"]
+        pairs = c["pairs"] if any(min(p["n"]) > 0 for p in c["pairs"]) else c["post_hoc_pairs"]
         which = "" if pairs is c["pairs"] else "post hoc: "
         est = "; ".join(
             f"{p['measure']} {p['select']}"
