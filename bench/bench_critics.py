@@ -20,6 +20,8 @@ What is timed, per critic (3 x 256 ReLU layers, input 10 + 3 + 4 = 17 as for ``r
   burst's HER sampling and batched TD-target passes, ``DDPG.batches``, then the critic step
   and the actor step through the critic), in float32 and in bfloat16, inside
   ``flush_denormals`` like the trainer's burst.
+* the bfloat16 update again with ``learner_masks='row'`` (dropout critics: a mask per row in
+  the target's and the actor's pass instead of one sampled network shared by the batch).
 * **inference**: predictive mean and variance (eqs. 5/6, 8/9) at batch 256 under
   ``torch.inference_mode``: N = ``mc_samples`` = 10 passes (svi: sampled networks), M = 5
   members, one pass for nn.
@@ -50,7 +52,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import load, machine  # noqa: E402  (bench/common.py)
 
-from worker.contract.config import TrainConfig  # noqa: E402
+from worker.contract.config import LearnerMasks, TrainConfig  # noqa: E402
 from worker.core.critics import Critic, make_critic, predictive  # noqa: E402
 from worker.core.ddpg import DDPG, Dims  # noqa: E402
 from worker.core.precision import Precision, flush_denormals, learner_autocast  # noqa: E402
@@ -106,11 +108,13 @@ def train_step_bf16(critic: Critic, batch: int) -> Callable[[], None]:
     return call
 
 
-def ddpg_update(critic: str, precision: Precision) -> Callable[[], None]:
+def ddpg_update(
+    critic: str, precision: Precision, masks: LearnerMasks = "network"
+) -> Callable[[], None]:
     """One whole update as the trainer's burst runs it: its share of the burst's batch sampling
     and TD-target passes (``DDPG.batches``), then ``DDPG.update``'s critic and actor steps."""
     dims = Dims(obs=10, goal=3, act=4)
-    cfg = TrainConfig(critic=critic, learner_precision=precision)
+    cfg = TrainConfig(critic=critic, learner_precision=precision, learner_masks=masks)
     agent = DDPG(cfg, dims, reward_max=1.0, seed=0)
     buf = synthetic_buffer(100, 50, dims.obs, dims.goal, dims.act)
 
@@ -182,6 +186,7 @@ def run(
         cases[f"infer_shared/{c}"] = infer(critics[c], BATCH, shared_masks=True)
         cases[f"score_shared/{c}"] = infer(critics[c], CANDIDATES, shared_masks=True)
         cases[f"train_ucb/{c}"] = train_step(make_critic(cfg[c], IN_DIM), cfg[c].mc_samples, BATCH)
+        cases[f"update_row_bf16/{c}"] = ddpg_update(c, "bfloat16", "row")
     results = []
     for med in measure(cases, reps, warmup):
         out: dict[str, dict[str, float]] = {}
@@ -199,13 +204,19 @@ ROWS = {
     "train_ucb": "Training step, B=256, N=10 passes (eq. 11)",
     "update": "Whole DDPG update (target, critic + actor steps), B=256, float32",
     "update_bf16": "Whole DDPG update, B=256, `learner_precision=bfloat16`",
+    "update_row_bf16": "Whole DDPG update, B=256, bfloat16, `learner_masks='row'`",
     "infer": "Inference: mean+var, B=256 (N=10 / M=5)",
     "score": "Candidate scoring: mean+var, B=1000",
     "infer_shared": "Inference, B=256, `shared_masks=True`",
     "score_shared": "Candidate scoring, B=1000, `shared_masks=True`",
 }
 #: The NN cell each row's ratios refer to.
-BASE = {"train_ucb": "train", "infer_shared": "infer", "score_shared": "score"}
+BASE = {
+    "train_ucb": "train",
+    "infer_shared": "infer",
+    "score_shared": "score",
+    "update_row_bf16": "update_bf16",
+}
 
 
 def milliseconds(res: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:

@@ -26,6 +26,7 @@ Task = Literal[
 Critic = Literal["nn", "mc_dropout", "ensemble", "concrete_dropout", "svi"]
 GoalSelection = Literal["argmax", "proportional", "uniform"]
 RecordMode = Literal["off", "evaluations", "all"]
+LearnerMasks = Literal["network", "row"]
 
 TASKS: tuple[str, ...] = get_args(Task)
 CRITICS: tuple[str, ...] = get_args(Critic)
@@ -224,7 +225,7 @@ class TrainConfig(BaseModel):
         "networks or all M members.",
         json_schema_extra=_ui("bayes", critics=UNCERTAIN_CRITICS),
     )
-    learner_masks: Literal["network", "row"] = Field(
+    learner_masks: LearnerMasks = Field(
         "network",
         description="Dropout masks of the learner's target and actor passes: 'network' = one "
         "sampled network per update shared by the batch's rows (eqs. 5/6 read literally, "
