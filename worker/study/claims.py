@@ -344,6 +344,21 @@ def claim_results(runs: StudyRuns, figs: list[Figure]) -> list[dict[str, Any]]:
     return [_claim_dict(c, runs, alpha) for c in out]
 
 
+def _code_versions(runs: StudyRuns, fig: Figure, claim: Claim) -> dict[str, int]:
+    """Code version -> finished confirmatory runs of the claim's configs it trained: the runs a
+    claim compares should come from one learning code (a benchmark claim has none)."""
+    if claim.bench is not None:
+        return {}
+    seeds = set(runs.study.claim_seeds(claim))
+    out: dict[str, int] = {}
+    for flt in [*claim.select, *claim.baseline]:
+        for seed, run in runs.of(resolve(fig, flt, claim_task(fig))).items():
+            if run["status"] == "succeeded" and seed in seeds and runs.confirmatory(run):
+                v = run.get("code_version") or "unknown"
+                out[v] = out.get(v, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
 def _claim_dict(c: Mapping[str, Any], runs: StudyRuns, alpha: float) -> dict[str, Any]:
     claim: Claim = c["claim"]
     seeds = runs.study.claim_seeds(claim)
@@ -365,6 +380,7 @@ def _claim_dict(c: Mapping[str, Any], runs: StudyRuns, alpha: float) -> dict[str
         "alpha": alpha,
         "bench": claim.bench,
         "by_construction": claim.by_construction,
+        "code_versions": _code_versions(runs, c["fig"], claim),
         "pairs": c["phases"]["confirmatory"],
         "post_hoc_pairs": c["phases"]["post_hoc"],
         "verdict": conf["verdict"],

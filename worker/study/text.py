@@ -104,6 +104,10 @@ def _claims_md(result: dict[str, Any], figure_id: str) -> list[str]:
         ]
         if any(min(p["n"]) > 0 for p in c["pairs"]):
             lines += _components_md(c, c["pairs"])
+        if c.get("code_versions"):
+            listed = ", ".join(f"`{v}` ({n})" for v, n in c["code_versions"].items())
+            one = "one learning code" if len(c["code_versions"]) == 1 else "**several versions**"
+            lines += [f"Code of its confirmatory runs: {listed}: {one}.", ""]
         post = c["post_hoc"]
         if any(min(p["n"]) > 0 for p in c["post_hoc_pairs"]):
             lines += [
@@ -137,7 +141,8 @@ def _registration_md(result: dict[str, Any]) -> list[str]:
         " one code version trained them all."
         if len(runs.get("versions", {})) == 1
         else " **more than one code version trained them**: the confirmatory runs of a claim "
-        "should share one (`git diff` between them shows whether worker/core changed)."
+        "should share one (each claim below lists its runs' versions; `git diff` between them "
+        "shows whether worker/core changed)."
     )
     check = (
         f"Run check: {runs['after']} finished runs started after that commit (the first at "

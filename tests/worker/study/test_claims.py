@@ -196,6 +196,23 @@ def test_paired_tests_holm_and_phases() -> None:
     assert all(set(p["values"]) == {"0", "1"} for p in faster["post_hoc_pairs"])
 
 
+def test_a_claim_names_the_code_versions_of_its_confirmatory_runs() -> None:
+    """Counted over the claim's finished confirmatory runs (seeds 5-9 after the commit; the
+    post hoc seeds 0 and 1 are not), flagged when more than one version trained them."""
+    from worker.study.text import markdown
+
+    study = _study()
+    source = Synthetic(study)
+    for run in source._runs:
+        late = run["config"]["critic"] == "mc_dropout" and run["config"]["seed"] == 9
+        run["code_version"] = "v2" if late else "v1"
+    result = compute(study, source, registration=REG)
+    claims = {c["id"]: c for c in result["claims"]}
+    assert claims["mc-faster"]["code_versions"] == {"v1": 9, "v2": 1}
+    md = markdown(study, result, None)
+    assert "Code of its confirmatory runs: `v1` (9), `v2` (1): **several versions**." in md
+
+
 def test_pairs_must_all_hold_and_not_above_needs_every_measure() -> None:
     from worker.study.claims import _summary
 
