@@ -249,6 +249,7 @@ class Submission:
     seeds: list[int]
     tags: list[str]
     continues: dict[int, int] = field(default_factory=dict)
+    point: dict[str, Any] = field(default_factory=dict)  # what its runs' names show
 
     def body(self) -> dict[str, Any]:
         return {"config": self.config, "seeds": self.seeds, "tags": self.tags}
@@ -272,13 +273,14 @@ def plan(
     trained to the new budget from the start. ``fresh``: start over anyway.
     """
     out = []
+    every = [w.config for w in wanted(study).values()]
     for w in wanted(study, only, seeds, where).values():
         have = stored.runs(w.config, w.seeds)
         missing = [s for s in w.seeds if s not in have]
         if not missing:
             continue
         tags = [study_tag(study), *(f"figure:{f}" for f in w.figures)]
-        sub = Submission(w.config, [], tags)
+        sub = Submission(w.config, [], tags, point=distinguishing(w.config, every))
         for seed in missing:
             shorter = None if fresh else stored.shorter(w.config, seed)
             if shorter is None:
@@ -299,22 +301,28 @@ class QueuedRun:
 
     @property
     def name(self) -> str:
-        """The run's name: task, critic, the fields where its config leaves the defaults of its
-        task and critic (``push/mc_dropout/dropout=0.2/learner_masks=row/s5``), the seed; so
-        the study's configs of one task and critic are told apart on the dashboard."""
-        return run_name({**self.sub.config, "seed": self.seed}, distinguishing(self.sub.config))
+        """The run's name: task, critic, what sets its config apart from the study's other
+        configs of that task and critic (``push/mc_dropout/dropout=0.2/learner_masks=row/s5``),
+        the seed; so the dashboard tells a study's lines apart."""
+        return run_name({**self.sub.config, "seed": self.seed}, self.sub.point)
 
     def body(self) -> dict[str, Any]:
         """``POST /api/runs`` for this seed alone."""
         return {**self.sub.body(), "seeds": [self.seed], "name": self.name}
 
 
-def distinguishing(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The fields of a normalised config that differ from the defaults of its task and critic
-    (its seed and budget aside), in the config's field order."""
+def distinguishing(cfg: Mapping[str, Any], configs: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """The fields where ``configs`` of ``cfg``'s task and critic differ and ``cfg`` leaves the
+    defaults (its seed and budget aside), in the config's field order."""
+    siblings = [c for c in configs if (c["task"], c["critic"]) == (cfg["task"], cfg["critic"])]
     default = TrainConfig(task=cfg["task"], critic=cfg["critic"]).model_dump(mode="json")
-    skip = {"task", "critic", "seed", "steps"}
-    return {k: v for k, v in cfg.items() if k not in skip and k in default and v != default[k]}
+    return {
+        k: v
+        for k, v in cfg.items()
+        if k not in ("task", "critic", "seed", "steps")
+        and v != default.get(k)
+        and any(c.get(k) != v for c in siblings)
+    }
 
 
 def queue_order(subs: Iterable[Submission]) -> list[QueuedRun]:

@@ -10,6 +10,7 @@ import pytest
 from worker.study.load import load_study, parse_study
 from worker.study.model import STUDIES_DIR, StudyError
 from worker.study.select import (
+    distinguishing,
     group_runs,
     normalize,
     parse_seeds,
@@ -196,7 +197,8 @@ def test_queue_order_queues_seed_by_seed_within_a_budget() -> None:
 
 def test_queued_runs_are_named_by_what_sets_them_apart() -> None:
     """Configs of one task and critic get names that differ (the server's default name would
-    be push/mc_dropout/s5 for all three); the defaults of the task and critic are left out."""
+    be push/mc_dropout/s5 for all three): the fields where the study's configs of that task and
+    critic differ, where a config leaves the defaults; a field no sibling varies is left out."""
     study = load_study("paper")
     subs = plan(study, group_runs(study, []), ["fig4", "deviation-learner-masks"], [5])
     names = {q.name for q in queue_order(subs) if q.sub.config["task"] == "push"}
@@ -208,6 +210,9 @@ def test_queued_runs_are_named_by_what_sets_them_apart() -> None:
     }
     first = queue_order(subs)[0]
     assert first.body()["name"] == first.name and first.name.endswith("/s5")
+    small = {**subs[0].config, "hidden": 64, "batch_size": 64}
+    assert distinguishing(small, [small]) == {}
+    assert distinguishing(small, [small, subs[0].config]) == {"hidden": 64, "batch_size": 64}
 
 
 def test_registration_and_measures_validate() -> None:
