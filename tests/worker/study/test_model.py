@@ -28,8 +28,8 @@ def test_paper_study_validates_and_dedupes_its_configs() -> None:
     study = load_study("paper")
     w = wanted(study)
     # 26 Reach-family configs (what the study server runs) + 3 x 7 long-task configs + Push's
-    # per-row mask check.
-    assert len(w) == 48
+    # per-row mask check and its uniform-goal control.
+    assert len(w) == 49
     assert sum(1 for x in w.values() if x.config["task"] not in LONG) == 26
     # Fig. 3b's MC Dropout line is the argmax line of the goal-selection ablation: one config.
     fig3b, abl = study.figure("fig3b"), study.figure("ablation-goal-selection")
