@@ -73,7 +73,7 @@ def _panel_title(p: dict[str, Any], suffix: str) -> str:
     wanted = sum(len(line.get("wanted", [])) for line in p["lines"])
     if drawn:
         phase = "registered runs" if p.get("phase") == "confirmatory" else "before registration"
-        note = f"seeds {_seed_list(drawn)}, {phase}"
+        note = f"seed{'s' if len(drawn) > 1 else ''} {_seed_list(drawn)}, {phase}"
     elif submitted:
         note = "queued, no result yet"
     elif wanted:
