@@ -13,6 +13,7 @@ from worker.contract.fields import (
     STRICT,
     Count,
     Int64,
+    Name,
     Text,
     Timestamp,
     WorkerName,
@@ -33,7 +34,6 @@ __all__ = [
     "iso",
 ]
 
-Name = Annotated[Text, Field(min_length=1, max_length=200)]
 Tag = Annotated[Text, Field(min_length=1, max_length=64)]
 Seed = Annotated[int, Field(ge=0, le=2**31 - 1)]
 

@@ -35,6 +35,11 @@ def _plain_text(value: str) -> str:
 
 #: Text that is stored and searched: no NUL bytes, encodable as UTF-8.
 Text = Annotated[str, AfterValidator(_plain_text)]
+#: The longest run or sweep name the API stores (``worker.study.select`` keeps study names
+#: within it).
+NAME_MAX = 200
+#: A run's or sweep's name.
+Name = Annotated[Text, Field(min_length=1, max_length=NAME_MAX)]
 #: A worker names itself ``host:pid`` (``worker.client.http.worker_id``).
 WorkerName = Annotated[Text, Field(min_length=1, max_length=200)]
 #: Timestamps are ISO 8601 UTC with offset (``2026-12-13T08:00:00.123456+00:00``).

@@ -16,6 +16,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from worker.contract.config import TrainConfig
+from worker.contract.fields import NAME_MAX
 from worker.contract.naming import run_name
 from worker.contract.ranges import RangeError, parse_values
 from worker.study.model import Figure, Filter, Study, StudyError
@@ -303,8 +304,11 @@ class QueuedRun:
     def name(self) -> str:
         """The run's name: task, critic, what sets its config apart from the study's other
         configs of that task and critic (``push/mc_dropout/dropout=0.2/learner_masks=row/s5``),
-        the seed; so the dashboard tells a study's lines apart."""
-        return run_name({**self.sub.config, "seed": self.seed}, self.sub.point)
+        the seed; so the dashboard tells a study's lines apart. A name past the API's limit
+        falls back to ``task/critic/s<seed>``."""
+        cfg = {**self.sub.config, "seed": self.seed}
+        name = run_name(cfg, self.sub.point)
+        return name if len(name) <= NAME_MAX else run_name(cfg)
 
     def body(self) -> dict[str, Any]:
         """``POST /api/runs`` for this seed alone."""

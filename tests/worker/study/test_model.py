@@ -10,6 +10,8 @@ import pytest
 from worker.study.load import load_study, parse_study
 from worker.study.model import STUDIES_DIR, StudyError
 from worker.study.select import (
+    QueuedRun,
+    Submission,
     distinguishing,
     group_runs,
     normalize,
@@ -210,6 +212,8 @@ def test_queued_runs_are_named_by_what_sets_them_apart() -> None:
     }
     first = queue_order(subs)[0]
     assert first.body()["name"] == first.name and first.name.endswith("/s5")
+    long = Submission({**first.sub.config, "task": "reach"}, [5], [], point={"x": "y" * 300})
+    assert QueuedRun(long, 5).name == f"reach/{first.sub.config['critic']}/s5"  # within NAME_MAX
     small = {**subs[0].config, "hidden": 64, "batch_size": 64}
     assert distinguishing(small, [small]) == {}
     assert distinguishing(small, [small, subs[0].config]) == {"hidden": 64, "batch_size": 64}
