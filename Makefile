@@ -8,6 +8,10 @@ BIOME  := node_modules/.bin/biome
 RAY_STAMP := $(VENV)/.installed-ray
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
+# `make test` in two processes (pytest-xdist): its slow tests mostly wait on servers, workers and
+# browsers, so two share 2 cores well (docs/benchmarks_tests.md); the fast tests of `make check`
+# keep the cores busy and run in one.
+TEST_PROCS ?= 2
 
 .PHONY: run test check lint format bench chromium postgres node clean
 
@@ -64,7 +68,7 @@ format: $(STAMP) $(JS_STAMP)
 	$(BIOME) check --write frontend
 
 test: $(STAMP) $(RAY_STAMP) chromium postgres lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_PROCS) --dist loadfile
 
 # The development loop: lint (with the type checker) and the fast tests on SQLite; `make test`
 # runs everything on both stores, browsers, learning and end-to-end tests included.

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +92,10 @@ def test_two_hundred_concurrent_reads_are_all_answered_and_workers_stay_served(
             await asyncio.sleep(0.05)
         return await burst, probes
 
-    answers, probes = asyncio.run(main())
+    # On a thread of its own: where Playwright's sync API runs (the browser tests' session
+    # fixture, in the same test process), the main thread already has a running event loop.
+    with ThreadPoolExecutor(1) as apart:
+        answers, probes = apart.submit(asyncio.run, main()).result()
     unanswered = [(p, a) for p, a in zip(paths, answers, strict=True) if a[0] == "timeout"]
     assert not unanswered, f"{len(unanswered)} of {CLIENTS} got no answer in {ANSWER_S} s"
     bad = [
