@@ -290,19 +290,35 @@ def _n(comps: list[dict[str, Any]]) -> int:
     return min((min(c["n"]) for c in comps), default=0)
 
 
-def _reason(phase: str, s: Mapping[str, Any], claim_seeds: list[int], note: str | None) -> str:
+def _waiting(comps: list[dict[str, Any]]) -> list[str]:
+    """The comparisons with fewer than 2 pairs while others have more: a claim needs them all."""
+    short = [c for c in comps if min(c["n"]) < 2]
+    if len(short) == len(comps):
+        return []
+    return list(dict.fromkeys(f"{c['select']} vs {c['baseline'] or 'the value'}" for c in short))
+
+
+def _reason(
+    phase: str,
+    s: Mapping[str, Any],
+    claim_seeds: list[int],
+    note: str | None,
+    comps: list[dict[str, Any]],
+) -> str:
     if s["verdict"] not in ("inconclusive",):
         return ""
     if note:
         return note
     if s["n"] < 2:
+        waiting = _waiting(comps)
+        lead = f"waiting for {'; '.join(waiting)}: " if waiting else ""
         if phase == "confirmatory":
             seeds = ", ".join(map(str, claim_seeds))
             return (
-                f"no confirmatory result yet: fewer than 2 pairs of the registered seeds "
-                f"({seeds}) ran after the registration"
+                f"{lead or 'no confirmatory result yet: '}fewer than 2 pairs of the "
+                f"registered seeds ({seeds}) ran after the registration"
             )
-        return "fewer than 2 finished seeds per group"
+        return f"{lead}fewer than 2 finished seeds per group"
     if s["n"] < MIN_DECIDING_N:
         return (
             f"n = {s['n']}: the sign-flip test's smallest p is 1/{2 ** s['n']} > 0.05, so the "
@@ -384,7 +400,9 @@ def _claim_dict(c: Mapping[str, Any], runs: StudyRuns, alpha: float) -> dict[str
         "pairs": c["phases"]["confirmatory"],
         "post_hoc_pairs": c["phases"]["post_hoc"],
         "verdict": conf["verdict"],
-        "reason": _reason("confirmatory", conf, seeds, c["note"]) or None,
+        "reason": _reason("confirmatory", conf, seeds, c["note"], c["phases"]["confirmatory"])
+        or None,
+        "waiting": _waiting(c["phases"]["confirmatory"]),
         "p_t": conf["p_t"],
         "p_perm": conf["p_perm"],
         "p_holm": conf.get("p_holm"),
@@ -393,7 +411,8 @@ def _claim_dict(c: Mapping[str, Any], runs: StudyRuns, alpha: float) -> dict[str
         "post_hoc": {
             **{k: post.get(k) for k in ("verdict", "p_t", "p_perm", "p_holm", "p_contra_holm")},
             "n": post["n"],
-            "reason": _reason("post_hoc", post, seeds, c["note"]) or None,
+            "reason": _reason("post_hoc", post, seeds, c["note"], c["phases"]["post_hoc"]) or None,
+            "waiting": _waiting(c["phases"]["post_hoc"]),
         },
     }
 

@@ -44,13 +44,18 @@ def _scale(c: Mapping[str, Any], p: Mapping[str, Any]) -> str:
     return "difference (select - baseline)"
 
 
-def _verdict_cell(v: str | None, n: int, p_holm: float | None, reason: str | None) -> str:
+def _verdict_cell(phase: Mapping[str, Any]) -> str:
+    """A phase's verdict (a claim's own keys, or its ``post_hoc``) with its n or why not."""
+    v, n, p_holm, reason = phase["verdict"], phase["n"], phase["p_holm"], phase["reason"]
+    waiting = phase.get("waiting") or []
     if v is None:
         return "–"
     extra = [f"n = {n}"] if n else []
     if p_holm is not None and n >= 2:
         extra.append(f"Holm p {_p(p_holm)}")
-    if v == "inconclusive" and reason and n == 1:
+    if v == "inconclusive" and reason and n < 2 and waiting:
+        extra = [f"waiting for {'; '.join(waiting)}"]
+    elif v == "inconclusive" and reason and n == 1:
         extra = ["n = 1: one pair, no test"]
     elif v == "inconclusive" and reason and n < 2:
         extra = ["no registered run yet" if "registered seeds" in reason else "no runs yet"]
@@ -208,11 +213,9 @@ def _verdicts_md(result: dict[str, Any]) -> list[str]:
             if min(p["n"]) > 0
         )
         fam = c["family"] + (" (true by construction)" if c.get("by_construction") else "")
-        post = c["post_hoc"]
         lines.append(
             f"| `{c['id']}` | {fam} "
-            f"| {_verdict_cell(c['verdict'], c['n'], c['p_holm'], c['reason'])} "
-            f"| {_verdict_cell(post['verdict'], post['n'], post['p_holm'], post['reason'])} "
+            f"| {_verdict_cell(c)} | {_verdict_cell(c['post_hoc'])} "
             f"| {which}{est or '–'} |"
         )
     return [*lines, ""]

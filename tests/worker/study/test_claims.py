@@ -21,7 +21,8 @@ BEFORE, AFTER = "2026-12-19T10:00:00+00:00", "2026-12-20T15:00:00+00:00"
 REG = RegistrationCommit("r1", "abc123", COMMITTED)
 
 
-def _study(bench: str | None = None) -> Any:
+def _study(bench: str | None = None, rate: float | None = None) -> Any:
+    """``rate``: MC at that dropout rate joins the figure and the first claim's baselines."""
     claims: list[dict[str, Any]] = [
         {
             "id": "mc-faster",
@@ -68,6 +69,20 @@ def _study(bench: str | None = None) -> Any:
                 "rule": "registered tests on the log ratio",
             }
         )
+    sweeps: list[dict[str, Any]] = [
+        {"base": {"task": "reach_2d", "steps": 1000}, "grid": {"critic": ["nn", "mc_dropout"]}}
+    ]
+    lines: list[dict[str, Any]] = [{"critic": "nn"}, {"critic": "mc_dropout"}]
+    if rate is not None:
+        lines[1]["dropout"] = 0.1
+        for c in claims:  # "mc_dropout" alone would now select two configs
+            for key in ("select", "baseline"):
+                flts = c[key] if isinstance(c[key], list) else [c[key]]
+                for flt in flts:
+                    flt.setdefault("dropout", 0.1)
+        claims[0]["baseline"] = [{"critic": "nn"}, {"critic": "mc_dropout", "dropout": rate}]
+        sweeps.append({"base": {"task": "reach_2d", "steps": 1000, "critic": "mc_dropout",
+                                "dropout": rate}})  # fmt: skip
     return parse_study(
         {
             "name": "t",
@@ -87,13 +102,8 @@ def _study(bench: str | None = None) -> Any:
                     "task": "reach_2d",
                     "steps": 1000,
                     "metric": "test_success",
-                    "lines": [{"critic": "nn"}, {"critic": "mc_dropout"}],
-                    "sweeps": [
-                        {
-                            "base": {"task": "reach_2d", "steps": 1000},
-                            "grid": {"critic": ["nn", "mc_dropout"]},
-                        }
-                    ],
+                    "lines": lines,
+                    "sweeps": sweeps,
                     "claims": claims,
                 }
             ],
@@ -116,7 +126,7 @@ class Synthetic:
         self._runs, self._evals = [], {}
         rid = 0
         for critic in ("nn", "mc_dropout"):
-            cfg = resolve(fig, {"critic": critic})
+            cfg = resolve(fig, {"critic": critic, "dropout": 0.1})
             for seed in (0, 1, 5, 6, 7, 8, 9):
                 rid += 1
                 self._runs.append(
@@ -258,3 +268,23 @@ def test_a_bench_claim_pairs_by_rep(tmp_path) -> None:
     logs = np.log(ratios) - np.log(3.0)
     assert pair["p_t"] == pytest.approx(ss.ttest_1samp(logs, 0.0, alternative="greater").pvalue)
     assert pair["p_perm"] == 1 / 32 and cost["verdict"] == "holds"
+
+
+def test_a_claim_short_of_one_comparison_names_it() -> None:
+    """A claim needs all its comparisons: with one still without pairs it says which, not
+    that none ran (fig4's rate claim while p = 0.5 is still training)."""
+    from worker.study.text import markdown
+
+    study = _study(rate=0.3)
+    result = compute(study, Synthetic(study), registration=REG)
+    faster = {c["id"]: c for c in result["claims"]}["mc-faster"]
+    assert [min(p["n"]) for p in faster["pairs"]] == [5, 0, 5, 0]  # measure by baseline
+    waits = "MC Dropout p=0.1 vs MC Dropout p=0.3"
+    assert faster["verdict"] == "inconclusive" and faster["waiting"] == [waits]
+    assert faster["reason"].startswith(f"waiting for {waits}: fewer than 2 pairs")
+    md = markdown(study, result, None)
+    assert f"| `mc-faster` | paper | **inconclusive** (waiting for {waits}) |" in md
+    assert faster["post_hoc"]["waiting"] == [waits]  # seeds 0 and 1: p = 0.3 has none either
+    # Where no comparison, or every one, has pairs, there is nothing to wait for in particular.
+    plain = compute(_study(), Synthetic(_study()), registration=REG)["claims"][0]
+    assert plain["waiting"] == [] and plain["post_hoc"]["waiting"] == []

@@ -83,9 +83,10 @@ def test_sections_follow_their_figure() -> None:
 def test_the_verdict_table_says_one_pair_is_not_none() -> None:
     """A claim with one pair reads 'n = 1', not 'no registered run yet' (Push at seed 5)."""
     reason = "no confirmatory result yet: fewer than 2 pairs of the registered seeds (5) ran"
-    assert (
-        _verdict_cell("inconclusive", 1, None, reason)
-        == "**inconclusive** (n = 1: one pair, no test)"
-    )
-    assert "no registered run yet" in _verdict_cell("inconclusive", 0, None, reason)
-    assert _verdict_cell("holds", 5, 0.01, None) == "**holds** (n = 5, Holm p 0.01)"
+
+    def cell(v: str, n: int, p_holm: float | None, why: str | None) -> str:
+        return _verdict_cell({"verdict": v, "n": n, "p_holm": p_holm, "reason": why})
+
+    assert cell("inconclusive", 1, None, reason) == "**inconclusive** (n = 1: one pair, no test)"
+    assert "no registered run yet" in cell("inconclusive", 0, None, reason)
+    assert cell("holds", 5, 0.01, None) == "**holds** (n = 5, Holm p 0.01)"
