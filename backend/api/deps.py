@@ -13,10 +13,13 @@ from fastapi import Depends, Header, Request
 from sqlalchemy.orm import Session
 
 from backend.db import Database
+from backend.errors import Invalid
 from backend.events import Broadcaster
 from backend.settings import Settings
 from backend.storage.common import LeaseHolder
+from worker.contract.compat import MAX_VOCABULARY_CHARS, Vocabulary, parse_vocabulary
 from worker.contract.fields import Int64
+from worker.contract.protocol import CONFIG_VOCABULARY_HEADER
 from worker.contract.records import LEASE_HEADER
 
 
@@ -79,6 +82,30 @@ LeaseDep = Annotated[
         description="The lease token of the claim (the claim response's lease).",
     ),
 ]
+
+
+async def get_vocabulary(
+    header: Annotated[
+        str | None,
+        Header(
+            alias=CONFIG_VOCABULARY_HEADER,
+            max_length=MAX_VOCABULARY_CHARS,
+            description="The claiming worker's config vocabulary (JSON: field -> values of a "
+            "Literal field, or null): only runs it can read are handed to it.",
+        ),
+    ] = None,
+) -> Vocabulary | None:
+    """The claim's vocabulary header, parsed; a bad one is a 422 that names the header."""
+    if header is None:
+        return None
+    try:
+        return parse_vocabulary(header)
+    except ValueError as exc:
+        raise Invalid.at(["header", CONFIG_VOCABULARY_HEADER], str(exc)) from None
+
+
+#: What a claiming worker reads (None: a worker that does not say, so any run).
+VocabularyDep = Annotated[Vocabulary | None, Depends(get_vocabulary)]
 
 
 async def get_holder(run_id: Int64, lease: LeaseDep = None) -> LeaseHolder:

@@ -19,10 +19,12 @@ from typing import Any
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
+from backend.errors import Conflict
 from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
 from backend.settings import Settings
 from backend.storage.common import LeaseHolder, check_lease, get_run, held, new_lease, touch
 from backend.storage.results import latest_test_success
+from worker.contract.compat import Vocabulary, unreadable
 from worker.contract.protocol import clip_error
 
 log = logging.getLogger("ugarl.backend")
@@ -139,9 +141,11 @@ def claim(
     local: str | None = None,
     run_id: int | None = None,
     placement: dict[str, str | None] | None = None,
+    vocabulary: Vocabulary | None = None,
 ) -> tuple[Run, str] | None:
     """Give the oldest queued run (or run ``run_id`` if queued) to ``worker`` (atomic) with a new
-    lease token, or None.
+    lease token, or None. With ``vocabulary`` (what the worker reads), only a run it can read;
+    ``run_id`` of one it cannot read raises :class:`Conflict`.
 
     SQLite: the pick and the update run inside one BEGIN IMMEDIATE transaction.
     PostgreSQL: the pick locks its row ``FOR NO KEY UPDATE SKIP LOCKED``, so concurrent
@@ -157,9 +161,12 @@ def claim(
     now = utcnow()
     expire_leases(session, settings, now)
     token, digest = new_lease()
-    pick = select(Run.id).where(Run.status == "queued")
-    pick = pick.order_by(Run.id).limit(1) if run_id is None else pick.where(Run.id == run_id)
-    oldest = session.scalar(pick.with_for_update(skip_locked=True, key_share=True))
+    if vocabulary is None:
+        pick = select(Run.id).where(Run.status == "queued")
+        pick = pick.order_by(Run.id).limit(1) if run_id is None else pick.where(Run.id == run_id)
+        oldest = session.scalar(pick.with_for_update(skip_locked=True, key_share=True))
+    else:
+        oldest = _oldest_readable(session, vocabulary, run_id)
     if oldest is None:
         session.commit()  # the lease expiries
         return None
@@ -197,6 +204,44 @@ def claim(
     touch(session, run, now)  # the counter last: its lock is held to commit
     session.commit()
     return run, token
+
+
+#: The most queued runs read per query while looking for one a worker can read.
+READABLE_SCAN = 100
+
+
+def _oldest_readable(session: Session, vocabulary: Vocabulary, run_id: int | None) -> int | None:
+    """The oldest queued run (or ``run_id``) that a worker reading ``vocabulary`` can train,
+    locked as :func:`claim`'s pick is; None when there is none.
+
+    The configs are read in id order without a lock, one first (usually it is readable: the
+    claim then costs what it did without the vocabulary), then more at a time up to
+    ``READABLE_SCAN``; the first readable run is then locked (``SKIP LOCKED``), and one another
+    claimer took in between is passed over. So the cost grows with the queued runs this worker
+    cannot read ahead of the first it can.
+    """
+    after, size = 0, 1
+    while True:
+        scan = select(Run.id, Run.config).where(Run.status == "queued", Run.id > after)
+        if run_id is not None:
+            scan = scan.where(Run.id == run_id)
+        rows = session.execute(scan.order_by(Run.id).limit(size)).all()
+        for rid, config in rows:
+            blocked = unreadable(config, vocabulary)
+            if blocked:
+                if run_id is not None:
+                    raise Conflict(
+                        f"run {rid} sets {', '.join(blocked)}, which this worker's code does "
+                        "not read; a worker of the server's code can train it"
+                    )
+                continue
+            lock = select(Run.id).where(Run.id == rid, Run.status == "queued")
+            got = session.scalar(lock.with_for_update(skip_locked=True, key_share=True))
+            if got is not None:
+                return got
+        if len(rows) < size:
+            return None
+        after, size = rows[-1][0], min(size * 10, READABLE_SCAN)
 
 
 def _truncate_after_checkpoint(session: Session, run: Run) -> None:

@@ -11,6 +11,7 @@ the run for requeue; a second one exits without waiting for the API.
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import os
 import shutil
@@ -36,10 +37,12 @@ from worker.client.http import (
 )
 from worker.client.lease import DEFAULT_HEARTBEAT
 from worker.client.reporter import DEFAULT_BATCH_SECONDS, HttpReporter, ReporterOptions
+from worker.contract.compat import vocabulary
 from worker.contract.naming import recording_id
 from worker.contract.protocol import (
     CHECKPOINT_PATH,
     CLAIM_PATH,
+    CONFIG_VOCABULARY_HEADER,
     RECORDING_PATH,
     ClaimIn,
     ClaimOut,
@@ -50,6 +53,9 @@ from worker.contract.records import (
     LOCAL_POOL_ENV,
 )
 from worker.contract.version import code_version
+
+#: Sent with every claim: the server hands this worker only runs its code can read.
+READS = {CONFIG_VOCABULARY_HEADER: json.dumps(vocabulary(), separators=(",", ":"))}
 
 log = logging.getLogger("ugarl.worker")
 
@@ -166,7 +172,7 @@ class Worker:
         with Connection(self.opts.api, self.opts.token).client() as client:
             while not self.shutdown.is_set():
                 try:
-                    resp = client.post(CLAIM_PATH, json=body)
+                    resp = client.post(CLAIM_PATH, json=body, headers=READS)
                 except httpx.TransportError as exc:
                     delay = next(waits)
                     log.warning("claim failed (%s); retrying in %.1f s", exc, delay)
@@ -207,7 +213,7 @@ class Worker:
                 if self.shutdown.is_set():
                     return "stopped before claiming"
                 try:
-                    resp = client.post(CLAIM_PATH, json=body)
+                    resp = client.post(CLAIM_PATH, json=body, headers=READS)
                     break
                 except httpx.TransportError:
                     delay = next(waits, None)

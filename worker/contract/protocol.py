@@ -29,6 +29,11 @@ FINISH_PATH = "/worker/runs/{run_id}/finish"
 RELEASE_PATH = "/worker/runs/{run_id}/release"
 
 
+#: Header of a claim: the worker's config vocabulary (JSON, ``worker.contract.compat``), so the
+#: server hands it only runs it can read. A server that predates it ignores it.
+CONFIG_VOCABULARY_HEADER = "X-Ugarl-Config-Vocabulary"
+
+
 def run_path(template: str, run_id: int) -> str:
     """``template`` (one of the ``*_PATH`` with ``{run_id}``) for run ``run_id``."""
     return template.format(run_id=int(run_id))

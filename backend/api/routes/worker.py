@@ -9,7 +9,14 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse
 
-from backend.api.deps import DatabaseDep, HolderDep, InstanceDep, SessionDep, SettingsDep
+from backend.api.deps import (
+    DatabaseDep,
+    HolderDep,
+    InstanceDep,
+    SessionDep,
+    SettingsDep,
+    VocabularyDep,
+)
 from backend.api.openapi import errors
 from backend.api.uploads import store_held_upload
 from backend.schemas.common import Count, WorkerName
@@ -26,6 +33,7 @@ from backend.schemas.worker import (
     ResultsOut,
 )
 from backend.storage import checkpoints, leases, results
+from worker.contract.compat import readable_config
 from worker.contract.protocol import (
     CHECKPOINT_PATH,
     CLAIM_PATH,
@@ -42,10 +50,23 @@ router = APIRouter(tags=["worker"])
 @router.post(
     CLAIM_PATH,
     response_model=ClaimOut,
-    responses={204: {"description": "Nothing is queued."}, **errors(404, 409, 413, 415)},
+    responses={
+        204: {"description": "Nothing is queued (that this worker can read)."},
+        **errors(404, 409, 413, 415),
+    },
 )
-def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: InstanceDep) -> Any:
-    """Atomically take the oldest queued run (or ``run_id``) with a new lease, or 204."""
+def claim(
+    body: ClaimIn,
+    session: SessionDep,
+    settings: SettingsDep,
+    instance: InstanceDep,
+    vocabulary: VocabularyDep = None,
+) -> Any:
+    """Atomically take the oldest queued run (or ``run_id``) with a new lease, or 204.
+
+    With the vocabulary header, only a run the worker can read (``worker.contract.compat``),
+    its config as that worker reads it; ``run_id`` of a run it cannot read is a 409.
+    """
     claimed = leases.claim(
         session,
         body.worker,
@@ -54,12 +75,16 @@ def claim(body: ClaimIn, session: SessionDep, settings: SettingsDep, instance: I
         local=instance if body.pool == instance else None,
         run_id=body.run_id,
         placement={"node_id": body.node_id, "node_ip": body.node_ip, "task_id": body.task_id},
+        vocabulary=vocabulary,
     )
     if claimed is None:
         return Response(status_code=204)
     run, lease = claimed
     checkpoint = None if run.checkpoint_episode is None else {"episode": run.checkpoint_episode}
-    return {"run": run_out(run), "checkpoint": checkpoint, "lease": lease}
+    out = run_out(run)
+    if vocabulary is not None:
+        out["config"] = readable_config(run.config, vocabulary)
+    return {"run": out, "checkpoint": checkpoint, "lease": lease}
 
 
 @router.post(HEARTBEAT_PATH, response_model=HeartbeatOut, responses=errors(404, 409, 413, 415))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import socket
 import subprocess
 import sys
@@ -17,7 +18,9 @@ import pytest
 
 from tests.support.records import create_runs, episode_row, eval_row
 from tests.support.server import LiveServer
+from worker.contract.compat import vocabulary
 from worker.contract.grids import encode_grid_values
+from worker.contract.protocol import CONFIG_VOCABULARY_HEADER
 from worker.contract.records import LEASE_HEADER
 
 StartServer = Callable[..., LiveServer]
@@ -133,6 +136,41 @@ def test_claim_order_and_empty_queue(api: httpx.Client) -> None:
     assert got[0]["run"]["started_at"] is not None
     assert got[0]["run"]["lease_expires_at"] is not None
     assert claim(api, "w") is None
+
+
+def test_a_worker_is_handed_only_runs_its_code_reads(api: httpx.Client) -> None:
+    """A worker of older code (without ``learner_masks``, without the ``svi`` critic) gets the
+    oldest run it can read, the field it lacks left out; the runs that need what it lacks stay
+    queued, uncharged, for a worker that reads them."""
+    older = vocabulary()
+    del older["learner_masks"]
+    older["critic"] = [c for c in older["critic"] or [] if c != "svi"]
+    old = {CONFIG_VOCABULARY_HEADER: json.dumps(older)}
+    (row,) = create_runs(api, 1, config={"critic": "mc_dropout", "learner_masks": "row"})
+    (svi,) = create_runs(api, 1, config={"critic": "svi"})
+    (plain,) = create_runs(api, 1)
+    got = api.post("/worker/claim", json={"worker": "old"}, headers=old)
+    assert got.status_code == 200, got.text
+    run = got.json()["run"]
+    assert run["id"] == plain["id"] and "learner_masks" not in run["config"]
+    assert run["config"]["critic"] == plain["config"]["critic"]
+    assert api.post("/worker/claim", json={"worker": "old"}, headers=old).status_code == 204
+    for r in (row, svi):
+        stored = api.get(f"/runs/{r['id']}").json()
+        assert (stored["status"], stored["attempts"], stored["started_at"]) == ("queued", 0, None)
+    asked = api.post("/worker/claim", json={"worker": "old", "run_id": svi["id"]}, headers=old)
+    assert asked.status_code == 409 and "critic='svi'" in asked.json()["detail"]
+    # This code's worker reads them all, oldest first, its config whole.
+    new = {CONFIG_VOCABULARY_HEADER: json.dumps(vocabulary())}
+    first = api.post("/worker/claim", json={"worker": "new"}, headers=new).json()["run"]
+    assert first["id"] == row["id"] and first["config"]["learner_masks"] == "row"
+    # A worker that does not say (older than the header) is handed any run, as before.
+    assert claim(api, "any")["run"]["id"] == svi["id"]  # type: ignore[index]
+    bad = api.post(
+        "/worker/claim", json={"worker": "x"}, headers={CONFIG_VOCABULARY_HEADER: '{"Bad": null}'}
+    )
+    assert bad.status_code == 422
+    assert bad.json()["detail"][0]["loc"] == ["header", CONFIG_VOCABULARY_HEADER]
 
 
 def test_heartbeat_extends_lease_and_reports_cancel_and_loss(api: httpx.Client) -> None:
