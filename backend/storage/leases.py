@@ -206,8 +206,10 @@ def claim(
     return run, token
 
 
-#: The most queued runs read per query while looking for one a worker can read.
+#: The most queued runs read per query, and per claim, while looking for one a worker can read
+#: (the claim holds SQLite's write lock meanwhile): past the cap the claim answers 204.
 READABLE_SCAN = 100
+MAX_READABLE_SCAN = 2_000
 
 
 def _oldest_readable(session: Session, vocabulary: Vocabulary, run_id: int | None) -> int | None:
@@ -218,10 +220,10 @@ def _oldest_readable(session: Session, vocabulary: Vocabulary, run_id: int | Non
     claim then costs what it did without the vocabulary), then more at a time up to
     ``READABLE_SCAN``; the first readable run is then locked (``SKIP LOCKED``), and one another
     claimer took in between is passed over. So the cost grows with the queued runs this worker
-    cannot read ahead of the first it can.
+    cannot read ahead of the first it can, up to ``MAX_READABLE_SCAN`` of them.
     """
-    after, size = 0, 1
-    while True:
+    after, size, seen = 0, 1, 0
+    while seen < MAX_READABLE_SCAN:
         scan = select(Run.id, Run.config).where(Run.status == "queued", Run.id > after)
         if run_id is not None:
             scan = scan.where(Run.id == run_id)
@@ -241,7 +243,10 @@ def _oldest_readable(session: Session, vocabulary: Vocabulary, run_id: int | Non
                 return got
         if len(rows) < size:
             return None
+        seen += len(rows)
         after, size = rows[-1][0], min(size * 10, READABLE_SCAN)
+    log.warning("no run this worker can read among the oldest %d queued", MAX_READABLE_SCAN)
+    return None
 
 
 def _truncate_after_checkpoint(session: Session, run: Run) -> None:

@@ -19,6 +19,7 @@ from backend.settings import Settings
 from backend.storage import leases, results
 from backend.storage.common import LeaseHolder
 from tests.support.records import episode_row, eval_row, grid_row
+from worker.contract.compat import vocabulary
 from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
 
 from .conftest import load, queue
@@ -212,3 +213,29 @@ def test_restart_takes_back_the_runs_of_the_previous_servers_local_workers(
         leases.heartbeat(
             s, LeaseHolder(local, old, f"{socket.gethostname()}:{os.getpid()}"), settings=settings
         )
+
+
+def test_a_vocabulary_claim_scans_in_growing_pages_up_to_its_cap(
+    db: Database, settings: Settings, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Past the runs a worker cannot read to the first it can (over pages of 1, 10, ...); none
+    when that one lies beyond ``MAX_READABLE_SCAN`` queued runs."""
+    older = vocabulary()
+    del older["learner_masks"]
+    blocked = queue(db, 12, learner_masks="row")
+    (plain,) = queue(db, 1)
+    with db.write() as s:
+        got = leases.claim(s, "old:1", settings, vocabulary=older)
+        assert got is not None and got[0].id == plain
+    (later,) = queue(db, 1)
+    monkeypatch.setattr(leases, "MAX_READABLE_SCAN", 11)  # pages of 1 and 10: 11 read
+    with db.write() as s:
+        assert leases.claim(s, "old:2", settings, vocabulary=older) is None
+    assert all(load(db, r).status == "queued" for r in [*blocked, later])
+    monkeypatch.setattr(leases, "MAX_READABLE_SCAN", 111)
+    with db.write() as s:
+        got = leases.claim(s, "old:3", settings, vocabulary=older)
+        assert got is not None and got[0].id == later
+    with db.write() as s:
+        got = leases.claim(s, "new:1", settings, vocabulary=vocabulary())
+        assert got is not None and got[0].id == blocked[0]
