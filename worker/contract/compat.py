@@ -50,7 +50,7 @@ def vocabulary(model: type[BaseModel] = TrainConfig) -> Vocabulary:
 
 
 def parse_vocabulary(text: str) -> Vocabulary:
-    """A vocabulary header's JSON, validated; ``ValueError`` (pydantic's) says what is wrong."""
+    """A vocabulary header's JSON, validated; the ``ValueError`` says where and what is wrong."""
     if len(text) > MAX_VOCABULARY_CHARS:
         raise ValueError(f"longer than {MAX_VOCABULARY_CHARS} characters")
     try:
