@@ -14,8 +14,8 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -59,9 +59,9 @@ async def call(
 
 @pytest.mark.slow
 def test_two_hundred_concurrent_reads_are_all_answered_and_workers_stay_served(
-    tmp_path: Path,
+    start_server: Callable[..., LiveServer],
 ) -> None:
-    server = LiveServer(tmp_path / "load").start()
+    server = start_server()  # stopped at teardown, also when the test fails
     port = server.port
     with server.client() as api:
         runs = create_runs(api, 60)
@@ -108,4 +108,3 @@ def test_two_hundred_concurrent_reads_are_all_answered_and_workers_stay_served(
     assert not wrong, wrong[:5]
     with server.client() as api:
         assert api.get("/runs", params={"limit": 5}, timeout=5).status_code == 200
-    server.stop()
