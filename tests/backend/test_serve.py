@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import httpx
+import psutil
 import pytest
 from alembic.script import ScriptDirectory
 
@@ -126,7 +127,6 @@ def test_missing_frontend_is_a_clear_error(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_serve_starts_and_stops_local_workers(tmp_path: Path) -> None:
-    psutil = pytest.importorskip("psutil")
     server = LiveServer(tmp_path / "workers", args=["--workers", "1"])
     server.start(timeout=60)
     try:
