@@ -43,7 +43,7 @@ def _head() -> str | None:
     return ScriptDirectory.from_config(alembic_config()).get_current_head()
 
 
-def _where(url: str) -> str:
+def where(url: str) -> str:
     """The URL without its credentials, for messages."""
     head, sep, tail = url.partition("@")
     return f"{head.split('://', 1)[0]}://{tail}" if sep else url
@@ -65,7 +65,7 @@ def copy_database(
             revision = _revision(src)
             if revision != head:
                 raise CopyError(
-                    f"source {_where(source_url)} is at schema revision {revision}, not {head}: "
+                    f"source {where(source_url)} is at schema revision {revision}, not {head}: "
                     f"run `ugarl db migrate --database-url <source>` first"
                 )
         target.migrate()
@@ -75,7 +75,7 @@ def copy_database(
                 n = dst.scalar(select(func.count()).select_from(table)) or 0
                 if n:
                     raise CopyError(
-                        f"target {_where(target_url)} already holds {n} rows in {table.name}; "
+                        f"target {where(target_url)} already holds {n} rows in {table.name}; "
                         "copy into an empty database"
                     )
             for table in TABLES:
@@ -83,7 +83,7 @@ def copy_database(
             value = src.scalar(select(ChangeCounter.value).where(ChangeCounter.id == 1)) or 0
             dst.execute(update(ChangeCounter).where(ChangeCounter.id == 1).values(value=value))
             if dst.dialect.name == "postgresql":
-                _advance_sequences(dst)
+                advance_sequences(dst)
             counts["checkpoints"] = (
                 src.scalar(
                     select(func.count()).select_from(Run).where(Run.checkpoint_path.is_not(None))
@@ -111,7 +111,7 @@ def _copy_table(
     return copied
 
 
-def _advance_sequences(dst: Connection) -> None:
+def advance_sequences(dst: Connection) -> None:
     """Rows were inserted with their ids: move each serial sequence past the largest."""
     for table in SERIAL:
         dst.execute(

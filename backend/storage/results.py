@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session
 
 from backend.db import raw_rows
 from backend.errors import Invalid, NotFound
-from backend.models import EpisodeMetric, EvalMetric, Grid, utcnow
+from backend.models import EpisodeMetric, EvalMetric, Grid, Run, utcnow
 from backend.settings import Settings
 from backend.storage.common import LeaseHolder, held, touch
 from worker.contract.grids import DTYPE, decode_grid_bytes, encode_grid_bytes
@@ -84,7 +84,24 @@ def upload_results(
 ) -> dict[str, int]:
     """Upsert a batch of records; also extends the lease (results are a sign of life)."""
     run = held(session, holder)
-    run_id = holder.run_id
+    counts = write_results(session, run, episodes=episodes, evaluations=evaluations, grids=grids)
+    now = utcnow()
+    run.lease_expires_at = now + timedelta(seconds=settings.lease_seconds)
+    touch(session, run, now)
+    session.commit()
+    return counts
+
+
+def write_results(
+    session: Session,
+    run: Run,
+    *,
+    episodes: Sequence[EpisodeRecord] = (),
+    evaluations: Sequence[EvaluationRecord] = (),
+    grids: Sequence[GridRecord] = (),
+) -> dict[str, int]:
+    """Upsert the records' rows and the run's counters; no lease, no commit (the caller's)."""
+    run_id = run.id
     grid_rows = []
     for i, g in enumerate(grids):
         values = _grid_values(g, i)
@@ -136,15 +153,11 @@ def upload_results(
     if grid_rows:
         _upsert(session, Grid, grid_rows, ["run_id", "episode"])
 
-    now = utcnow()
     if episodes:
         run.episodes = max(run.episodes, max(r.episode for r in episodes) + 1)
         run.env_steps = max(run.env_steps, max(r.env_steps for r in episodes))
     if evaluations:
         run.latest_test_success = latest_test_success(session, run_id)
-    run.lease_expires_at = now + timedelta(seconds=settings.lease_seconds)
-    touch(session, run, now)
-    session.commit()
     return {"episodes": len(episodes), "evaluations": len(evaluations), "grids": len(grid_rows)}
 
 

@@ -38,15 +38,17 @@ class DbSource:
         )
         return [json.loads(r[0]) for r in rows]
 
-    def wall_time(self, run_id: int) -> float | None:
+    def last_episode(self, run_id: int) -> Record | None:
         rows = raw_rows(
             self.session,
             "SELECT data FROM episode_metrics WHERE run_id = ? ORDER BY episode DESC LIMIT 1",
             (run_id,),
         )
-        if not rows:
-            return None
-        value = json.loads(rows[0][0]).get("wall_time")
+        return json.loads(rows[0][0]) if rows else None
+
+    def wall_time(self, run_id: int) -> float | None:
+        last = self.last_episode(run_id)
+        value = None if last is None else last.get("wall_time")
         return None if value is None else float(value)
 
     def grid_episodes(self, run_id: int) -> list[int]:

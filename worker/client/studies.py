@@ -54,6 +54,10 @@ class ApiSource:
         episodes = self._metrics_of(run_id)["episodes"]
         return float(episodes[-1]["wall_time"]) if episodes else None
 
+    def last_episode(self, run_id: int) -> Record | None:
+        episodes = self._metrics_of(run_id)["episodes"]
+        return dict(episodes[-1]) if episodes else None
+
     def grid_episodes(self, run_id: int) -> list[int]:
         return [g["episode"] for g in self._get(f"/runs/{run_id}/grids")["grids"]]
 

@@ -5,7 +5,9 @@ rows and training time, and a grid by episode. ``worker.client.studies.ApiSource
 over HTTP (CLI, report); the service implements the same protocol on its database session
 (``backend/storage/studies.py``), so the page and the report compute the same numbers.
 :class:`RecordingSource` keeps what a report read and saves it as CSV; :class:`CsvSource`
-reads such a snapshot back, so the report can be rebuilt without the API.
+reads such a snapshot back, so the report can be rebuilt without the API, and
+``backend/restore.py`` loads one into an empty database, so a study goes on from its committed
+snapshot on a machine that lost the database.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ class Source(Protocol):
     def wall_time(self, run_id: int) -> float | None:
         """The run's training time: its last episode's ``wall_time``."""
 
+    def last_episode(self, run_id: int) -> Record | None:
+        """The run's last episode record (every key the worker sent), or None."""
+
     def grid_episodes(self, run_id: int) -> list[int]: ...
 
     def grid(self, run_id: int, episode: int) -> Record | None:
@@ -53,6 +58,9 @@ RUN_COLUMNS = (
 )
 #: The evaluation record's keys (``worker.contract.records``) with the run they belong to.
 EVAL_COLUMNS = ("run_id", *EVALUATION_KEYS)
+#: A run's last episode record, as JSON (a snapshot keeps it so that a restore has the run's
+#: training time and episode count).
+EPISODE_COLUMNS = ("run_id", "record")
 #: The grid record's keys with the run, the cells decoded into ``values`` (written last).
 GRID_COLUMNS = ("run_id", *(k for k in GRID_KEYS if k != "values_b64"), "values")
 
@@ -65,6 +73,7 @@ class RecordingSource:
         self.run_records: list[Record] = []
         self.evals: dict[int, list[Record]] = {}
         self.walls: dict[int, float | None] = {}
+        self.last_episodes: dict[int, Record | None] = {}
         self.grid_lists: dict[int, list[int]] = {}
         self.grids: dict[tuple[int, int], Record | None] = {}
 
@@ -82,6 +91,11 @@ class RecordingSource:
             self.walls[run_id] = self.inner.wall_time(run_id)
         return self.walls[run_id]
 
+    def last_episode(self, run_id: int) -> Record | None:
+        if run_id not in self.last_episodes:
+            self.last_episodes[run_id] = self.inner.last_episode(run_id)
+        return self.last_episodes[run_id]
+
     def grid_episodes(self, run_id: int) -> list[int]:
         if run_id not in self.grid_lists:
             self.grid_lists[run_id] = self.inner.grid_episodes(run_id)
@@ -93,16 +107,18 @@ class RecordingSource:
         return self.grids[(run_id, episode)]
 
     def save(self, folder: Path) -> list[Path]:
-        """``runs.csv``, ``evaluations.csv`` and ``grids.csv``: every number the report read.
+        """``runs.csv``, ``evaluations.csv``, ``grids.csv`` (every number the report read),
+        ``grid_lists.csv`` and ``episodes.csv`` (each run's last episode).
 
-        Every run's evaluations and training time are saved (not only those read), so the
-        snapshot holds every stored curve of the study.
+        Every run's evaluations, training time and last episode are saved (not only those
+        read), so the snapshot holds every stored curve of the study.
         """
         folder.mkdir(parents=True, exist_ok=True)
         for run in self.run_records:
             if run["status"] == "succeeded" or run["status"] == "running":
                 self.evaluations(run["id"])
                 self.wall_time(run["id"])
+                self.last_episode(run["id"])
         paths = [folder / "runs.csv", folder / "evaluations.csv", folder / "grids.csv"]
         with paths[0].open("w", newline="", encoding="utf-8") as f:
             w = csv.writer(f, lineterminator="\n")
@@ -140,7 +156,14 @@ class RecordingSource:
             w.writerow(("run_id", "episodes"))
             for rid, eps in sorted(self.grid_lists.items()):
                 w.writerow((rid, json.dumps(eps)))
-        return [*paths, listing]
+        episodes = folder / "episodes.csv"
+        with episodes.open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(EPISODE_COLUMNS)
+            for rid, ep in sorted(self.last_episodes.items()):
+                if ep is not None:
+                    w.writerow((rid, json.dumps(ep, separators=(",", ":"))))
+        return [*paths, listing, episodes]
 
 
 def _cell(v: Any) -> Any:
@@ -199,9 +222,19 @@ class CsvSource:
             grid["values"] = np.asarray(grid["values"], dtype=np.float32).astype(np.float64)
             self._grids[(int(g["run_id"]), episode)] = grid
         self._lists = {int(r["run_id"]): json.loads(r["episodes"]) for r in rows("grid_lists.csv")}
+        #: None for a snapshot from before ``episodes.csv`` (the report does not need it).
+        self.last_episodes: dict[int, Record] | None = None
+        if (folder / "episodes.csv").exists():
+            self.last_episodes = {
+                int(r["run_id"]): json.loads(r["record"]) for r in rows("episodes.csv")
+            }
 
     def runs(self, tag: str) -> list[Record]:
         return [r for r in self._runs if tag in r["tags"]]
+
+    def all_runs(self) -> list[Record]:
+        """Every run record of the snapshot, whatever its tags."""
+        return list(self._runs)
 
     def evaluations(self, run_id: int) -> list[Record]:
         return self._evals.get(run_id, [])
@@ -209,8 +242,15 @@ class CsvSource:
     def wall_time(self, run_id: int) -> float | None:
         return self._walls.get(run_id)
 
+    def last_episode(self, run_id: int) -> Record | None:
+        return None if self.last_episodes is None else self.last_episodes.get(run_id)
+
     def grid_episodes(self, run_id: int) -> list[int]:
         return self._lists.get(run_id, [])
 
     def grid(self, run_id: int, episode: int) -> Record | None:
         return self._grids.get((run_id, episode))
+
+    def held_grids(self, run_id: int) -> list[Record]:
+        """The run's grids whose cells the snapshot holds (those its report read), in order."""
+        return [g for (rid, _), g in sorted(self._grids.items()) if rid == run_id]

@@ -153,6 +153,9 @@ class Synthetic:
     def wall_time(self, run_id: int) -> float | None:
         return None
 
+    def last_episode(self, run_id: int) -> None:
+        return None
+
     def grid_episodes(self, run_id: int) -> list[int]:
         return []
 
