@@ -328,12 +328,18 @@ def _reason(
 
 
 def claim_results(runs: StudyRuns, figs: list[Figure]) -> list[dict[str, Any]]:
-    """Every claim of ``figs`` with per-phase components, Holm-adjusted p and verdicts."""
+    """Every claim of ``figs`` with per-phase components, Holm-adjusted p and verdicts.
+
+    The Holm family is every paper claim of the study, whichever figures ``figs`` holds, so a
+    verdict does not change with the figures a report or page asks for."""
     reg = runs.study.registration
     alpha = reg.alpha if reg is not None else 0.05
+    shown = {f.id for f in figs}
     out: list[dict[str, Any]] = []
-    for fig in figs:
+    for fig in runs.study.figures:
         for claim in fig.claims:
+            if fig.id not in shown and claim.family != "paper":
+                continue
             phases, note = _claim_components(runs, fig, claim, alpha)
             out.append(
                 {
@@ -357,7 +363,7 @@ def claim_results(runs: StudyRuns, figs: list[Figure]) -> list[dict[str, Any]]:
                 s["verdict"] = "holds"
             else:
                 s["verdict"] = "inconclusive"
-    return [_claim_dict(c, runs, alpha) for c in out]
+    return [_claim_dict(c, runs, alpha) for c in out if c["fig"].id in shown]
 
 
 def _code_versions(runs: StudyRuns, fig: Figure, claim: Claim) -> dict[str, int]:

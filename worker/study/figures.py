@@ -67,6 +67,22 @@ def _views(panels: list[dict[str, Any]]) -> list[tuple[dict[str, Any], float, st
     return out
 
 
+def line_name(line: dict[str, Any]) -> str:
+    """The legend entry: the line's label and n, with where n falls when a seed's run stops
+    short of the others (a run still training)."""
+    seeds = len(line["seeds"])
+    ns = line.get("n") or []
+    if not ns or min(ns) == seeds:
+        return f"{line['label']} (n={seeds})"
+    full = [x for x, n in zip(line["x"], ns, strict=True) if n == seeds]
+    if not full:
+        return f"{line['label']} (n={min(ns)}-{max(ns)})"
+    if full[-1] == line["x"][-1]:  # every seed at the end: some lack a point in between
+        short = sum(n < seeds for n in ns)
+        return f"{line['label']} (n={seeds}; {min(ns)} at {short} of {len(ns)} points)"
+    return f"{line['label']} (n={seeds} to {_steps(full[-1])} steps, then {min(ns)})"
+
+
 def _panel_title(p: dict[str, Any], suffix: str) -> str:
     drawn = sorted({s for line in p["lines"] for s in line["seeds"]})
     submitted = sum(line["submitted"] for line in p["lines"])
@@ -106,7 +122,7 @@ def curves_figure(fig: dict[str, Any]) -> go.Figure:
         early = bool(suffix)  # the same lines as the panel before it: no second legend
         for j, line in enumerate(p["lines"]):
             color = PALETTE[j % len(PALETTE)]
-            name = f"{line['label']} (n={len(line['seeds'])})"
+            name = line_name(line)
             if not line["x"]:
                 # A legend entry without data: the line's n is 0 here.
                 out.add_trace(

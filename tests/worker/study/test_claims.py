@@ -5,16 +5,18 @@ post hoc ones."""
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from scipy import stats as ss
 
-from worker.study.load import parse_study
+from worker.study.load import load_study, parse_study
 from worker.study.registration import RegistrationCommit
 from worker.study.results import compute
 from worker.study.select import resolve
+from worker.study.source import CsvSource
 
 COMMITTED = datetime(2026, 12, 20, 14, 0, tzinfo=UTC)
 BEFORE, AFTER = "2026-12-19T10:00:00+00:00", "2026-12-20T15:00:00+00:00"
@@ -291,3 +293,22 @@ def test_a_claim_short_of_one_comparison_names_it() -> None:
     # Where no comparison, or every one, has pairs, there is nothing to wait for in particular.
     plain = compute(_study(), Synthetic(_study()), registration=REG)["claims"][0]
     assert plain["waiting"] == [] and plain["post_hoc"]["waiting"] == []
+
+
+REGISTERED = Path(__file__).resolve().parents[3] / "docs" / "reproduction" / "registered" / "data"
+KEYS = ("verdict", "p_t", "p_holm", "p_contra_holm", "post_hoc")
+
+
+@pytest.mark.slow
+def test_a_verdict_does_not_change_with_the_figures_asked_for() -> None:
+    """The Holm family is every paper claim of the study, also under ``--only`` (adjusted over
+    fig4's four claims alone, ensemble cost read contradicted; over all twelve, inconclusive)."""
+    study = load_study("paper")
+    source = CsvSource(REGISTERED)
+    everything = {c["id"]: c for c in compute(study, source)["claims"]}
+    some = compute(study, source, only=["fig4"])["claims"]
+    assert [c["id"] for c in some] == [
+        c["id"] for c in everything.values() if c["figure"] == "fig4"
+    ]
+    for c in some:
+        assert {k: c[k] for k in KEYS} == {k: everything[c["id"]][k] for k in KEYS}, c["id"]

@@ -90,3 +90,12 @@ def test_the_verdict_table_says_one_pair_is_not_none() -> None:
     assert cell("inconclusive", 1, None, reason) == "**inconclusive** (n = 1: one pair, no test)"
     assert "no registered run yet" in cell("inconclusive", 0, None, reason)
     assert cell("holds", 5, 0.01, None) == "**holds** (n = 5, Holm p 0.01)"
+
+
+def test_a_legend_says_where_n_falls_when_a_run_stops_short() -> None:
+    line = {"label": "NN", "seeds": [5, 6], "x": [1e5, 2e5, 3e5, 4e5], "n": [2, 2, 1, 1]}
+    assert figures.line_name(line) == "NN (n=2 to 200,000 steps, then 1)"
+    assert figures.line_name({**line, "n": [2, 2, 2, 2]}) == "NN (n=2)"
+    assert figures.line_name({**line, "n": [2, 1, 2, 2]}) == "NN (n=2; 1 at 1 of 4 points)"
+    assert figures.line_name({**line, "seeds": [5], "n": [1, 1, 1, 1]}) == "NN (n=1)"
+    assert figures.line_name({**line, "seeds": [], "x": [], "n": []}) == "NN (n=0)"
