@@ -391,7 +391,8 @@ def compute(
         },
         "progress": progress(study, runs, only_set),
         "figures": [figure_result(runs, f) for f in figs],
-        "claims": claim_results(runs, figs),
+        # A verdict is decided on the seeds its rule names, whichever seeds the view reads.
+        "claims": claim_results(runs.with_seeds(study.all_seeds()), figs),
     }
 
 

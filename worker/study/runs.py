@@ -6,6 +6,7 @@ the statistic of a claim's measure on one run (:class:`StudyRuns`); a line's leg
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -63,6 +64,12 @@ class StudyRuns:
         self._grid_eps: dict[int, list[int]] = {}
         #: The registering commit (``worker.study.registration``), set by :func:`compute`.
         self.registration: Any = None
+
+    def with_seeds(self, seeds: list[int]) -> StudyRuns:
+        """The same stored runs and cached reads, over ``seeds``."""
+        view = copy.copy(self)
+        view.seeds = seeds
+        return view
 
     def confirmatory(self, run: Mapping[str, Any]) -> bool:
         """Whether ``run`` started after the registering commit (a study that registers

@@ -296,13 +296,14 @@ def test_a_claim_short_of_one_comparison_names_it() -> None:
 
 
 REGISTERED = Path(__file__).resolve().parents[3] / "docs" / "reproduction" / "registered" / "data"
-KEYS = ("verdict", "p_t", "p_holm", "p_contra_holm", "post_hoc")
+KEYS = ("verdict", "reason", "p_t", "p_holm", "p_contra_holm", "post_hoc")
 
 
 @pytest.mark.slow
-def test_a_verdict_does_not_change_with_the_figures_asked_for() -> None:
+def test_a_verdict_does_not_change_with_the_figures_or_seeds_asked_for() -> None:
     """The Holm family is every paper claim of the study, also under ``--only`` (adjusted over
-    fig4's four claims alone, ensemble cost read contradicted; over all twelve, inconclusive)."""
+    fig4's four claims alone, ensemble cost read contradicted; over all twelve, inconclusive),
+    and a claim is decided on the seeds its rule names, also under ``--seeds``."""
     study = load_study("paper")
     source = CsvSource(REGISTERED)
     everything = {c["id"]: c for c in compute(study, source)["claims"]}
@@ -312,3 +313,8 @@ def test_a_verdict_does_not_change_with_the_figures_asked_for() -> None:
     ]
     for c in some:
         assert {k: c[k] for k in KEYS} == {k: everything[c["id"]][k] for k in KEYS}, c["id"]
+    for seeds in ([5, 6, 7], [0, 1, 2, 3, 4]):
+        for c in compute(study, source, seeds=seeds)["claims"]:
+            assert {k: c[k] for k in (*KEYS, "n")} == {
+                k: everything[c["id"]][k] for k in (*KEYS, "n")
+            }, (seeds, c["id"])
