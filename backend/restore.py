@@ -33,7 +33,7 @@ from worker.contract.config import TrainConfig
 from worker.contract.grids import encode_grid_values
 from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
 from worker.contract.statuses import ACTIVE_STATUSES, QUEUED, SUCCEEDED
-from worker.study.source import CsvSource
+from worker.study.source import CsvSource, SnapshotError
 
 #: The tag of every restored run (the dashboard can filter them; study selection ignores it).
 RESTORED_TAG = "restored"
@@ -117,7 +117,10 @@ def _run(record: dict[str, Any], last: dict[str, Any] | None) -> Run:
 def restore_snapshot(folder: Path, database_url: str) -> Restored:
     """Load the snapshot in ``folder`` into the empty database at ``database_url``."""
     _check(folder)
-    source = CsvSource(folder)
+    try:
+        source = CsvSource(folder)
+    except SnapshotError as exc:
+        raise RestoreError(str(exc)) from None
     by_id = {r["id"]: r for r in source.all_runs()}
     out = Restored()
     db = Database.open(database_url)

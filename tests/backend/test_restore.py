@@ -161,6 +161,13 @@ def test_a_restore_refuses_a_used_database_an_old_snapshot_and_a_bad_config(
         restore_snapshot(folder, database_url)
     assert _empty(database_url)  # one transaction: the runs before it were not kept
 
+    folder = _copy(tmp_path / "torn")
+    text = (folder / "evaluations.csv").read_text(encoding="utf-8").splitlines()
+    text[3] = text[3].replace(",", ",x", 1)  # a torn write: a number that is not one
+    (folder / "evaluations.csv").write_text("\n".join(text) + "\n", encoding="utf-8")
+    with pytest.raises(RestoreError, match=r"evaluations\.csv line 4: invalid literal"):
+        restore_snapshot(folder, database_url)
+
     restore_snapshot(SNAPSHOT, database_url)
     with pytest.raises(RestoreError, match=r"already holds \d+ rows in runs"):
         restore_snapshot(SNAPSHOT, database_url)

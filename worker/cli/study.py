@@ -28,7 +28,7 @@ from worker.client.studies import ApiSource, missing, submit_missing
 from worker.study.load import load_study, study_path
 from worker.study.model import Filter, Study, StudyError
 from worker.study.select import parse_seeds, parse_where, queue_order, wanted
-from worker.study.source import CsvSource, RecordingSource
+from worker.study.source import CsvSource, RecordingSource, SnapshotError
 
 DESCRIPTION = (
     "Run a study (studies/<name>.toml) through the API, follow it, write its report; record its "
@@ -194,7 +194,7 @@ def run_cli(args: argparse.Namespace) -> int:
         )
         with make_client(args.api, args.token) as client:
             return COMMANDS[args.action](args, study, client)
-    except StudyError as exc:
+    except (StudyError, SnapshotError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except httpx.TransportError as exc:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -176,17 +177,40 @@ def _num(v: str) -> float | None:
     return None if v == "" else float(v)
 
 
+class SnapshotError(ValueError):
+    """A snapshot file that is missing or does not parse; the message names the file and line."""
+
+
+def _each(path: Path, parse: Callable[[dict[str, str]], None]) -> None:
+    """``parse`` every row of the CSV file ``path``; a bad row raises :class:`SnapshotError`."""
+    try:
+        f = path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise SnapshotError(f"{path}: {exc.strerror}") from None
+    with f:
+        reader = csv.DictReader(f)
+        try:
+            for row in reader:
+                parse(row)
+        except KeyError as exc:
+            raise SnapshotError(f"{path}: no column {exc}") from None
+        except (ValueError, TypeError, csv.Error) as exc:
+            raise SnapshotError(f"{path} line {reader.line_num}: {exc}") from None
+
+
 class CsvSource:
     """A :class:`RecordingSource` snapshot read back: the report rebuilt without the API."""
 
     def __init__(self, folder: Path) -> None:
-        def rows(name: str) -> list[dict[str, str]]:
-            with (folder / name).open(newline="", encoding="utf-8") as f:
-                return list(csv.DictReader(f))
-
-        self._runs = []
+        self._runs: list[Record] = []
         self._walls: dict[int, float | None] = {}
-        for r in rows("runs.csv"):
+        self._evals: dict[int, list[Record]] = {}
+        self._grids: dict[tuple[int, int], Record] = {}
+        self._lists: dict[int, list[int]] = {}
+        #: None for a snapshot from before ``episodes.csv`` (the report does not need it).
+        self.last_episodes: dict[int, Record] | None = None
+
+        def run(r: dict[str, str]) -> None:
             rid = int(r["id"])
             self._walls[rid] = _num(r["wall_time"])
             self._runs.append(
@@ -204,8 +228,8 @@ class CsvSource:
                     "code_version": r.get("code_version") or None,
                 }
             )
-        self._evals: dict[int, list[Record]] = {}
-        for e in rows("evaluations.csv"):
+
+        def evaluation(e: dict[str, str]) -> None:
             rec = {
                 "epoch": int(e["epoch"]),
                 "episode": int(e["episode"]),
@@ -215,19 +239,28 @@ class CsvSource:
                 "test_return": _num(e["test_return"]),
             }
             self._evals.setdefault(int(e["run_id"]), []).append(rec)
-        self._grids: dict[tuple[int, int], Record] = {}
-        for g in rows("grids.csv"):
-            grid: Record = {k: json.loads(g[k]) if g[k] else None for k in GRID_COLUMNS[2:]}
-            episode = grid["episode"] = int(g["episode"])
-            grid["values"] = np.asarray(grid["values"], dtype=np.float32).astype(np.float64)
-            self._grids[(int(g["run_id"]), episode)] = grid
-        self._lists = {int(r["run_id"]): json.loads(r["episodes"]) for r in rows("grid_lists.csv")}
-        #: None for a snapshot from before ``episodes.csv`` (the report does not need it).
-        self.last_episodes: dict[int, Record] | None = None
+
+        def grid(g: dict[str, str]) -> None:
+            rec: Record = {k: json.loads(g[k]) if g[k] else None for k in GRID_COLUMNS[2:]}
+            episode = rec["episode"] = int(g["episode"])
+            rec["values"] = np.asarray(rec["values"], dtype=np.float32).astype(np.float64)
+            self._grids[(int(g["run_id"]), episode)] = rec
+
+        def grid_list(r: dict[str, str]) -> None:
+            self._lists[int(r["run_id"])] = json.loads(r["episodes"])
+
+        last: dict[int, Record] = {}
+
+        def episode(r: dict[str, str]) -> None:
+            last[int(r["run_id"])] = json.loads(r["record"])
+
+        _each(folder / "runs.csv", run)
+        _each(folder / "evaluations.csv", evaluation)
+        _each(folder / "grids.csv", grid)
+        _each(folder / "grid_lists.csv", grid_list)
         if (folder / "episodes.csv").exists():
-            self.last_episodes = {
-                int(r["run_id"]): json.loads(r["record"]) for r in rows("episodes.csv")
-            }
+            _each(folder / "episodes.csv", episode)
+            self.last_episodes = last
 
     def runs(self, tag: str) -> list[Record]:
         return [r for r in self._runs if tag in r["tags"]]

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
 import pytest
 
 from ugarl.main import main
+
+REPO = Path(__file__).resolve().parents[3]
 
 
 def test_unknown_study_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
@@ -22,3 +27,18 @@ def test_bad_seeds_and_figures_are_refused(capsys: pytest.CaptureFixture[str]) -
     assert "'task' is not key=value" in capsys.readouterr().err
     assert main(["study", "run", "paper", "--api", "http://127.0.0.1:9", "--where", "task=x"]) == 2
     assert "--where task=x: selects none" in capsys.readouterr().err
+
+
+def test_a_bad_snapshot_is_a_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = ["--out", str(tmp_path / "report")]
+    assert main(["study", "report", "paper", "--from", str(tmp_path / "none"), *out]) == 2
+    assert "runs.csv: No such file or directory" in capsys.readouterr().err
+    bad = tmp_path / "bad"
+    shutil.copytree(REPO / "docs" / "reproduction" / "registered" / "data", bad)
+    runs = (bad / "runs.csv").read_text(encoding="utf-8").splitlines()
+    (bad / "runs.csv").write_text("\n".join([runs[0], "7,succeeded,x"]) + "\n", encoding="utf-8")
+    assert main(["study", "report", "paper", "--from", str(bad), *out]) == 2
+    assert "runs.csv line 2: " in capsys.readouterr().err
+    assert not (tmp_path / "report").exists()
