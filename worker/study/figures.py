@@ -2,8 +2,9 @@
 chromium, offline, all in one session).
 
 Conventions a reviewer can check on every figure: axis titles with units; one legend per
-panel giving each line's n (seeds drawn); a panel whose curves saturate early gets an
-early-phase companion over the first quarter of its budget; heatmaps share one colour scale
+panel giving each line's n (seeds drawn; lines without a run are named in its title); a panel
+whose curves saturate early gets an early-phase companion over the first quarter of its
+budget; heatmaps share one colour scale
 per figure with a colour bar, and mark the gripper's start (blue dot, as in the paper's
 Fig. 3) and the chosen goal (red cross), both outlined so they show on any colour.
 """
@@ -83,6 +84,40 @@ def line_name(line: dict[str, Any]) -> str:
     return f"{line['label']} (n={seeds} to {_steps(full[-1])} steps, then {min(ns)})"
 
 
+#: A legend row's height as a share of a panel's (title rows count too).
+LEGEND_ROW = 0.065
+
+
+def legend_place(panel: dict[str, Any], x_end: float) -> float:
+    """Where the legend sits on the panel's right edge (0 bottom, 0.5 middle, 1 top): the place
+    its box covers the fewest points of the mean curves in the right 45% of the panel."""
+    title_rows = legend_title(panel).count("<br>") + 1
+    drawn = [line for line in panel["lines"] if line["x"]]
+    height = min(1.0, LEGEND_ROW * (title_rows + len(drawn)) + 0.03)
+    points = [
+        y
+        for line in drawn
+        for x, y in zip(line["x"], line["mean"], strict=True)
+        if y is not None and x >= 0.55 * x_end
+    ]
+
+    def covered(where: float) -> int:
+        low = where * (1 - height)
+        return sum(low <= y <= low + height for y in points)
+
+    return min((0.0, 0.5, 1.0), key=covered)  # ties: the lowest place
+
+
+def legend_title(panel: dict[str, Any]) -> str:
+    """The legend's title, naming the lines without a run here (their n is 0), two a row."""
+    absent = [line["label"] for line in panel["lines"] if not line["x"]]
+    title = "mean, 95% t-band; n = seeds"
+    if absent and len(absent) < len(panel["lines"]):
+        rows = [", ".join(absent[i : i + 2]) for i in range(0, len(absent), 2)]
+        title += "<br>no run here (n=0): " + ",<br>".join(rows)
+    return title
+
+
 def _panel_title(p: dict[str, Any], suffix: str) -> str:
     drawn = sorted({s for line in p["lines"] for s in line["seeds"]})
     submitted = sum(line["submitted"] for line in p["lines"])
@@ -124,16 +159,7 @@ def curves_figure(fig: dict[str, Any]) -> go.Figure:
             color = PALETTE[j % len(PALETTE)]
             name = line_name(line)
             if not line["x"]:
-                # A legend entry without data: the line's n is 0 here.
-                out.add_trace(
-                    go.Scatter(
-                        x=[None], y=[None], name=name, line={"color": color, "width": 2},
-                        legend=legend, mode="lines", showlegend=not early,
-                    ),
-                    row=r,
-                    col=c,
-                )  # fmt: skip
-                continue
+                continue  # named in the legend's title as not run here (n = 0)
             # A success band is drawn within [0, 1] (the CSV keeps the t-interval as computed).
             lows = [
                 m if lo is None else max(0.0, lo)
@@ -171,6 +197,10 @@ def curves_figure(fig: dict[str, Any]) -> go.Figure:
                 col=c,
             )
         if not any(line["x"] for line in p["lines"]):
+            # Nothing to draw: an empty trace keeps the panel's axes.
+            out.add_trace(
+                go.Scatter(x=[None], y=[None], showlegend=False, hoverinfo="skip"), row=r, col=c
+            )
             sub = out.get_subplot(r, c)
             out.add_annotation(
                 text="no run here<br>(see the report's list of runs to launch)",
@@ -186,16 +216,17 @@ def curves_figure(fig: dict[str, Any]) -> go.Figure:
         sub = out.get_subplot(r, c)
         if early:
             continue
+        where = legend_place(p, x_end)
         out.update_layout(
             {
                 legend: {
                     "x": sub.xaxis.domain[1],
-                    "y": sub.yaxis.domain[0] + 0.01,
+                    "y": sub.yaxis.domain[0] + where * (sub.yaxis.domain[1] - sub.yaxis.domain[0]),
                     "xanchor": "right",
-                    "yanchor": "bottom",
+                    "yanchor": {0.0: "bottom", 0.5: "middle", 1.0: "top"}[where],
                     "bgcolor": "rgba(255,255,255,0.8)",
                     "font": {"size": 10},
-                    "title": {"text": "mean, 95% t-band; n = seeds"},
+                    "title": {"text": legend_title(p)},
                 }
             }
         )

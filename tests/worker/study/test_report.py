@@ -62,7 +62,9 @@ def test_curves_have_a_legend_per_panel_with_n_and_an_early_panel_where_they_sat
     assert any(t.startswith("reach, first quarter") for t in titles)  # Reach saturates
     assert not any(t.startswith("push, first quarter") for t in titles)
     push_names = {t.name for t in out.data if t.legend == "legend3" and t.showlegend is not False}
-    assert "NN (n=1)" in push_names and "MC Dropout p=0.2 (n=0)" in push_names
+    assert push_names == {"NN (n=1)"}  # the lines without a run are named in the title
+    title = out.layout.legend3.title.text
+    assert "no run here (n=0): " in title and "MC Dropout p=0.2" in title and "NN" not in title
     reach_names = {t.name for t in out.data if t.legend is None or t.legend == "legend"}
     assert "NN (n=5)" in reach_names
     assert out.layout.xaxis2.range == (0, 2500)
@@ -99,3 +101,32 @@ def test_a_legend_says_where_n_falls_when_a_run_stops_short() -> None:
     assert figures.line_name({**line, "n": [2, 1, 2, 2]}) == "NN (n=2; 1 at 1 of 4 points)"
     assert figures.line_name({**line, "seeds": [5], "n": [1, 1, 1, 1]}) == "NN (n=1)"
     assert figures.line_name({**line, "seeds": [], "x": [], "n": []}) == "NN (n=0)"
+
+
+def test_a_legend_sits_where_it_covers_the_fewest_curve_points() -> None:
+    xs = [float(x) for x in range(0, 1001, 100)]
+
+    def panel(*levels: float) -> dict[str, Any]:
+        lines = [
+            {"label": f"L{i}", "x": xs, "mean": [y] * len(xs), "seeds": [0]}
+            for i, y in enumerate(levels)
+        ]
+        return {"lines": [*lines, {"label": "none", "x": [], "mean": [], "seeds": []}]}
+
+    assert figures.legend_place(panel(1.0, 0.1), 1000) == 0.5  # learnt and at chance
+    assert figures.legend_place(panel(0.7, 0.85), 1000) == 0.0  # the obstacle tasks
+    assert figures.legend_place(panel(0.05, 0.45), 1000) == 1.0  # nothing learns well
+    # Only the right part of the panel counts: an early dip under the box does not.
+    dip = panel(1.0)
+    dip["lines"][0]["mean"] = [0.1] * 5 + [1.0] * 6
+    assert figures.legend_place(dip, 1000) == 0.0
+
+
+def test_a_panel_without_runs_keeps_its_axes() -> None:
+    fig4 = _fig("fig4")
+    out = figures.curves_figure(fig4)
+    slide = next(i for i, p in enumerate(fig4["panels"]) if p["task"] == "slide")
+    assert not any(line["x"] for line in fig4["panels"][slide]["lines"])
+    axes = {t.xaxis for t in out.data}
+    # Reach has an early panel before it, so slide is the 5th subplot (x5) of six.
+    assert "x5" in axes and out.layout.xaxis5.title.text == "env steps"
