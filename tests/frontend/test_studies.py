@@ -143,6 +143,11 @@ def test_studies_page_draws_the_finished_study(page, server: LiveServer, smoke) 
         ".filter((e) => e.querySelector('.main-svg')).length == 2"
     )
     assert page.locator("#fig-curves .study-panel .scatterlayer .trace").count() == 4
+    # Each line's legend entry is the API's (label and n, as in the report's figures).
+    legends = page.locator("#fig-curves .study-panel .legendtext").all_text_contents()
+    curves = next(f for f in body["figures"] if f["id"] == "curves")
+    wanted = [line["legend"] for p in curves["panels"] for line in p["lines"] if line["x"]]
+    assert sorted(legends) == sorted(wanted) and all("(n=" in t for t in legends)
     assert page.locator("#fig-table tr[data-critic]").count() == 2
     for c in body["claims"]:
         claim = page.locator(f'.fig-claims [data-claim="{c["id"]}"]')

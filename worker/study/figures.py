@@ -68,22 +68,6 @@ def _views(panels: list[dict[str, Any]]) -> list[tuple[dict[str, Any], float, st
     return out
 
 
-def line_name(line: dict[str, Any]) -> str:
-    """The legend entry: the line's label and n, with where n falls when a seed's run stops
-    short of the others (a run still training)."""
-    seeds = len(line["seeds"])
-    ns = line.get("n") or []
-    if not ns or min(ns) == seeds:
-        return f"{line['label']} (n={seeds})"
-    full = [x for x, n in zip(line["x"], ns, strict=True) if n == seeds]
-    if not full:
-        return f"{line['label']} (n={min(ns)}-{max(ns)})"
-    if full[-1] == line["x"][-1]:  # every seed at the end: some lack a point in between
-        short = sum(n < seeds for n in ns)
-        return f"{line['label']} (n={seeds}; {min(ns)} at {short} of {len(ns)} points)"
-    return f"{line['label']} (n={seeds} to {_steps(full[-1])} steps, then {min(ns)})"
-
-
 #: A legend row's height as a share of a panel's (title rows count too).
 LEGEND_ROW = 0.065
 
@@ -157,7 +141,7 @@ def curves_figure(fig: dict[str, Any]) -> go.Figure:
         early = bool(suffix)  # the same lines as the panel before it: no second legend
         for j, line in enumerate(p["lines"]):
             color = PALETTE[j % len(PALETTE)]
-            name = line_name(line)
+            name = line["legend"]
             if not line["x"]:
                 continue  # named in the legend's title as not run here (n = 0)
             # A success band is drawn within [0, 1] (the CSV keeps the t-interval as computed).

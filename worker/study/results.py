@@ -227,7 +227,7 @@ def _line(
             by_x.setdefault(float(xi), []).append(float(yi))
     xs = sorted(by_x)
     bands = stats.mean_t_bands([by_x[x] for x in xs])
-    return {
+    out = {
         "label": label(flt),
         "filter": flt,
         "config_key": config_key(cfg),
@@ -241,6 +241,24 @@ def _line(
         "high": [b.high for b in bands],
         "n": [b.n[0] for b in bands],
     }
+    out["legend"] = legend_name(out)
+    return out
+
+
+def legend_name(line: Mapping[str, Any]) -> str:
+    """The legend entry: the line's label and n, with where n falls when a seed's run stops
+    short of the others (a run still training)."""
+    seeds = len(line["seeds"])
+    ns = line.get("n") or []
+    if not ns or min(ns) == seeds:
+        return f"{line['label']} (n={seeds})"
+    full = [x for x, n in zip(line["x"], ns, strict=True) if n == seeds]
+    if not full:
+        return f"{line['label']} (n={min(ns)}-{max(ns)})"
+    if full[-1] == line["x"][-1]:  # every seed at the end: some lack a point in between
+        short = sum(n < seeds for n in ns)
+        return f"{line['label']} (n={seeds}; {min(ns)} at {short} of {len(ns)} points)"
+    return f"{line['label']} (n={seeds} to {int(full[-1]):,} steps, then {min(ns)})"
 
 
 def _heatmap_row(runs: StudyRuns, fig: Figure, flt: Filter) -> dict[str, Any]:

@@ -13,7 +13,7 @@ import pytest
 from worker.study import figures
 from worker.study.load import load_study
 from worker.study.registration import RegistrationCommit
-from worker.study.results import compute
+from worker.study.results import compute, legend_name
 from worker.study.source import CsvSource
 from worker.study.text import _verdict_cell, markdown
 
@@ -96,11 +96,11 @@ def test_the_verdict_table_says_one_pair_is_not_none() -> None:
 
 def test_a_legend_says_where_n_falls_when_a_run_stops_short() -> None:
     line = {"label": "NN", "seeds": [5, 6], "x": [1e5, 2e5, 3e5, 4e5], "n": [2, 2, 1, 1]}
-    assert figures.line_name(line) == "NN (n=2 to 200,000 steps, then 1)"
-    assert figures.line_name({**line, "n": [2, 2, 2, 2]}) == "NN (n=2)"
-    assert figures.line_name({**line, "n": [2, 1, 2, 2]}) == "NN (n=2; 1 at 1 of 4 points)"
-    assert figures.line_name({**line, "seeds": [5], "n": [1, 1, 1, 1]}) == "NN (n=1)"
-    assert figures.line_name({**line, "seeds": [], "x": [], "n": []}) == "NN (n=0)"
+    assert legend_name(line) == "NN (n=2 to 200,000 steps, then 1)"
+    assert legend_name({**line, "n": [2, 2, 2, 2]}) == "NN (n=2)"
+    assert legend_name({**line, "n": [2, 1, 2, 2]}) == "NN (n=2; 1 at 1 of 4 points)"
+    assert legend_name({**line, "seeds": [5], "n": [1, 1, 1, 1]}) == "NN (n=1)"
+    assert legend_name({**line, "seeds": [], "x": [], "n": []}) == "NN (n=0)"
 
 
 def test_a_legend_sits_where_it_covers_the_fewest_curve_points() -> None:

@@ -1,5 +1,6 @@
 // Curves and panels (Fig. 3b; Fig. 4 as 2x2 small multiples, one line per dropout rate;
-// Fig. 5b as two panels): the mean over seeds with its 95% bootstrap band per point.
+// Fig. 5b as two panels): the mean over seeds with its 95% t-band per point, drawn within
+// [0, 1] as in the report; the legend entry (label and n) is the report's (line.legend).
 import { html, setHtml } from "../../html.js";
 import { baseLayout, hexToRgba, PALETTE, PLOT_CONFIG, plotlyReady } from "../../util.js";
 
@@ -21,8 +22,8 @@ export function renderCurves(el, fig) {
 }
 
 function lineTraces(line, color) {
-  const lo = line.low.map((v, k) => (v === null ? line.mean[k] : v));
-  const hi = line.high.map((v, k) => (v === null ? line.mean[k] : v));
+  const lo = line.low.map((v, k) => (v === null ? line.mean[k] : Math.max(0, v)));
+  const hi = line.high.map((v, k) => (v === null ? line.mean[k] : Math.min(1, v)));
   const band = {
     type: "scatter",
     x: [...line.x, ...line.x.slice().reverse()],
@@ -39,7 +40,7 @@ function lineTraces(line, color) {
     mode: "lines",
     x: line.x,
     y: line.mean,
-    name: `${line.label} (n=${line.seeds.length})`,
+    name: line.legend,
     line: { color, width: 2 },
     legendgroup: line.label,
   };
