@@ -18,21 +18,22 @@ left out (``ugarl study run`` submits them again). Every restored run carries th
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import ValidationError
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, ValidationError
 from sqlalchemy import func, select, update
 
 from backend.db import Database
 from backend.dbcopy import advance_sequences, where
 from backend.models import ChangeCounter, Run, Sweep, utcnow
+from backend.schemas.common import Tag
 from backend.storage.results import write_results
 from worker.contract.config import TrainConfig
+from worker.contract.fields import INT64_MAX, Count, Name, Text
 from worker.contract.grids import encode_grid_values
 from worker.contract.records import EpisodeRecord, EvaluationRecord, GridRecord
-from worker.contract.statuses import ACTIVE_STATUSES, QUEUED, SUCCEEDED
+from worker.contract.statuses import ACTIVE_STATUSES, QUEUED, SUCCEEDED, RunStatus
 from worker.study.source import CsvSource, SnapshotError
 
 #: The tag of every restored run (the dashboard can filter them; study selection ignores it).
@@ -59,13 +60,27 @@ class Restored:
     left_out: dict[str, list[int]] = field(default_factory=dict)
 
 
-def _time(value: Any, what: str) -> datetime | None:
-    if value is None:
-        return None
-    try:
-        return datetime.fromisoformat(str(value))
-    except ValueError:
-        raise RestoreError(f"{what}: {value!r} is not an ISO 8601 time") from None
+class RunRecord(BaseModel):
+    """A run row of the snapshot, checked as the API checks what it stores."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    id: Annotated[int, Field(ge=1, le=INT64_MAX)]
+    status: RunStatus
+    name: Name
+    tags: list[Tag] = Field(max_length=32)
+    config: dict[str, Any]
+    started_at: AwareDatetime | None
+    finished_at: AwareDatetime | None
+    env_steps: Count
+    total_steps: Count
+    code_version: Annotated[Text, Field(max_length=100)] | None = None
+
+
+def _invalid(run_id: Any, exc: ValidationError, prefix: str = "") -> RestoreError:
+    first = exc.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"])
+    return RestoreError(f"run {run_id}: {prefix}{loc}: {first['msg']}")
 
 
 def _check(folder: Path) -> None:
@@ -79,37 +94,37 @@ def _check(folder: Path) -> None:
         raise RestoreError(f"{folder} is not a study snapshot: no {', '.join(missing)}{hint}")
 
 
-def _run(record: dict[str, Any], last: dict[str, Any] | None) -> Run:
+def _run(raw: dict[str, Any], last: dict[str, Any] | None) -> Run:
     """The run as it was (``succeeded``), or queued afresh (an unfinished run)."""
-    rid = record["id"]
-    done = record["status"] == SUCCEEDED
     try:
-        cfg = TrainConfig.model_validate(record["config"])
+        record = RunRecord.model_validate(raw)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        loc = ".".join(str(p) for p in first["loc"])
-        raise RestoreError(f"run {rid}: config.{loc}: {first['msg']}") from None
-    started = _time(record["started_at"], f"run {rid}: started_at")
+        raise _invalid(raw.get("id"), exc) from None
+    try:
+        cfg = TrainConfig.model_validate(record.config)
+    except ValidationError as exc:
+        raise _invalid(record.id, exc, "config.") from None
+    done = record.status == SUCCEEDED
     now = utcnow()
     return Run(
-        id=rid,
-        name=record["name"],
-        tags=[*record["tags"], *([] if RESTORED_TAG in record["tags"] else [RESTORED_TAG])],
+        id=record.id,
+        name=record.name,
+        tags=[*record.tags, *([] if RESTORED_TAG in record.tags else [RESTORED_TAG])],
         # As stored (validated above): the study matches runs on the config it submitted.
-        config=record["config"],
+        config=record.config,
         task=cfg.task,
         critic=cfg.critic,
         seed=cfg.seed,
         status=SUCCEEDED if done else QUEUED,
         attempts=0,
-        env_steps=record["env_steps"] if done else 0,
-        total_steps=record["total_steps"],
+        env_steps=record.env_steps if done else 0,
+        total_steps=record.total_steps,
         episodes=0 if last is None or not done else int(last["episode"]) + 1,
         cancel_requested=False,
-        code_version=record.get("code_version"),
-        created_at=started or now,
-        started_at=started if done else None,
-        finished_at=_time(record["finished_at"], f"run {rid}: finished_at") if done else None,
+        code_version=record.code_version,
+        created_at=record.started_at or now,
+        started_at=record.started_at if done else None,
+        finished_at=record.finished_at if done else None,
         updated_at=now,
     )
 
