@@ -26,6 +26,7 @@ from sqlalchemy import func, select, update
 
 from backend.db import Database
 from backend.dbcopy import advance_sequences, where
+from backend.errors import Invalid
 from backend.models import ChangeCounter, Run, Sweep, utcnow
 from backend.schemas.common import Tag
 from backend.storage.results import write_results
@@ -173,7 +174,9 @@ def restore_snapshot(folder: Path, database_url: str) -> Restored:
                         grids=[_grid(g) for g in source.held_grids(rid)],
                     )
                 except ValidationError as exc:
-                    raise RestoreError(f"run {rid}: {exc.errors()[0]['msg']}") from None
+                    raise _invalid(rid, exc) from None
+                except Invalid as exc:  # a grid whose cells do not fill its shape
+                    raise RestoreError(f"run {rid}: grid: {exc.detail[0]['msg']}") from None
                 out.runs += 1
                 out.evaluations += counts["evaluations"]
                 out.grids += counts["grids"]

@@ -172,6 +172,18 @@ def test_a_restore_refuses_a_used_database_an_old_snapshot_and_a_bad_config(
     with pytest.raises(RestoreError, match=r"evaluations\.csv line 4: invalid literal"):
         restore_snapshot(folder, database_url)
 
+    folder = _copy(tmp_path / "grid")
+    with (folder / "grids.csv").open(newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        header, grids = list(reader.fieldnames or []), list(reader)
+    grids[0]["shape"] = "[3, 3]"  # cells that do not fill the shape
+    with (folder / "grids.csv").open("w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, header, lineterminator="\n")
+        w.writeheader()
+        w.writerows(grids)
+    with pytest.raises(RestoreError, match=rf"run {grids[0]['run_id']}: grid: "):
+        restore_snapshot(folder, database_url)
+
     restore_snapshot(SNAPSHOT, database_url)
     with pytest.raises(RestoreError, match=r"already holds \d+ rows in runs"):
         restore_snapshot(SNAPSHOT, database_url)
