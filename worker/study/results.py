@@ -146,6 +146,12 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
         "done": counts["succeeded"],
         "counts": counts,
         "missing": len(missing),
+        # Of them, those of the registration's seeds (the others could only be post hoc).
+        "missing_registered": sum(
+            1
+            for c in missing
+            if study.registration is None or c["seed"] in study.registration.seeds
+        ),
         "missing_cpu_hours": None
         if cost is None or missing_seconds is None
         else cost.cpu_hours(missing_seconds),

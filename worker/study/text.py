@@ -361,6 +361,19 @@ def _seeds(c: Mapping[str, Any]) -> str:
     return ", ".join(map(str, c["seeds"]))
 
 
+def _missing_split(study: Study, prog: Mapping[str, Any]) -> str:
+    """How many runs not submitted are of the registration's seeds, and how many are not."""
+    reg = study.registration
+    if reg is None:
+        return f"{prog['missing']} runs"
+    other = prog["missing"] - prog["missing_registered"]
+    seeds = ", ".join(map(str, reg.seeds))
+    return (
+        f"{prog['missing_registered']} of the registered seeds ({seeds}) and {other} of the "
+        "other seeds, which would only give post hoc numbers"
+    )
+
+
 def _pricing_md(cost: Cost) -> str:
     factors = ", ".join(f"{k} {v:g}x" for k, v in cost.critic_factor.items())
     return (
@@ -402,9 +415,10 @@ def _not_run_md(study: Study, result: dict[str, Any]) -> list[str]:
                 "",
             ]
     if not prog["missing"]:
-        return [*lines, "Every registered run of the study was submitted.", ""]
+        return [*lines, "Every run the study file wants was submitted.", ""]
     lines += [
-        f"{prog['missing']} registered runs have not been submitted yet:",
+        f"{prog['missing']} runs the study file wants have not been submitted yet "
+        f"({_missing_split(study, prog)}):",
         "",
         "| task | line | steps | seeds |",
         "| --- | --- | ---: | --- |",
@@ -484,7 +498,8 @@ def markdown(
         "",
         f"Runs: **{prog['done']} of {prog['total']} finished** "
         f"({prog['counts']['running']} running, {prog['counts']['queued']} queued, "
-        f"{prog['counts']['failed']} failed, {prog['missing']} registered but not submitted). "
+        f"{prog['counts']['failed']} failed, {prog['missing']} wanted by the study file but not "
+        f"submitted: {_missing_split(study, prog)}). "
         f"Seeds: {', '.join(map(str, result['seeds']))}. Statistics use finished runs only; "
         "curves also draw runs still training, point by point over the seeds that reached "
         "that point.",
@@ -528,7 +543,7 @@ def markdown(
                 lines.append(
                     f"- {p['task']} ({_steps(p['steps'])} steps"
                     + (f", moving average over {p['smooth']} episodes" if p["smooth"] else "")
-                    + f"; drawn: {drawn}): finished / registered seeds per line: {per}."
+                    + f"; drawn: {drawn}): finished / wanted seeds per line: {per}."
                 )
         if fig["kind"] == "heatmaps":
             for row in fig["rows"]:

@@ -9,7 +9,7 @@ import pytest
 from worker.study.load import load_study
 from worker.study.report import markdown
 from worker.study.results import StudyRuns, compute, progress
-from worker.study.select import resolve
+from worker.study.select import resolve, wanted
 
 
 class Stored:
@@ -56,6 +56,16 @@ def test_unfinished_runs_are_listed_by_line_status_and_seeds() -> None:
         ("reach_obstacle", "MC Dropout p=0.2 ρ=3", "cancelled", [2]),
     ]
     assert p["counts"]["cancelled"] == 1 and p["missing"] == p["total"] - 3
+    assert p["missing_registered"] == 0  # seeds 0-4 only: none of the registration's
+    every = progress(study, StudyRuns(study, source, list(range(10))))
+    reg = study.registration.seeds if study.registration else []
+    assert (
+        every["missing_registered"]
+        == sum(
+            sum(seed in reg for seed in w.seeds) for w in wanted(study, None, range(10)).values()
+        )
+        > 0
+    )
     # Steps left: the budget less what each run recorded, priced by the study's measured run.
     assert [u["steps_left"] for u in p["unfinished"]] == [10_000 + 7_500, 10_000]
     cost = study.cost
