@@ -6,7 +6,11 @@ import { fmtDuration } from "../../util.js";
 function missingHtml(p) {
   const cost =
     p.missing_cpu_hours === null ? "" : ` (about ${p.missing_cpu_hours.toFixed(1)} CPU-hours)`;
-  return html`<p class="muted" data-missing="${p.missing}">${p.missing} run(s) not submitted${cost}.</p>`;
+  const other = p.missing - p.missing_registered;
+  const split = other
+    ? `: ${p.missing_registered} of the registered seeds, ${other} of other seeds (post hoc only)`
+    : "";
+  return html`<p class="muted" data-missing="${p.missing}">${p.missing} run(s) not submitted${split}${cost}.</p>`;
 }
 
 function versionsHtml(versions) {
