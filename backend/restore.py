@@ -76,6 +76,7 @@ class RunRecord(BaseModel):
     env_steps: Count
     total_steps: Count
     code_version: Annotated[Text, Field(max_length=100)] | None = None
+    continued_from: Annotated[int, Field(ge=1, le=INT64_MAX)] | None = None
 
 
 def _invalid(run_id: Any, exc: ValidationError, prefix: str = "") -> RestoreError:
@@ -123,6 +124,8 @@ def _run(raw: dict[str, Any], last: dict[str, Any] | None) -> Run:
         episodes=0 if last is None or not done else int(last["episode"]) + 1,
         cancel_requested=False,
         code_version=record.code_version,
+        # The lineage a study's registration check follows (worker.study.runs).
+        continued_from=record.continued_from,
         created_at=record.started_at or now,
         started_at=record.started_at if done else None,
         finished_at=record.finished_at if done else None,

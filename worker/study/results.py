@@ -411,7 +411,7 @@ def compute(
         else {
             **study.registration.model_dump(),
             **(reg.as_dict() if reg else {}),
-            "runs": registration_runs(runs, reg),
+            "runs": registration_runs(runs),
         },
         "progress": progress(study, runs, only_set),
         "figures": [figure_result(runs, f) for f in figs],
@@ -420,7 +420,7 @@ def compute(
     }
 
 
-def registration_runs(runs: StudyRuns, reg: Any) -> dict[str, Any]:
+def registration_runs(runs: StudyRuns) -> dict[str, Any]:
     """The study's finished runs (of the configs and seeds it wants) that started after the
     registering commit, and before it."""
     after, before = 0, 0
@@ -430,7 +430,7 @@ def registration_runs(runs: StudyRuns, reg: Any) -> dict[str, Any]:
         for run in runs.of(w.config, w.seeds).values():
             if run["status"] != "succeeded":
                 continue
-            if reg is not None and reg.is_after(run):
+            if runs.after_registration(run):
                 after += 1
                 first_after = min(first_after or run["started_at"], run["started_at"])
                 v = run.get("code_version") or "unknown"

@@ -58,7 +58,10 @@ class StudyRuns:
 
     def __init__(self, study: Study, source: Source, seeds: list[int]) -> None:
         self.study, self.source, self.seeds = study, source, seeds
-        self.stored: StoredRuns = group_runs(study, source.runs(study_tag(study)))
+        records = source.runs(study_tag(study))
+        self.stored: StoredRuns = group_runs(study, records)
+        #: Every stored run by id: a continued run's lineage (``continued_from``).
+        self.by_id: dict[int, Mapping[str, Any]] = {r["id"]: r for r in records}
         self._evals: dict[int, list[Record]] = {}
         self._grids: dict[tuple[int, int], Record | None] = {}
         self._grid_eps: dict[int, list[int]] = {}
@@ -76,7 +79,27 @@ class StudyRuns:
         nothing counts every run: there is no rule commit to be after)."""
         if self.study.registration is None:
             return True
-        return self.registration is not None and self.registration.is_after(run)
+        return self.after_registration(run)
+
+    def after_registration(self, run: Mapping[str, Any]) -> bool:
+        """Whether ``run`` and every run it continues (``continued_from``: it starts from their
+        checkpoint and rows) started after the registering commit; False where a run of the
+        lineage is not stored, since it may have trained before."""
+        if self.registration is None:
+            return False
+        seen: set[int] = set()
+        current: Mapping[str, Any] | None = run
+        while current is not None:
+            if not self.registration.is_after(current):
+                return False
+            parent = current.get("continued_from")
+            if parent is None:
+                return True
+            if parent in seen:
+                return False
+            seen.add(parent)
+            current = self.by_id.get(parent)
+        return False
 
     def of(
         self, cfg: Mapping[str, Any], seeds: Iterable[int] | None = None

@@ -56,6 +56,7 @@ RUN_COLUMNS = (
     "total_steps",
     "wall_time",
     "code_version",
+    "continued_from",
 )
 #: The evaluation record's keys (``worker.contract.records``) with the run they belong to.
 EVAL_COLUMNS = ("run_id", *EVALUATION_KEYS)
@@ -224,8 +225,9 @@ class CsvSource:
                     "finished_at": r["finished_at"] or None,
                     "env_steps": int(float(r["env_steps"] or 0)),
                     "total_steps": int(float(r["total_steps"] or 0)),
-                    # Snapshots before this column have none.
+                    # Snapshots before these columns have none.
                     "code_version": r.get("code_version") or None,
+                    "continued_from": int(r["continued_from"]) if r.get("continued_from") else None,
                 }
             )
 

@@ -152,7 +152,8 @@ def _registration_md(result: dict[str, Any]) -> list[str]:
     check = (
         f"Run check: {runs['after']} finished runs started after that commit (the first at "
         f"{runs['first_after']}) and count as confirmatory where their seed is registered; "
-        f"{runs['before']} started before it and are shown only as post hoc numbers. Code of "
+        f"{runs['before']} started before it (a continued run counts from the start of the run "
+        "it continues) and are shown only as post hoc numbers. Code of "
         f"the runs after it: {versions};{one}"
         if runs["after"]
         else f"Run check: none of the {runs['before']} finished runs started after that "

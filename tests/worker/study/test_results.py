@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import pytest
 
 from worker.study.load import load_study
+from worker.study.registration import RegistrationCommit
 from worker.study.report import markdown
 from worker.study.results import StudyRuns, compute, progress
 from worker.study.select import resolve, wanted
+from worker.study.source import CsvSource, RecordingSource
 
 
 class Stored:
@@ -92,3 +96,32 @@ def test_the_report_says_which_code_trained_the_finished_runs() -> None:
     assert p["code_versions"] == {"aaa": 2, "bbb": 1, "unknown": 1}  # queued runs not counted
     md = markdown(study, compute(study, Stored(runs)), api=None)
     assert "finished runs: `aaa` (2 runs), `bbb` (1 run), `unknown` (1 run)." in md
+
+
+def test_a_continued_run_is_confirmatory_only_if_its_whole_lineage_started_after_the_rule(
+    tmp_path: Path,
+) -> None:
+    """A continued run starts from its parent's checkpoint and rows: trained before the
+    registering commit, it cannot count as confirmatory, whenever the continuation started."""
+    study = load_study("paper")
+    cfg = {**resolve(study.figure("ablation-goal-selection"), {"goal_selection": "uniform"})}
+    rule = datetime(2026, 12, 20, 12, 0, tzinfo=UTC)
+    before, after = "2026-12-20T11:00:00+00:00", "2026-12-20T13:00:00+00:00"
+    runs = [
+        {"id": 1, "status": "succeeded", "started_at": before, "continued_from": None},
+        {"id": 2, "status": "succeeded", "started_at": after, "continued_from": 1},
+        {"id": 3, "status": "succeeded", "started_at": after, "continued_from": None},
+        {"id": 4, "status": "succeeded", "started_at": after, "continued_from": 3},
+        {"id": 5, "status": "succeeded", "started_at": after, "continued_from": 99},  # not stored
+    ]
+    records = [{**r, "tags": ["study:paper"], "config": {**cfg, "seed": r["id"]}} for r in runs]
+    study_runs = StudyRuns(study, Stored(records), list(range(10)))
+    study_runs.registration = RegistrationCommit("r", "abc", rule)
+    assert [study_runs.confirmatory(r) for r in records] == [False, False, True, True, False]
+    # The snapshot keeps the lineage: a report rebuilt from it judges the same.
+    recorded = RecordingSource(Stored(records))
+    recorded.runs("study:paper")
+    recorded.save(tmp_path)
+    again = StudyRuns(study, CsvSource(tmp_path), list(range(10)))
+    again.registration = study_runs.registration
+    assert [again.confirmatory(r) for r in records] == [False, False, True, True, False]
