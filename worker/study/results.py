@@ -437,4 +437,10 @@ def registration_runs(runs: StudyRuns) -> dict[str, Any]:
                 versions[v] = versions.get(v, 0) + 1
             else:
                 before += 1
-    return {"after": after, "before": before, "first_after": first_after, "versions": versions}
+    return {
+        "after": after,
+        "before": before,
+        "first_after": first_after,
+        "versions": versions,
+        "superseded": sorted(runs.stored.superseded),
+    }

@@ -199,6 +199,9 @@ class StoredRuns:
 
     by_config: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
     continuable: dict[str, dict[int, list[dict[str, Any]]]] = field(default_factory=dict)
+    #: Succeeded runs not used because a later succeeded run has their config and seed (the
+    #: report lists them: which of two finished runs counts is not chosen by its result).
+    superseded: list[int] = field(default_factory=list)
 
     def runs(self, cfg: Mapping[str, Any], seeds: Iterable[int]) -> dict[int, dict[str, Any]]:
         got = self.by_config.get(config_key(cfg), {})
@@ -229,6 +232,8 @@ def group_runs(study: Study, runs: Iterable[Mapping[str, Any]]) -> StoredRuns:
         old = slot.get(seed)
         if old is None or _better(run, old):
             slot[seed] = dict(run)
+        if old is not None and old["status"] == run["status"] == "succeeded":
+            out.superseded.append(min(old["id"], run["id"]))
         if run["status"] == "succeeded" and run.get("checkpoint_episode") is not None:
             base = out.continuable.setdefault(budget_key(cfg), {})
             base.setdefault(seed, []).append({**run, "config": {**cfg, "seed": seed}})

@@ -160,6 +160,13 @@ def _registration_md(result: dict[str, Any]) -> list[str]:
         "commit, so every number below is post hoc (old-rule runs under the new rules); the "
         "confirmatory verdicts wait for the registered runs."
     )
+    superseded = runs.get("superseded") or []
+    if superseded:
+        check += (
+            f" {len(superseded)} finished run(s) share a config and seed with a later finished "
+            f"run and are not used (the later one is, whatever either result): "
+            f"{', '.join(map(str, superseded))}."
+        )
     return [
         "## Registration",
         "",

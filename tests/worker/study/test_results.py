@@ -125,3 +125,22 @@ def test_a_continued_run_is_confirmatory_only_if_its_whole_lineage_started_after
     again = StudyRuns(study, CsvSource(tmp_path), list(range(10)))
     again.registration = study_runs.registration
     assert [again.confirmatory(r) for r in records] == [False, False, True, True, False]
+
+
+def test_a_seed_run_twice_uses_the_later_run_and_the_report_names_the_other() -> None:
+    study = load_study("paper")
+    cfg = resolve(study.figure("ablation-goal-selection"), {"goal_selection": "uniform"})
+    after = "2026-12-21T13:00:00+00:00"
+    runs = [
+        {"id": i, "status": "succeeded", "tags": ["study:paper"], "config": {**cfg, "seed": 5},
+         "started_at": after}
+        for i in (7, 3, 9)
+    ]  # fmt: skip
+    source = Stored(runs)
+    rule = RegistrationCommit("r", "abc", datetime(2026, 12, 20, tzinfo=UTC))
+    assert StudyRuns(study, source, [5]).of({**cfg})[5]["id"] == 9
+    result = compute(study, source, registration=rule)
+    assert result["registration"]["runs"]["superseded"] == [3, 7]
+    md = markdown(study, result, api=None)
+    assert "2 finished run(s) share a config and seed with a later finished run" in md
+    assert "are not used (the later one is, whatever either result): 3, 7." in md
