@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import math
 import statistics
-from collections.abc import Iterable, Mapping
-from datetime import datetime
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -46,40 +45,54 @@ def _config_label(cfg: Mapping[str, Any]) -> str:
     return label(flt)
 
 
-def _seconds(run: Mapping[str, Any]) -> float | None:
-    a, b = run.get("started_at"), run.get("finished_at")
-    if not a or not b:
-        return None
-    return (datetime.fromisoformat(b) - datetime.fromisoformat(a)).total_seconds()
-
-
 # --------------------------------------------------------------------------- progress
 
 
+#: Finished runs per (task, critic) whose training time prices the runs still to train.
+ETA_SAMPLE = 3
+
+
 def _eta(
-    remaining: list[dict[str, Any]], finished: list[dict[str, Any]], running: int
+    remaining: list[dict[str, Any]],
+    finished: list[dict[str, Any]],
+    running: int,
+    trained: Callable[[Mapping[str, Any]], float | None],
 ) -> float | None:
-    """Seconds until the submitted runs are done: median duration per (task, critic) and step,
-    over the runs that finished, divided among the runs training side by side."""
-    per_step: dict[tuple[str, str], list[float]] = {}
-    everything: list[float] = []
-    for run in finished:
-        sec = _seconds(run)
-        if sec is None or run["status"] != "succeeded":
-            continue
-        rate = sec / max(1, run["config"]["steps"])
-        per_step.setdefault((run["config"]["task"], run["config"]["critic"]), []).append(rate)
-        everything.append(rate)
+    """Seconds until the submitted runs are done: the median training seconds per step of the
+    newest :data:`ETA_SAMPLE` finished runs of each (task, critic) still to train (their last
+    episode's ``wall_time``; start to finish counts the hours a run waited, requeued, or the
+    machine was off), divided among the runs training side by side."""
     if not remaining:
         return 0.0
+    done = sorted(
+        (r for r in finished if r["status"] == "succeeded"), key=lambda r: r["id"], reverse=True
+    )
+
+    def rates(runs: Iterable[Mapping[str, Any]]) -> list[float]:
+        out = []
+        for run in runs:
+            sec = trained(run)
+            steps = run.get("env_steps") or run["config"]["steps"]
+            if sec is not None and steps:
+                out.append(sec / steps)
+            if len(out) == ETA_SAMPLE:
+                break
+        return out
+
+    per_step: dict[tuple[str, str], list[float]] = {}
+    for task, critic in {(r["config"]["task"], r["config"]["critic"]) for r in remaining}:
+        per_step[(task, critic)] = rates(
+            r for r in done if (r["config"]["task"], r["config"]["critic"]) == (task, critic)
+        )
+    everything = [x for v in per_step.values() for x in v] or rates(done)
     if not everything:
         return None
     total = 0.0
     for run in remaining:
         cfg = run["config"]
-        rates = per_step.get((cfg["task"], cfg["critic"])) or everything
+        rate = per_step.get((cfg["task"], cfg["critic"])) or everything
         left = max(0, cfg["steps"] - (run.get("env_steps") or 0))
-        total += statistics.median(rates) * left
+        total += statistics.median(rate) * left
     return total / max(1, running)
 
 
@@ -174,7 +187,9 @@ def progress(study: Study, runs: StudyRuns, only: Iterable[str] | None = None) -
         if cost is None
         else cost.cpu_hours(sum(left_seconds.values())),
         "missing_lines": _missing_lines(missing),
-        "eta_seconds": _eta(submitted, finished, counts["running"]),
+        "eta_seconds": _eta(
+            submitted, finished, counts["running"], lambda r: runs.source.wall_time(r["id"])
+        ),
         "code_versions": dict(sorted(versions.items(), key=lambda kv: -kv[1])),
         "figures": figures,
     }

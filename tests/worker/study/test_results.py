@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import statistics
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -144,3 +145,31 @@ def test_a_seed_run_twice_uses_the_later_run_and_the_report_names_the_other() ->
     md = markdown(study, result, api=None)
     assert "2 finished run(s) share a config and seed with a later finished run" in md
     assert "are not used (the later one is, whatever either result): 3, 7." in md
+
+
+class Timed(Stored):
+    """Stored runs whose last episodes give their training seconds."""
+
+    def __init__(self, runs: list[dict[str, Any]], seconds: dict[int, float]) -> None:
+        super().__init__(runs)
+        self._seconds = seconds
+
+    def wall_time(self, run_id: int) -> float | None:
+        return self._seconds.get(run_id)
+
+
+def test_the_eta_prices_runs_by_training_time_not_by_start_to_finish() -> None:
+    """A run requeued for hours (or trained across sessions) has a long start-to-finish; the
+    ETA reads its training seconds, from the newest three finished runs of the line."""
+    study = load_study("paper")
+    cfg = resolve(study.figure("ablation-goal-selection"), {"goal_selection": "uniform"})
+    day = {"started_at": "2026-12-20T00:00:00+00:00", "finished_at": "2026-12-21T00:00:00+00:00"}
+    runs = [
+        {"id": i + 1, "status": "succeeded", "tags": ["study:paper"], "env_steps": 10_000,
+         "config": {**cfg, "seed": i}, **day}
+        for i in range(4)
+    ] + [{"id": 9, "status": "running", "tags": ["study:paper"], "env_steps": 4_000,
+          "config": {**cfg, "seed": 4}}]  # fmt: skip
+    seconds = {1: 1_000.0, 2: 200.0, 3: 300.0, 4: 100.0}  # the oldest is not read
+    p = progress(study, StudyRuns(study, Timed(runs, seconds), [0, 1, 2, 3, 4]))
+    assert p["eta_seconds"] == pytest.approx(statistics.median([0.01, 0.03, 0.02]) * 6_000)
