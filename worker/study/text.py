@@ -544,7 +544,9 @@ def markdown(
                     for ln in p["lines"]
                 )
                 drawn = (
-                    "registered runs after the registration"
+                    "no run yet"
+                    if not any(ln["seeds"] for ln in p["lines"])
+                    else "registered runs after the registration"
                     if p.get("phase") == "confirmatory"
                     else "runs from before the registration (post hoc)"
                 )

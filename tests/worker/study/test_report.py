@@ -130,3 +130,10 @@ def test_a_panel_without_runs_keeps_its_axes() -> None:
     axes = {t.xaxis for t in out.data}
     # Reach has an early panel before it, so slide is the 5th subplot (x5) of six.
     assert "x5" in axes and out.layout.xaxis5.title.text == "env steps"
+
+
+def test_a_panel_without_runs_says_so_rather_than_naming_a_phase() -> None:
+    study = load_study("paper")
+    result = compute(study, CsvSource(DATA), only=["fig4"], registration=NONE)
+    md = markdown(study, result, None)
+    assert "- slide (1,000,000 steps, moving average over 50 episodes; drawn: no run yet)" in md
