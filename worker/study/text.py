@@ -198,8 +198,9 @@ def _verdicts_md(result: dict[str, Any]) -> list[str]:
         "## Verdicts",
         "",
         f"The {len(paper)} paper claims, of which "
-        f"{sum(bool(c.get('by_construction')) for c in paper)} hold by construction and are "
-        f"counted apart. Confirmatory: {count(lambda c: c['verdict'], False)} (by "
+        f"{sum(bool(c.get('by_construction')) for c in paper)} are true by construction (their "
+        "data can only agree) and are counted apart. Confirmatory: "
+        f"{count(lambda c: c['verdict'], False)} (by "
         f"construction: {count(lambda c: c['verdict'], True)}). Post hoc (runs before the "
         f"registration, or of other seeds): {count(lambda c: c['post_hoc']['verdict'], False)} "
         f"(by construction: {count(lambda c: c['post_hoc']['verdict'], True)}). Checks and "

@@ -137,3 +137,6 @@ def test_a_panel_without_runs_says_so_rather_than_naming_a_phase() -> None:
     result = compute(study, CsvSource(DATA), only=["fig4"], registration=NONE)
     md = markdown(study, result, None)
     assert "- slide (1,000,000 steps, moving average over 50 episodes; drawn: no run yet)" in md
+    verdicts = next(ln for ln in md.splitlines() if "paper claims, of which" in ln)
+    assert "are true by construction" in verdicts and "{" not in verdicts
+    assert "Confirmatory: " in verdicts and "Post hoc (runs before the registration" in verdicts
