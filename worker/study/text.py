@@ -251,7 +251,17 @@ def _ceiling_md(result: dict[str, Any]) -> list[str]:
                 if key in seen or not ln["x"]:
                     continue
                 seen.add(key)
-                hit = next((x for x, m in zip(ln["x"], ln["mean"], strict=True) if m >= 0.95), None)
+                # The mean over every seed of the line (not a point that a run still training
+                # has not reached).
+                full = ln.get("n") or [len(ln["seeds"])] * len(ln["x"])
+                hit = next(
+                    (
+                        x
+                        for x, m, n in zip(ln["x"], ln["mean"], full, strict=True)
+                        if m >= 0.95 and n == len(ln["seeds"])
+                    ),
+                    None,
+                )
                 if hit is None:
                     continue
                 share = 1 - hit / p["steps"]

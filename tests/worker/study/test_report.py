@@ -140,3 +140,14 @@ def test_a_panel_without_runs_says_so_rather_than_naming_a_phase() -> None:
     verdicts = next(ln for ln in md.splitlines() if "paper claims, of which" in ln)
     assert "are true by construction" in verdicts and "{" not in verdicts
     assert "Confirmatory: " in verdicts and "Post hoc (runs before the registration" in verdicts
+
+
+def test_the_ceiling_is_read_where_every_seed_of_the_line_is() -> None:
+    from worker.study.text import _ceiling_md
+
+    line = {"label": "NN", "config_key": "k", "seeds": [5, 6], "x": [1e5, 2e5, 3e5, 4e5],
+            "mean": [0.1, 0.5, 0.97, 0.96], "n": [2, 2, 1, 1]}  # fmt: skip
+    result = {"figures": [{"panels": [{"task": "push", "steps": 1_000_000, "lines": [line]}]}]}
+    assert _ceiling_md(result) == []  # 0.97 is one seed's, the other still training
+    line["n"] = [2, 2, 2, 2]
+    assert "| push | NN | 2 | 300,000 | 70% |" in _ceiling_md(result)
