@@ -50,10 +50,13 @@ def _seed_list(seeds: list[int]) -> str:
 
 
 def saturates(panel: dict[str, Any]) -> bool:
-    """Whether a line's mean reaches :data:`SATURATED` before half of the panel's budget."""
+    """Whether a line's mean over all its seeds reaches :data:`SATURATED` before half of the
+    panel's budget (a point that a run still training has not reached does not count)."""
     for line in panel["lines"]:
-        for x, m in zip(line["x"], line["mean"], strict=True):
-            if m is not None and m >= SATURATED and x < panel["steps"] / 2:
+        full = line.get("n") or [len(line["seeds"])] * len(line["x"])
+        for x, m, n in zip(line["x"], line["mean"], full, strict=True):
+            early = x < panel["steps"] / 2
+            if m is not None and m >= SATURATED and early and n == len(line["seeds"]):
                 return True
     return False
 

@@ -151,3 +151,12 @@ def test_the_ceiling_is_read_where_every_seed_of_the_line_is() -> None:
     assert _ceiling_md(result) == []  # 0.97 is one seed's, the other still training
     line["n"] = [2, 2, 2, 2]
     assert "| push | NN | 2 | 300,000 | 70% |" in _ceiling_md(result)
+
+
+def test_an_early_panel_needs_every_seed_of_a_line_at_the_ceiling() -> None:
+    line = {"label": "NN", "seeds": [5, 6], "x": [1e5, 2e5, 3e5], "mean": [0.2, 0.97, 0.98],
+            "n": [2, 1, 1]}  # fmt: skip
+    panel = {"steps": 1_000_000, "lines": [line]}
+    assert not figures.saturates(panel)
+    line["n"] = [2, 2, 2]
+    assert figures.saturates(panel)
