@@ -616,10 +616,12 @@ def markdown(
     lines += [
         "## Files",
         "",
-        "- `curves.csv`: every curve drawn (mean and 95% CI band per evaluation point).",
+        "- `curves.csv`: every curve drawn (mean and 95% t-band per evaluation point).",
         "- `claims.csv`: every claim's per-seed values, estimate, interval and verdict.",
         "- `heatmaps.csv`: the heatmap cells drawn (run, episode, chosen goal, percentile).",
-        "- `data/`: the runs, evaluations and grids the report read (input of `--from`).",
+        "- `data/`: the runs, evaluations and grids the report read, and each run's last "
+        "episode (input of `--from`, and of `ugarl db restore`, which loads it into an empty "
+        "database on a machine that lost the study's).",
         "",
     ]
     return "\n".join(lines)
