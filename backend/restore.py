@@ -140,7 +140,11 @@ def restore_snapshot(folder: Path, database_url: str) -> Restored:
         source = CsvSource(folder)
     except SnapshotError as exc:
         raise RestoreError(str(exc)) from None
-    by_id = {r["id"]: r for r in source.all_runs()}
+    by_id: dict[int, dict[str, Any]] = {}
+    for r in source.all_runs():
+        if r["id"] in by_id:
+            raise RestoreError(f"{folder / 'runs.csv'}: run {r['id']} appears twice")
+        by_id[r["id"]] = r
     out = Restored()
     db = Database.open(database_url)
     try:

@@ -165,6 +165,12 @@ def test_a_restore_refuses_a_used_database_an_old_snapshot_and_a_bad_config(
         restore_snapshot(folder, database_url)
     assert _empty(database_url)  # one transaction: the runs before it were not kept
 
+    folder = _copy(tmp_path / "twice")
+    header, rows = _rows(folder)
+    _write_rows(folder, header, [*rows, rows[0]])
+    with pytest.raises(RestoreError, match=rf"runs\.csv: run {rows[0]['id']} appears twice"):
+        restore_snapshot(folder, database_url)
+
     folder = _copy(tmp_path / "torn")
     text = (folder / "evaluations.csv").read_text(encoding="utf-8").splitlines()
     text[3] = text[3].replace(",", ",x", 1)  # a torn write: a number that is not one
