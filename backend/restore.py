@@ -96,12 +96,16 @@ def _check(folder: Path) -> None:
         raise RestoreError(f"{folder} is not a study snapshot: no {', '.join(missing)}{hint}")
 
 
-def _run(raw: dict[str, Any], last: dict[str, Any] | None) -> Run:
-    """The run as it was (``succeeded``), or queued afresh (an unfinished run)."""
+def _record(raw: dict[str, Any]) -> RunRecord:
+    """The snapshot's run row, checked as the API checks a run (its status included)."""
     try:
-        record = RunRecord.model_validate(raw)
+        return RunRecord.model_validate(raw)
     except ValidationError as exc:
         raise _invalid(raw.get("id"), exc) from None
+
+
+def _run(record: RunRecord, last: dict[str, Any] | None) -> Run:
+    """The run as it was (``succeeded``), or queued afresh (an unfinished run)."""
     try:
         cfg = TrainConfig.model_validate(record.config)
     except ValidationError as exc:
@@ -158,13 +162,13 @@ def restore_snapshot(folder: Path, database_url: str) -> Restored:
                         f"{table.__tablename__}; restore into an empty database"
                     )
             for rid in sorted(by_id):
-                record = by_id[rid]
-                if record["status"] in ACTIVE_STATUSES:
+                record = _record(by_id[rid])
+                if record.status in ACTIVE_STATUSES:
                     session.add(_run(record, None))
                     out.requeued.append(rid)
                     continue
-                if record["status"] != SUCCEEDED:
-                    out.left_out.setdefault(record["status"], []).append(rid)
+                if record.status != SUCCEEDED:
+                    out.left_out.setdefault(record.status, []).append(rid)
                     continue
                 last = source.last_episode(rid)
                 run = _run(record, last)

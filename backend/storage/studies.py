@@ -8,7 +8,6 @@ time, grids) straight from the tables.
 from __future__ import annotations
 
 import json
-from typing import Any
 
 import numpy as np
 from sqlalchemy import select
@@ -18,8 +17,7 @@ from backend.db import raw_rows
 from backend.models import Grid, Run
 from backend.schemas.runs import run_out
 from backend.storage.common import has_tag
-
-Record = dict[str, Any]
+from worker.study.source import Record, wall_time_of
 
 
 class DbSource:
@@ -47,9 +45,7 @@ class DbSource:
         return json.loads(rows[0][0]) if rows else None
 
     def wall_time(self, run_id: int) -> float | None:
-        last = self.last_episode(run_id)
-        value = None if last is None else last.get("wall_time")
-        return None if value is None else float(value)
+        return wall_time_of(self.last_episode(run_id))
 
     def grid_episodes(self, run_id: int) -> list[int]:
         query = select(Grid.episode).where(Grid.run_id == run_id).order_by(Grid.episode)

@@ -163,6 +163,10 @@ def test_a_restore_refuses_a_used_database_an_old_snapshot_and_a_bad_config(
     _write_rows(folder, header, rows)
     with pytest.raises(RestoreError, match=rf"run {bad['id']}: tags\.0: Value should have at"):
         restore_snapshot(folder, database_url)
+    bad["tags"], bad["status"] = "[]", "finished"  # a status the API never stores
+    _write_rows(folder, header, rows)
+    with pytest.raises(RestoreError, match=rf"run {bad['id']}: status: Input should be"):
+        restore_snapshot(folder, database_url)
     assert _empty(database_url)  # one transaction: the runs before it were not kept
 
     folder = _copy(tmp_path / "twice")

@@ -17,7 +17,7 @@ from worker.client.sweeps import format_api_error
 from worker.contract.grids import decode_grid_values
 from worker.study.model import Filter, Study, StudyError
 from worker.study.select import Submission, group_runs, plan, queue_order, study_tag
-from worker.study.source import Record
+from worker.study.source import Record, wall_time_of
 
 
 class ApiSource:
@@ -51,8 +51,7 @@ class ApiSource:
         return self._metrics_of(run_id)["evaluations"]
 
     def wall_time(self, run_id: int) -> float | None:
-        episodes = self._metrics_of(run_id)["episodes"]
-        return float(episodes[-1]["wall_time"]) if episodes else None
+        return wall_time_of(self.last_episode(run_id))
 
     def last_episode(self, run_id: int) -> Record | None:
         episodes = self._metrics_of(run_id)["episodes"]

@@ -21,6 +21,8 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from worker.study.results import full_points
+
 PALETTE = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04"]
 METRIC_NAMES = {"test_success": "test success", "safe_success": "safe success"}
 START_COLOUR, GOAL_COLOUR, OBSTACLE_COLOUR = "#1d4ed8", "#ef4444", "#111111"
@@ -52,13 +54,11 @@ def _seed_list(seeds: list[int]) -> str:
 def saturates(panel: dict[str, Any]) -> bool:
     """Whether a line's mean over all its seeds reaches :data:`SATURATED` before half of the
     panel's budget (a point that a run still training has not reached does not count)."""
-    for line in panel["lines"]:
-        full = line.get("n") or [len(line["seeds"])] * len(line["x"])
-        for x, m, n in zip(line["x"], line["mean"], full, strict=True):
-            early = x < panel["steps"] / 2
-            if m is not None and m >= SATURATED and early and n == len(line["seeds"]):
-                return True
-    return False
+    return any(
+        m is not None and m >= SATURATED and x < panel["steps"] / 2
+        for line in panel["lines"]
+        for x, m in full_points(line)
+    )
 
 
 def _views(panels: list[dict[str, Any]]) -> list[tuple[dict[str, Any], float, str]]:

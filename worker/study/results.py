@@ -266,6 +266,14 @@ def _line(
     return out
 
 
+def full_points(line: Mapping[str, Any]) -> list[tuple[float, float | None]]:
+    """``(x, mean)`` at the points where every seed of the line is present (not a point that a
+    run still training has not reached)."""
+    seeds = len(line["seeds"])
+    ns = line.get("n") or [seeds] * len(line["x"])
+    return [(x, m) for x, m, n in zip(line["x"], line["mean"], ns, strict=True) if n == seeds]
+
+
 def legend_name(line: Mapping[str, Any]) -> str:
     """The legend entry: the line's label and n, with where n falls when a seed's run stops
     short of the others (a run still training)."""
@@ -273,7 +281,7 @@ def legend_name(line: Mapping[str, Any]) -> str:
     ns = line.get("n") or []
     if not ns or min(ns) == seeds:
         return f"{line['label']} (n={seeds})"
-    full = [x for x, n in zip(line["x"], ns, strict=True) if n == seeds]
+    full = [x for x, _ in full_points(line)]
     if not full:
         return f"{line['label']} (n={min(ns)}-{max(ns)})"
     if full[-1] == line["x"][-1]:  # every seed at the end: some lack a point in between

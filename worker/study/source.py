@@ -42,6 +42,12 @@ class Source(Protocol):
         """The grid record with ``values`` as a float array [rows, cols], or None."""
 
 
+def wall_time_of(last_episode: Record | None) -> float | None:
+    """A run's training time from its last episode record (:meth:`Source.wall_time`)."""
+    value = None if last_episode is None else last_episode.get("wall_time")
+    return None if value is None else float(value)
+
+
 # --------------------------------------------------------------------------- CSV snapshots
 
 RUN_COLUMNS = (

@@ -11,6 +11,7 @@ from typing import Any
 
 from worker.study.figures import METRIC_NAMES, _steps
 from worker.study.model import Cost, Study
+from worker.study.results import full_points
 from worker.study.tables import _table_md
 from worker.study.text_format import fmt as _fmt
 
@@ -251,17 +252,7 @@ def _ceiling_md(result: dict[str, Any]) -> list[str]:
                 if key in seen or not ln["x"]:
                     continue
                 seen.add(key)
-                # The mean over every seed of the line (not a point that a run still training
-                # has not reached).
-                full = ln.get("n") or [len(ln["seeds"])] * len(ln["x"])
-                hit = next(
-                    (
-                        x
-                        for x, m, n in zip(ln["x"], ln["mean"], full, strict=True)
-                        if m >= 0.95 and n == len(ln["seeds"])
-                    ),
-                    None,
-                )
+                hit = next((x for x, m in full_points(ln) if m is not None and m >= 0.95), None)
                 if hit is None:
                     continue
                 share = 1 - hit / p["steps"]

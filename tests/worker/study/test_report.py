@@ -95,12 +95,18 @@ def test_the_verdict_table_says_one_pair_is_not_none() -> None:
 
 
 def test_a_legend_says_where_n_falls_when_a_run_stops_short() -> None:
-    line = {"label": "NN", "seeds": [5, 6], "x": [1e5, 2e5, 3e5, 4e5], "n": [2, 2, 1, 1]}
+    line = {
+        "label": "NN",
+        "seeds": [5, 6],
+        "x": [1e5, 2e5, 3e5, 4e5],
+        "mean": [0.1, 0.2, 0.3, 0.4],
+        "n": [2, 2, 1, 1],
+    }
     assert legend_name(line) == "NN (n=2 to 200,000 steps, then 1)"
     assert legend_name({**line, "n": [2, 2, 2, 2]}) == "NN (n=2)"
     assert legend_name({**line, "n": [2, 1, 2, 2]}) == "NN (n=2; 1 at 1 of 4 points)"
     assert legend_name({**line, "seeds": [5], "n": [1, 1, 1, 1]}) == "NN (n=1)"
-    assert legend_name({**line, "seeds": [], "x": [], "n": []}) == "NN (n=0)"
+    assert legend_name({**line, "seeds": [], "x": [], "mean": [], "n": []}) == "NN (n=0)"
 
 
 def test_a_legend_sits_where_it_covers_the_fewest_curve_points() -> None:
