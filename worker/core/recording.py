@@ -23,9 +23,13 @@ Entity paths (timelines ``episode`` and ``env_steps``; evaluation episodes also
 ==============================  ==========================================================
 
 A run's recording grows one segment file per checkpoint interval; at each
-checkpoint the segment is closed and merged into ``recording.rrd`` with the
-installed rerun-sdk's own ``rerun rrd merge``, so ``recording.rrd`` always covers
+checkpoint the segment is closed and appended to ``recording.rrd`` with the
+installed rerun-sdk's own ``rerun rrd route``, so ``recording.rrd`` always covers
 exactly the episodes before the last checkpoint, and a resumed run continues it.
+``rrd route`` copies the messages without decoding their payloads and writes one
+stream with its own footer (the index Rerun's readers seek by); ``rrd merge``, used
+before, decoded the whole recording at every checkpoint, so a long run spent more
+and more of each checkpoint on it (docs/benchmarks_recording.md).
 """
 
 from __future__ import annotations
@@ -87,13 +91,14 @@ def _rrd(*args: str) -> None:
     )
 
 
-def merge(sources: list[Path], dest: Path) -> None:
-    """Merge .rrd files into ``dest`` (written to a temporary file, then renamed)."""
+def append(segment: Path, dest: Path) -> None:
+    """``dest`` followed by ``segment``, as one stream (a new file, then renamed: the upload
+    spool hard-links each version, so ``dest`` is never changed in place)."""
     tmp = dest.with_suffix(".rrd.tmp")
-    if len(sources) == 1:
-        shutil.copyfile(sources[0], tmp)
+    if dest.exists():
+        _rrd("route", str(dest), str(segment), "-o", str(tmp))
     else:
-        _rrd("merge", *map(str, sources), "-o", str(tmp))
+        shutil.copyfile(segment, tmp)
     tmp.replace(dest)
 
 
@@ -147,13 +152,12 @@ class Recorder:
             )
 
     def checkpoint(self, episode: int) -> Path:
-        """Close the segment, merge it into ``recording.rrd``, open the next one."""
+        """Close the segment, append it to ``recording.rrd``, open the next one."""
         assert self.stream is not None
         self.stream.flush()
         done = self.segment
         self._open(episode)  # closes the sink of `done` before it is read
-        sources = ([self.path] if self.path.exists() else []) + [done]
-        merge(sources, self.path)
+        append(done, self.path)
         done.unlink()
         return self.path
 

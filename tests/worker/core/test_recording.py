@@ -10,6 +10,7 @@ import pytest
 from tests.support.recordings import column, read
 from worker.contract.config import TrainConfig
 from worker.core.envs import make_task
+from worker.core import recording
 from worker.core.recording import Recorder, colours
 from worker.core.replay import Episode
 from worker.core.train import train
@@ -150,3 +151,31 @@ def test_checkpoints_do_not_leak_threads(tmp_path: Path) -> None:
     assert grown <= 2, f"{grown} threads more after 12 checkpoints"
     rows = read(tmp_path / "recording.rrd", "/metrics/test_success", "episode")
     assert column(rows, "episode") == list(range(12))
+
+
+def test_the_appended_recording_holds_what_rerun_merges_from_its_segments(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The reference is Rerun's own ``rrd merge`` of the same segments, compared by Rerun."""
+    kept: list[Path] = []
+    real = recording.append
+
+    def keep(segment: Path, dest: Path) -> None:
+        kept.append(tmp_path / f"kept-{len(kept)}.rrd")
+        kept[-1].write_bytes(segment.read_bytes())
+        real(segment, dest)
+
+    monkeypatch.setattr(recording, "append", keep)
+    out = tmp_path / "run"
+    rec = Recorder(cfg(), out, "appended")
+    for episode in range(6):
+        rec.evaluation({"episode": episode, "env_steps": 100 * episode, "test_success": 0.5})
+        if episode % 2:
+            rec.checkpoint(episode + 1)
+    rec.close()
+    assert len(kept) == 3
+    merged = tmp_path / "merged.rrd"
+    recording._rrd("merge", *map(str, kept), "-o", str(merged))
+    recording._rrd("compare", str(merged), str(out / "recording.rrd"))  # raises if they differ
+    rows = read(out / "recording.rrd", "/metrics/test_success", "episode")
+    assert column(rows, "episode") == list(range(6))
