@@ -9,8 +9,8 @@ import pytest
 
 from tests.support.recordings import column, read
 from worker.contract.config import TrainConfig
-from worker.core.envs import make_task
 from worker.core import recording
+from worker.core.envs import make_task
 from worker.core.recording import Recorder, colours
 from worker.core.replay import Episode
 from worker.core.train import train
