@@ -1,13 +1,20 @@
 """What one checkpoint's recording step costs as a long run's recording grows.
 
 At each checkpoint the recorder appends the closed segment to ``recording.rrd``.
-Until 2026-12-21 it did so with ``rerun rrd merge``, which decodes every message of
-the recording; now with ``rerun rrd route``, which copies messages without decoding
-them. Both are timed here side by side on the same files, alternating, at several
-sizes of a recording written by the real :class:`Recorder` with what a Push run at
-its defaults logs per checkpoint interval (``record=evaluations``: the training
-episodes' scalars, five evaluations of ten episodes with gripper and object paths).
-CPU is the ``rerun`` child's user + system time; wall is the call's.
+Until 2026-12-21 its stream cut a chunk on Rerun's 200 ms timer (about two rows per
+chunk in a run, which logs a few rows a second) and it combined the files with
+``rerun rrd merge``, which decodes every message of the recording. Now chunks are cut
+at checkpoints (or 2 MiB) and the files are combined with ``rerun rrd route``, which
+copies messages without decoding them.
+
+Two real :class:`Recorder` streams are fed the same content, what a Push run at its
+defaults logs per checkpoint interval (``record=evaluations``: the training episodes'
+scalars, five evaluations of ten episodes with gripper and object paths): one with the
+old chunking (two rows per chunk, as measured on a study run's segment with ``rerun rrd
+stats``: 1.97), one with :data:`BATCHER`. At marks along the run, each pipeline's step is
+timed on its own files, alternating: before = old chunks + merge, now = new chunks +
+route (and route on the old chunks, to part the two effects). CPU is the ``rerun``
+child's user + system time; wall is the call's.
 
 Usage: ``python bench/bench_recording_growth.py [--checkpoints 400] [--reps 3]`` writes
 ``docs/benchmarks_recording_growth.md`` (400 checkpoints = a 1,000,000-step Push run).
@@ -23,7 +30,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from datetime import datetime
+from datetime import datetime, timedelta
 from pathlib import Path
 
 import numpy as np
@@ -31,11 +38,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("RERUN_ANALYTICS", "0")
-# A run logs over minutes, so its batcher flushes chunks of ~2 rows (1.97 in a study Push
-# run's segment, `rerun rrd stats`); logged in a burst here, rows would pack into a few big
-# chunks and the file would be several times smaller than a real one.
-os.environ.setdefault("RERUN_FLUSH_NUM_ROWS", "2")
 
+import rerun as rr  # noqa: E402
 from common import load, machine  # noqa: E402  (bench/common.py)
 
 from worker.contract.config import TrainConfig  # noqa: E402
@@ -44,31 +48,38 @@ from worker.core.collector import EvalTrace  # noqa: E402
 from worker.core.recording import Recorder, _rrd  # noqa: E402
 from worker.core.replay import Episode  # noqa: E402
 
+#: The chunks a run's stream cut on Rerun's default 200 ms timer.
+OLD_CHUNKS = rr.ChunkBatcherConfig(flush_tick=timedelta(days=1), flush_num_rows=2)
+STEPS = {"before": "merge", "route only": "route", "now": "route"}
 
-def log_interval(rec: Recorder, cfg: TrainConfig, first: int, rng: np.random.Generator) -> None:
+
+def log_interval(recs: list[Recorder], cfg: TrainConfig, first: int, seed: int) -> None:
     """What a Push run records between two checkpoints (episodes ``first`` onwards)."""
     T = 50
-    ep = Episode(
-        obs=rng.random((T + 1, 25), np.float32),
-        ag=rng.random((T + 1, 3), np.float32),
-        g=np.zeros((T, 3), np.float32),
-        u=np.zeros((T, 4), np.float32),
-        collision=np.zeros(T, bool),
-    )
-    for i in range(first, first + cfg.checkpoint_every):
-        row = {"episode": i, "env_steps": T * (i + 1), "success": 0.0, "return": -50.0}
-        row |= {"critic_loss": 0.1, "actor_loss": 1.0, "q_mean": -5.0, "sigma_mean": 0.02}
-        rec.training_episode(row, ep, None)
-        if (i + 1) % cfg.eval_every == 0:
+    for rec in recs:
+        rng = np.random.default_rng(seed)
+        ep = Episode(
+            obs=rng.random((T + 1, 25), np.float32),
+            ag=rng.random((T + 1, 3), np.float32),
+            g=np.zeros((T, 3), np.float32),
+            u=np.zeros((T, 4), np.float32),
+            collision=np.zeros(T, bool),
+        )
+        for i in range(first, first + cfg.checkpoint_every):
+            row = {"episode": i, "env_steps": T * (i + 1), "success": 0.0, "return": -50.0}
+            row |= {"critic_loss": 0.1, "actor_loss": 1.0, "q_mean": -5.0, "sigma_mean": 0.02}
+            rec.training_episode(row, ep, None)
+            if (i + 1) % cfg.eval_every:
+                continue
             epoch = (i + 1) // cfg.eval_every - 1
             rec.evaluation({"episode": i, "env_steps": T * (i + 1), "test_success": 0.5})
             for k in range(cfg.eval_episodes):
                 pos = rng.random((T + 1, 6))
-                rec.evaluation_episode(EvalTrace(epoch, k, i, T * (i + 1), pos,
-                                                 np.zeros(T, bool), np.zeros(3)))  # fmt: skip
+                trace = EvalTrace(epoch, k, i, T * (i + 1), pos, np.zeros(T, bool), np.zeros(3))
+                rec.evaluation_episode(trace)
 
 
-def child_cpu(call: Callable[[], None]) -> tuple[float, float]:
+def child_cpu(call: Callable[[], object]) -> tuple[float, float]:
     """(wall, CPU of the waited-for children) of ``call``."""
     c0, t0 = os.times(), time.perf_counter()
     call()
@@ -86,43 +97,45 @@ def main() -> None:
     args = p.parse_args()
     cfg = TrainConfig(task="push", critic="mc_dropout")
     marks = sorted({max(1, args.checkpoints * k // 8) for k in (1, 2, 4, 8)})
-    rng = np.random.default_rng(0)
     rows = []
     real_append = recording.append
     with tempfile.TemporaryDirectory() as tmp:
-        saved: list[Path] = []
+        saved: dict[Path, tuple[Path, Path]] = {}
 
         def keep(segment: Path, dest: Path) -> None:
             """The recorder's own append, keeping its inputs at a mark."""
-            if saved == []:
-                for name, src in (("base.rrd", dest), ("segment.rrd", segment)):
-                    saved.append(Path(tmp) / name)
-                    shutil.copyfile(src, saved[-1])
+            kept = tuple(Path(tmp) / f"{dest.parent.name}-{n}.rrd" for n in ("base", "segment"))
+            shutil.copyfile(dest, kept[0])
+            shutil.copyfile(segment, kept[1])
+            saved[dest.parent] = (kept[0], kept[1])
             real_append(segment, dest)
 
-        out = Path(tmp) / "run"
-        rec = Recorder(cfg, out, "growth")
+        old = Recorder(cfg, Path(tmp) / "old", "growth", batcher=OLD_CHUNKS)
+        new = Recorder(cfg, Path(tmp) / "new", "growth")
         for c in range(1, args.checkpoints + 1):
-            log_interval(rec, cfg, (c - 1) * cfg.checkpoint_every, rng)
+            log_interval([old, new], cfg, (c - 1) * cfg.checkpoint_every, seed=c)
             recording.append = keep if c in marks else real_append  # type: ignore[assignment]
-            rec.checkpoint(c * cfg.checkpoint_every)
+            for rec in (old, new):
+                rec.checkpoint(c * cfg.checkpoint_every)
             if c not in marks:
                 continue
-            base, segment = saved
-            size = base.stat().st_size
-            got: dict[str, list[tuple[float, float]]] = {"merge": [], "route": []}
+            files = {"before": saved[old.path.parent], "route only": saved[old.path.parent]}
+            files["now"] = saved[new.path.parent]
+            got: dict[str, list[tuple[float, float]]] = {k: [] for k in STEPS}
             for _ in range(args.reps):
-                for how in ("merge", "route"):
-                    dest = Path(tmp) / f"{how}.rrd"
+                for name, how in STEPS.items():
+                    base, segment = files[name]
+                    dest = Path(tmp) / "out.rrd"
                     argv = (how, str(base), str(segment), "-o", str(dest))
-                    got[how].append(child_cpu(lambda a=argv: _rrd(*a)))
+                    got[name].append(child_cpu(lambda a=argv: _rrd(*a)))
                     dest.unlink()
-            saved.clear()
-            rows.append((c, size, got))
-            print(c, f"{size / 1e6:.1f} MB",
-                  {h: [f"{w:.2f}/{u:.2f}" for w, u in v] for h, v in got.items()})  # fmt: skip
+            sizes = {k: files[k][0].stat().st_size for k in ("before", "now")}
+            rows.append((c, sizes, got))
+            print(c, {k: f"{v / 1e6:.1f} MB" for k, v in sizes.items()},
+                  {k: [f"{w:.2f}/{u:.2f}" for w, u in v] for k, v in got.items()})  # fmt: skip
         recording.append = real_append
-        rec.close()
+        old.close()
+        new.close()
 
     def med(v: list[tuple[float, float]], i: int) -> float:
         return statistics.median(x[i] for x in v)
@@ -138,35 +151,31 @@ def main() -> None:
         f"A Push run's recording at its defaults (`record=evaluations`, a checkpoint every "
         f"{cfg.checkpoint_every} episodes = {cfg.checkpoint_every * 50:,} steps; "
         f"{args.checkpoints} checkpoints = {args.checkpoints * cfg.checkpoint_every * 50:,} "
-        "steps), written by the real `Recorder`. At each mark the recording before the "
-        "checkpoint and that interval's segment are combined by `rrd merge` (before) and by "
-        f"`rrd route` (now), alternating, {args.reps} reps; medians.",
+        "steps), written by two real `Recorder` streams from the same content. At each mark, "
+        "the recording before the checkpoint and that interval's segment are combined: "
+        "*before* = chunks of two rows (Rerun's 200 ms timer in a run) + `rrd merge`; "
+        "*route only* = the same files + `rrd route`; *now* = chunks cut at checkpoints + "
+        f"`rrd route`. Alternating, {args.reps} reps; medians, wall / CPU in seconds.",
         "",
-        "| checkpoint | steps | recording (MB) | merge wall / CPU (s) | route wall / CPU (s) "
-        "| wall ratio |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| checkpoint | steps | recording before / now (MB) | before | route only | now "
+        "| wall before / now |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
-    for c, size, got in rows:
-        mw, mc, rw, rc = (
-            med(got["merge"], 0),
-            med(got["merge"], 1),
-            med(got["route"], 0),
-            med(got["route"], 1),
-        )
+    for c, sizes, got in rows:
+        cells = " | ".join(f"{med(got[k], 0):.2f} / {med(got[k], 1):.2f}" for k in STEPS)
+        ratio = med(got["before"], 0) / med(got["now"], 0)
         lines.append(
-            f"| {c} | {c * cfg.checkpoint_every * 50:,} | {size / 1e6:.1f} | {mw:.2f} / {mc:.2f} "
-            f"| {rw:.2f} / {rc:.2f} | {mw / rw:.1f}x |"
+            f"| {c} | {c * cfg.checkpoint_every * 50:,} | {sizes['before'] / 1e6:.1f} / "
+            f"{sizes['now'] / 1e6:.1f} | {cells} | {ratio:.0f}x |"
         )
-    # Both grow linearly with the recording: over a run, the sum is about n/2 times the last.
-    last = rows[-1][2]
-    n = rows[-1][0]
+    # Each step grows linearly with the recording: over a run the sum is about n/2 times the last.
+    c, _, last = rows[-1]
+    total = {k: med(last[k], 0) * c / 2 / 60 for k in STEPS}
     lines += [
         "",
-        f"Over the whole run (both costs grow linearly with the recording, so the sum over "
-        f"{n} checkpoints is about {n}/2 times the last one's): merge "
-        f"~{med(last['merge'], 0) * n / 2 / 60:.0f} min of wall time, route "
-        f"~{med(last['route'], 0) * n / 2 / 60:.1f} min, each spent in the learner process "
-        "(the recorder runs at the checkpoint, between update bursts).",
+        f"Over the whole run (each step grows linearly with the recording, so the sum over {c} "
+        f"checkpoints is about {c}/2 times the last one's), wall time in the learner process, "
+        "which the step blocks: " + ", ".join(f"{k} ~{v:.1f} min" for k, v in total.items()) + ".",
     ]
     args.out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +62,12 @@ VIRIDIS = np.array(
 )
 #: Metres of height per unit of (normalised) sigma in the grid's 3-D field.
 FIELD_HEIGHT = 0.1
+#: Chunks are cut at each checkpoint (the stream's flush) or at 2 MiB, never on Rerun's
+#: 200 ms timer, which is meant for live viewing: a run logs a few rows a second, so the timer
+#: cut chunks of about two rows and a Push recording was about five times larger
+#: (docs/benchmarks_recording_growth.md). Nothing is lost: a resumed run drops what came
+#: after its checkpoint anyway.
+BATCHER = rr.ChunkBatcherConfig(flush_tick=timedelta(days=1))
 
 
 def _unit(values: np.ndarray) -> np.ndarray:
@@ -81,14 +88,18 @@ def colours(values: np.ndarray) -> np.ndarray:
     return ((1 - f) * VIRIDIS[i] + f * VIRIDIS[i + 1]).round().astype(np.uint8)
 
 
-def _rrd(*args: str) -> None:
-    """``rerun rrd ...`` with the binary that ships with rerun-sdk."""
+def _rrd(*args: str) -> str:
+    """``rerun rrd ...`` with the binary that ships with rerun-sdk; its standard output."""
     import rerun_cli
 
     binary = Path(rerun_cli.__file__).with_name("rerun")
-    subprocess.run(
-        [str(binary), "rrd", *args], check=True, capture_output=True, env={"RERUN_ANALYTICS": "0"}
-    )
+    return subprocess.run(
+        [str(binary), "rrd", *args],
+        check=True,
+        capture_output=True,
+        text=True,
+        env={"RERUN_ANALYTICS": "0"},
+    ).stdout
 
 
 def append(segment: Path, dest: Path) -> None:
@@ -119,7 +130,14 @@ class Recorder:
     that checkpoint by an interrupted process are dropped, so each episode appears once.
     """
 
-    def __init__(self, cfg: TrainConfig, out: Path, name: str, resume_episode: int = 0) -> None:
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        out: Path,
+        name: str,
+        resume_episode: int = 0,
+        batcher: rr.ChunkBatcherConfig = BATCHER,
+    ) -> None:
         self.cfg = cfg
         self.record = cfg.record
         self.path = out / RECORDING
@@ -134,7 +152,9 @@ class Recorder:
         # One stream per run, its file sink moved to each new segment: Python streams are
         # never freed (rerun-io/rerun#2116), so a stream per segment leaked two threads per
         # checkpoint in a long-lived worker.
-        self.stream: rr.RecordingStream | None = rr.RecordingStream("ugarl", recording_id=name)
+        self.stream: rr.RecordingStream | None = rr.RecordingStream(
+            "ugarl", recording_id=name, batcher_config=batcher
+        )
         self._open(resume_episode, static=not self.path.exists())
 
     # --- segments ---------------------------------------------------------------

@@ -179,3 +179,18 @@ def test_the_appended_recording_holds_what_rerun_merges_from_its_segments(
     recording._rrd("compare", str(merged), str(out / "recording.rrd"))  # raises if they differ
     rows = read(out / "recording.rrd", "/metrics/test_success", "episode")
     assert column(rows, "episode") == list(range(6))
+
+
+def test_chunks_are_cut_at_checkpoints_not_on_a_timer(tmp_path: Path) -> None:
+    """Rows logged a quarter second apart (Rerun's timer would cut a chunk after each one)
+    share one chunk per entity: a long run's recording stays several times smaller."""
+    import time
+
+    rec = Recorder(cfg(), tmp_path, "chunks")
+    for episode in range(4):
+        rec.evaluation({"episode": episode, "env_steps": 100 * episode, "test_success": 0.5})
+        time.sleep(0.25)
+    rec.checkpoint(4)
+    rec.close()
+    stats = recording._rrd("stats", str(tmp_path / "recording.rrd"))
+    assert "/metrics/test_success: 1\n" in stats, stats  # its chunks: one of four rows
