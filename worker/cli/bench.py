@@ -22,6 +22,8 @@ BENCHMARKS: dict[str, str] = {
     "actor": "each BNN as the actor network: one action, one update (paper Table I)",
     "fig2": "the paper's Fig. 2 (GP and five BNNs on make_moons) on one core",
     "reporting": "overhead of streaming a run to the API",
+    "recording": "whole-run cost of the Rerun recording",
+    "recording_growth": "one checkpoint's recording step as a long run's recording grows",
     "api": "latency of compare and metrics endpoints",
     "ui": "in-browser render and redraw times",
     "ray": "Ray executor vs the local process pool: sweep wall time, dispatch overhead",
