@@ -22,6 +22,7 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from worker.study.results import full_points
+from worker.study.stats import reaches
 
 PALETTE = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04"]
 METRIC_NAMES = {"test_success": "test success", "safe_success": "safe success"}
@@ -55,7 +56,7 @@ def saturates(panel: dict[str, Any]) -> bool:
     """Whether a line's mean over all its seeds reaches :data:`SATURATED` before half of the
     panel's budget (a point that a run still training has not reached does not count)."""
     return any(
-        m is not None and m >= SATURATED and x < panel["steps"] / 2
+        m is not None and reaches(m, SATURATED) and x < panel["steps"] / 2
         for line in panel["lines"]
         for x, m in full_points(line)
     )

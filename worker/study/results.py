@@ -237,6 +237,7 @@ def _line(
     have = runs.of(cfg)
     by_x: dict[float, list[float]] = {}
     seeds_used = []
+    per_run = []
     for seed, run in sorted(have.items()):
         if not _drawn(run) or runs.confirmatory(run) != (phase == "confirmatory"):
             continue
@@ -244,8 +245,10 @@ def _line(
         if not len(x):
             continue
         seeds_used.append(seed)
-        for xi, yi in zip(x, stats.moving_average(y, _window(smooth, cfg)), strict=True):
+        drawn = stats.moving_average(y, _window(smooth, cfg))
+        for xi, yi in zip(x, drawn, strict=True):
             by_x.setdefault(float(xi), []).append(float(yi))
+        per_run.append(_run_row(run, seed, x, y, drawn, cfg["steps"]))
     xs = sorted(by_x)
     bands = stats.mean_t_bands([by_x[x] for x in xs])
     out = {
@@ -256,6 +259,7 @@ def _line(
         "finished": sum(1 for r in have.values() if r["status"] == "succeeded"),
         "submitted": len(have),
         "wanted": runs.figure_seeds(fig)[config_key(cfg)],
+        "runs": per_run,
         "x": xs,
         "mean": [b.estimate for b in bands],
         "low": [b.low for b in bands],
@@ -264,6 +268,35 @@ def _line(
     }
     out["legend"] = legend_name(out)
     return out
+
+
+#: The levels a run's row reports the first step at (on its curve as drawn).
+RUN_LEVELS = (0.5, 0.9)
+
+
+def _run_row(
+    run: Mapping[str, Any],
+    seed: int,
+    x: np.ndarray,
+    y: np.ndarray,
+    drawn: np.ndarray,
+    budget: float,
+) -> dict[str, Any]:
+    """One run of a line: where its drawn curve first reaches each of :data:`RUN_LEVELS` (None:
+    not yet), and, once finished, its mean over the last tenth of the budget."""
+    reached = {}
+    for level in RUN_LEVELS:
+        hit = np.nonzero(stats.reaches(drawn, level))[0]
+        reached[str(level)] = float(x[hit[0]]) if len(hit) else None
+    done = run["status"] == "succeeded"
+    return {
+        "seed": seed,
+        "run_id": run["id"],
+        "status": run["status"],
+        "steps": float(x[-1]),
+        "reached": reached,
+        "last_tenth": stats.final(x, y, budget) if done else None,
+    }
 
 
 def full_points(line: Mapping[str, Any]) -> list[tuple[float, float | None]]:

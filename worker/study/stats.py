@@ -72,12 +72,23 @@ def auc(x: np.ndarray, y: np.ndarray, upto: float | None = None) -> float | None
     return float(np.trapezoid(y, x) / (x[-1] - x[0]))
 
 
+#: How far under a level a value may fall and still reach it: success rates are multiples of
+#: 1 / eval_episodes, and a moving average of them, a float sum, can land just under a level it
+#: equals (five evaluations averaging 0.9 gave 0.8999999999999886).
+TIE = 1e-9
+
+
+def reaches(values: Any, level: float) -> Any:
+    """``values >= level``, a float sum's rounding ignored (:data:`TIE`)."""
+    return np.asarray(values) >= level - TIE
+
+
 def steps_to_threshold(
     x: np.ndarray, y: np.ndarray, threshold: float, budget: float, window: int = 1
 ) -> float:
     """Env steps of the first evaluation whose trailing mean over ``window`` evaluations is at
     or above ``threshold``; the budget when none is (censored: a lower bound for that run)."""
-    hit = np.nonzero(moving_average(y, window) >= threshold)[0]
+    hit = np.nonzero(reaches(moving_average(y, window), threshold))[0]
     return float(x[hit[0]]) if len(hit) else float(budget)
 
 

@@ -11,7 +11,8 @@ from typing import Any
 
 from worker.study.figures import METRIC_NAMES, _steps
 from worker.study.model import Cost, Study
-from worker.study.results import full_points
+from worker.study.results import RUN_LEVELS, full_points
+from worker.study.stats import reaches
 from worker.study.tables import _table_md
 from worker.study.text_format import fmt as _fmt
 
@@ -241,6 +242,54 @@ def _phase_pairs(c: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]:
     ]
 
 
+#: Panels at this budget or more get a row per run: one run there is hours of training.
+LONG_BUDGET = 100_000
+
+
+def _reading(last_tenth: float | None) -> str:
+    """A finished long run in words: where its last tenth of the budget lies."""
+    if last_tenth is None:
+        return "training"
+    if reaches(last_tenth, 0.9):
+        return "at the ceiling"
+    return "learns" if reaches(last_tenth, 0.5) else "not learnt"
+
+
+def _long_runs_md(fig: Mapping[str, Any]) -> list[str]:
+    """Each run of a figure's long-budget panels: what one run of hours did."""
+    rows = []
+    for p in fig.get("panels", []):
+        if p["steps"] < LONG_BUDGET:
+            continue
+        for ln in p["lines"]:
+            for r in ln.get("runs", []):
+                never = "never" if r["status"] == "succeeded" else "not yet"
+                reached = " | ".join(
+                    _steps(v) if v is not None else never for v in r["reached"].values()
+                )
+                rows.append(
+                    f"| {p['task']} | {ln['label']} | {r['seed']} | #{r['run_id']} "
+                    f"| {_steps(r['steps'])} | {reached} | {_fmt(r['last_tenth'])} "
+                    f"| {_reading(r['last_tenth'])} |"
+                )
+    if not rows:
+        return []
+    metric = METRIC_NAMES.get(fig.get("metric") or "test_success", "success")
+    levels = [str(v) for v in RUN_LEVELS]
+    return [
+        f"**Each run** of the panels at {_steps(LONG_BUDGET)} steps or more: the step at which "
+        f"its curve as drawn first reaches {' and '.join(levels)} {metric}, and, once it has "
+        f"finished, its mean {metric} over the last tenth of the budget (reading: at the "
+        "ceiling from 0.9, learns from 0.5, else not learnt).",
+        "",
+        f"| task | line | seed | run | steps so far | to {' | to '.join(levels)} | last tenth "
+        "| reading |",
+        "| --- | --- | ---: | --- | ---: | " + "---: | " * len(levels) + "---: | --- |",
+        *rows,
+        "",
+    ]
+
+
 def _ceiling_md(result: dict[str, Any]) -> list[str]:
     """Where curves saturate: the step at which a line's mean first reaches 0.95."""
     rows = []
@@ -252,7 +301,9 @@ def _ceiling_md(result: dict[str, Any]) -> list[str]:
                 if key in seen or not ln["x"]:
                     continue
                 seen.add(key)
-                hit = next((x for x, m in full_points(ln) if m is not None and m >= 0.95), None)
+                hit = next(
+                    (x for x, m in full_points(ln) if m is not None and reaches(m, 0.95)), None
+                )
                 if hit is None:
                     continue
                 share = 1 - hit / p["steps"]
@@ -577,6 +628,7 @@ def markdown(
             lines += [fig["note"].strip(), ""]
         if fig.get("png"):
             lines += [f"![{fig['id']}]({fig['png']})", ""]
+        lines += _long_runs_md(fig)
         if fig["kind"] == "table":
             lines += [*_table_md(fig), ""]
         lines += _claims_md(result, fig["id"])

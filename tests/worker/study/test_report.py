@@ -166,3 +166,42 @@ def test_an_early_panel_needs_every_seed_of_a_line_at_the_ceiling() -> None:
     assert not figures.saturates(panel)
     line["n"] = [2, 2, 2]
     assert figures.saturates(panel)
+
+
+REGISTERED = DATA.parent / "registered" / "data"
+
+
+def test_each_long_run_has_a_row_that_its_evaluations_give() -> None:
+    """The rows under Fig. 4 against a plain recomputation from the snapshot's CSV: the
+    50-episode moving average (5 evaluations) and the raw mean over the last tenth."""
+    import csv
+
+    study = load_study("paper")
+    result = compute(study, CsvSource(REGISTERED), only=["fig4"])
+    (fig,) = result["figures"]
+    evals: dict[int, list[tuple[float, float]]] = {}
+    with (REGISTERED / "evaluations.csv").open(newline="") as f:
+        for e in csv.DictReader(f):
+            evals.setdefault(int(e["run_id"]), []).append(
+                (float(e["env_steps"]), float(e["test_success"]))
+            )
+    rows = [(p, r) for p in fig["panels"] if p["task"] == "push" for ln in p["lines"]
+            for r in ln["runs"]]  # fmt: skip
+    assert {r["status"] for _, r in rows} >= {"succeeded"}
+    for p, r in rows:
+        pts = sorted(evals[r["run_id"]])
+        smooth = [
+            sum(y for _, y in pts[max(0, i - 4) : i + 1]) / len(pts[max(0, i - 4) : i + 1])
+            for i in range(len(pts))
+        ]
+        for level in ("0.5", "0.9"):
+            hits = [x for (x, _), m in zip(pts, smooth, strict=True) if m >= float(level)]
+            first = hits[0] if hits else None
+            assert r["reached"][level] == first, (r["run_id"], level)
+        tail = [y for x, y in pts if x > 0.9 * p["steps"]]
+        want = sum(tail) / len(tail) if r["status"] == "succeeded" else None
+        assert r["last_tenth"] == pytest.approx(want), r["run_id"]
+    text = markdown(study, result, None)
+    done = next(r for _, r in rows if r["status"] == "succeeded" and r["last_tenth"] >= 0.9)
+    assert f"| {done['seed']} | #{done['run_id']} | 1,000,000 |" in text
+    assert "| at the ceiling |" in text

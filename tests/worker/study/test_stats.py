@@ -209,3 +209,22 @@ def test_the_registered_interval_covers_at_n5_and_the_bootstrap_does_not() -> No
         assert t_cov >= 0.90, f"{draw.__name__}: t-interval coverage {t_cov:.3f} < 0.90"
     b_cov = _coverage(normal, 5, 300, boot)
     assert b_cov < 0.90, f"bootstrap coverage {b_cov:.3f}: no longer under-covers at n = 5"
+
+
+def test_a_trailing_mean_that_equals_the_level_reaches_it() -> None:
+    """Against exact fractions: success rates are tenths, and their float moving average
+    (a running sum) lands just under a level it equals after a long run."""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(3)
+    tenths = [int(k) for k in rng.integers(0, 9, 1500)] + [10, 9, 9, 9, 8, 10, 10]
+    y = np.array([k / 10 for k in tenths])
+    x = np.arange(1, len(y) + 1) * 500.0
+    for level, window in ((0.9, 5), (0.5, 10), (0.9, 10)):
+        exact = [
+            Fraction(sum(tenths[max(0, i - window + 1) : i + 1]), 10 * min(window, i + 1))
+            for i in range(len(tenths))
+        ]
+        hits = [x[i] for i, m in enumerate(exact) if m >= Fraction(str(level))]
+        want = hits[0] if hits else 1e6  # censored at the budget
+        assert stats.steps_to_threshold(x, y, level, 1e6, window) == want, (level, window)
