@@ -250,9 +250,10 @@ def _reading(last_tenth: float | None) -> str:
     """A finished long run in words: where its last tenth of the budget lies."""
     if last_tenth is None:
         return "training"
-    if reaches(last_tenth, 0.9):
+    learns, ceiling = RUN_LEVELS
+    if reaches(last_tenth, ceiling):
         return "at the ceiling"
-    return "learns" if reaches(last_tenth, 0.5) else "not learnt"
+    return "learns" if reaches(last_tenth, learns) else "not learnt"
 
 
 def _long_runs_md(fig: Mapping[str, Any]) -> list[str]:
@@ -280,7 +281,7 @@ def _long_runs_md(fig: Mapping[str, Any]) -> list[str]:
         f"**Each run** of the panels at {_steps(LONG_BUDGET)} steps or more: the step at which "
         f"its curve as drawn first reaches {' and '.join(levels)} {metric}, and, once it has "
         f"finished, its mean {metric} over the last tenth of the budget (reading: at the "
-        "ceiling from 0.9, learns from 0.5, else not learnt).",
+        f"ceiling from {levels[1]}, learns from {levels[0]}, else not learnt).",
         "",
         f"| task | line | seed | run | steps so far | to {' | to '.join(levels)} | last tenth "
         "| reading |",
