@@ -248,7 +248,7 @@ def _line(
         drawn = stats.moving_average(y, _window(smooth, cfg))
         for xi, yi in zip(x, drawn, strict=True):
             by_x.setdefault(float(xi), []).append(float(yi))
-        per_run.append(_run_row(run, seed, x, y, drawn, cfg["steps"]))
+        per_run.append({"line": label(flt), **_run_row(run, seed, x, y, drawn, cfg["steps"])})
     xs = sorted(by_x)
     bands = stats.mean_t_bands([by_x[x] for x in xs])
     out = {
@@ -270,8 +270,21 @@ def _line(
     return out
 
 
-#: The levels a run's row reports the first step at (on its curve as drawn).
+#: Panels at this budget or more list each run (one run there is hours of training).
+LONG_BUDGET = 100_000
+#: The levels a run's row reports the first step at (on its curve as drawn), and its reading:
+#: learns from the first, at the ceiling from the second.
 RUN_LEVELS = (0.5, 0.9)
+
+
+def reading(last_tenth: float | None) -> str:
+    """A long run in words: where its last tenth of the budget lies (None: still training)."""
+    if last_tenth is None:
+        return "training"
+    learns, ceiling = RUN_LEVELS
+    if stats.reaches(last_tenth, ceiling):
+        return "at the ceiling"
+    return "learns" if stats.reaches(last_tenth, learns) else "not learnt"
 
 
 def _run_row(
@@ -288,14 +301,15 @@ def _run_row(
     for level in RUN_LEVELS:
         hit = np.nonzero(stats.reaches(drawn, level))[0]
         reached[str(level)] = float(x[hit[0]]) if len(hit) else None
-    done = run["status"] == "succeeded"
+    last = stats.final(x, y, budget) if run["status"] == "succeeded" else None
     return {
         "seed": seed,
         "run_id": run["id"],
         "status": run["status"],
         "steps": float(x[-1]),
         "reached": reached,
-        "last_tenth": stats.final(x, y, budget) if done else None,
+        "last_tenth": last,
+        "reading": reading(last),
     }
 
 
@@ -422,13 +436,17 @@ def figure_result(runs: StudyRuns, fig: Figure) -> dict[str, Any]:
         out["panels"] = []
         for task, steps, smooth in fig.budgets():
             phase = _panel_phase(runs, fig, task)
+            lines = [_line(runs, fig, flt, task, smooth, phase) for flt in fig.lines]
+            per_run = [r for ln in lines for r in ln.pop("runs")]
             out["panels"].append(
                 {
                     "task": task,
                     "steps": steps,
                     "smooth": smooth,
                     "phase": phase,
-                    "lines": [_line(runs, fig, flt, task, smooth, phase) for flt in fig.lines],
+                    "lines": lines,
+                    # One row per run where a run is hours of training (the report's table).
+                    "runs": per_run if steps >= LONG_BUDGET else [],
                 }
             )
     elif fig.kind == "heatmaps":

@@ -11,7 +11,7 @@ from typing import Any
 
 from worker.study.figures import METRIC_NAMES, _steps
 from worker.study.model import Cost, Study
-from worker.study.results import RUN_LEVELS, full_points
+from worker.study.results import LONG_BUDGET, RUN_LEVELS, full_points
 from worker.study.stats import reaches
 from worker.study.tables import _table_md
 from worker.study.text_format import fmt as _fmt
@@ -242,37 +242,19 @@ def _phase_pairs(c: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]:
     ]
 
 
-#: Panels at this budget or more get a row per run: one run there is hours of training.
-LONG_BUDGET = 100_000
-
-
-def _reading(last_tenth: float | None) -> str:
-    """A finished long run in words: where its last tenth of the budget lies."""
-    if last_tenth is None:
-        return "training"
-    learns, ceiling = RUN_LEVELS
-    if reaches(last_tenth, ceiling):
-        return "at the ceiling"
-    return "learns" if reaches(last_tenth, learns) else "not learnt"
-
-
 def _long_runs_md(fig: Mapping[str, Any]) -> list[str]:
     """Each run of a figure's long-budget panels: what one run of hours did."""
     rows = []
     for p in fig.get("panels", []):
-        if p["steps"] < LONG_BUDGET:
-            continue
-        for ln in p["lines"]:
-            for r in ln.get("runs", []):
-                never = "never" if r["status"] == "succeeded" else "not yet"
-                reached = " | ".join(
-                    _steps(v) if v is not None else never for v in r["reached"].values()
-                )
-                rows.append(
-                    f"| {p['task']} | {ln['label']} | {r['seed']} | #{r['run_id']} "
-                    f"| {_steps(r['steps'])} | {reached} | {_fmt(r['last_tenth'])} "
-                    f"| {_reading(r['last_tenth'])} |"
-                )
+        for r in p.get("runs", []):
+            never = "never" if r["status"] == "succeeded" else "not yet"
+            reached = " | ".join(
+                _steps(v) if v is not None else never for v in r["reached"].values()
+            )
+            rows.append(
+                f"| {p['task']} | {r['line']} | {r['seed']} | #{r['run_id']} "
+                f"| {_steps(r['steps'])} | {reached} | {_fmt(r['last_tenth'])} | {r['reading']} |"
+            )
     if not rows:
         return []
     metric = METRIC_NAMES.get(fig.get("metric") or "test_success", "success")

@@ -185,8 +185,8 @@ def test_each_long_run_has_a_row_that_its_evaluations_give() -> None:
             evals.setdefault(int(e["run_id"]), []).append(
                 (float(e["env_steps"]), float(e["test_success"]))
             )
-    rows = [(p, r) for p in fig["panels"] if p["task"] == "push" for ln in p["lines"]
-            for r in ln["runs"]]  # fmt: skip
+    rows = [(p, r) for p in fig["panels"] if p["task"] == "push" for r in p["runs"]]
+    assert [p["runs"] for p in fig["panels"] if p["task"] == "reach"] == [[]]  # a short budget
     assert {r["status"] for _, r in rows} >= {"succeeded"}
     for p, r in rows:
         pts = sorted(evals[r["run_id"]])
@@ -204,4 +204,4 @@ def test_each_long_run_has_a_row_that_its_evaluations_give() -> None:
     text = markdown(study, result, None)
     done = next(r for _, r in rows if r["status"] == "succeeded" and r["last_tenth"] >= 0.9)
     assert f"| {done['seed']} | #{done['run_id']} | 1,000,000 |" in text
-    assert "| at the ceiling |" in text
+    assert "| at the ceiling |" in text and done["reading"] == "at the ceiling"

@@ -3,6 +3,7 @@
 // [0, 1] as in the report; the legend entry (label and n) is the report's (line.legend).
 import { html, setHtml } from "../../html.js";
 import { baseLayout, hexToRgba, PALETTE, PLOT_CONFIG, plotlyReady } from "../../util.js";
+import { runsHtml } from "./runs.js";
 
 const METRIC = { test_success: "Test success", safe_success: "Safe success" };
 
@@ -13,12 +14,17 @@ export function renderCurves(el, fig) {
     const divs = panels.map(
       (p, i) => html`<div class="study-panel" data-panel="${p.task}" data-index="${i}"></div>`,
     );
-    setHtml(el, html`<div class="study-panels study-panels-${kind}">${divs}</div>`);
+    setHtml(
+      el,
+      html`<div class="study-panels study-panels-${kind}">${divs}</div>
+        <div class="study-runs"></div>`,
+    );
     el.dataset.panels = String(panels.length);
   }
   panels.forEach((p, i) => {
     drawPanel(el.querySelector(`[data-index="${i}"]`), fig, p);
   });
+  setHtml(el.querySelector(".study-runs"), runsHtml(fig));
 }
 
 function lineTraces(line, color) {
