@@ -29,7 +29,7 @@ exactly the episodes before the last checkpoint, and a resumed run continues it.
 ``rrd route`` copies the messages without decoding their payloads and writes one
 stream with its own footer (the index Rerun's readers seek by); ``rrd merge``, used
 before, decoded the whole recording at every checkpoint, so a long run spent more
-and more of each checkpoint on it (docs/benchmarks_recording.md).
+and more of each checkpoint on it (docs/benchmarks_recording_growth.md).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ from collections.abc import Callable, Mapping, Sequence
 from datetime import UTC, datetime
 from typing import Any
 
-from worker.study.figures import METRIC_NAMES, _steps
+from worker.study.figures import METRIC_NAMES, SATURATED, _steps
 from worker.study.model import Cost, Study
 from worker.study.results import LONG_BUDGET, RUN_LEVELS, full_points
 from worker.study.stats import reaches
@@ -285,7 +285,7 @@ def _ceiling_md(result: dict[str, Any]) -> list[str]:
                     continue
                 seen.add(key)
                 hit = next(
-                    (x for x, m in full_points(ln) if m is not None and reaches(m, 0.95)), None
+                    (x for x, m in full_points(ln) if m is not None and reaches(m, SATURATED)), None
                 )
                 if hit is None:
                     continue
