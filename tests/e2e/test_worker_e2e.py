@@ -171,7 +171,7 @@ def test_network_outage_is_buffered_without_requeue(live_server: LiveServer, api
         gate.open()
         final = wait_status(api, run_id, {"succeeded", "failed", "cancelled"}, timeout=60)
         assert final["status"] == "succeeded", (final, worker.log())
-        assert final["attempts"] == 1  # no requeue: the buffered rows were delivered
+        assert final["attempts"] == 1, worker.log()  # no requeue: the buffered rows were delivered
         assert during < cfg["steps"] // HORIZON
         assert_complete(api, run_id, cfg)
         assert "API reachable again" in worker.log()

@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
-import socket
 import subprocess
 import tempfile
 from itertools import count
@@ -21,15 +20,11 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.ports import free_port
+
 PG_BIN = Path(os.environ.get("UGARL_PG_BIN", "/usr/lib/postgresql/15/bin"))
 OS_USER = "postgres"
 INSTALL_HINT = "`make test` installs it (apt-get install postgresql-15)"
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class PostgresCluster:
@@ -76,7 +71,7 @@ class PostgresCluster:
         if out.returncode != 0:
             self.fail(f"initdb failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
         for _attempt in range(3):  # a free port can be taken between the probe and the bind
-            self.port = _free_port()
+            self.port = free_port()
             options = (
                 f"-c port={self.port} -c listen_addresses=127.0.0.1 "
                 f"-c unix_socket_directories={self.sock} -c fsync=off "

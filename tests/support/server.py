@@ -29,17 +29,11 @@ import httpx
 import pytest
 
 from tests.support.leases import keep_leases
+from tests.support.ports import free_port, listens
 from tests.support.stores import new_database_url
 
 REPO = Path(__file__).resolve().parents[2]
 TOKEN = "test-secret-token"
-
-
-def free_port() -> int:
-    """A port that nothing listens on right now (127.0.0.1)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def ugarl_command() -> list[str]:
@@ -125,27 +119,47 @@ class LiveServer:
         ]  # fmt: skip
 
     def start(self, timeout: float = 60.0) -> LiveServer:
-        """Start and wait until ``/api/health`` answers; fail the test if it exits or hangs."""
+        """Start and wait until ``/api/health`` answers from this server's own process; fail the
+        test if it exits or hangs. At the first start a port that another process took
+        meanwhile is given up for a new one (a restart keeps its port: it fails instead)."""
         assert self.proc is None, "already running"
-        self.starts += 1
+        first = self.starts == 0
+        for _attempt in range(3 if first else 1):
+            self.starts += 1
+            if self._start(timeout):
+                return self
+            self.port = free_port()  # taken between the draw and the bind: draw again
+            self.url = f"http://127.0.0.1:{self.port}"
+        pytest.fail(f"ugarl serve could not bind its port:\n{self.log()}")
+
+    def _start(self, timeout: float) -> bool:
+        """One start; False if the port was taken (the server could not bind it)."""
         with self.log_path.open("wb") as log:
             self.proc = subprocess.Popen(
                 self.command(), cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT
             )
+        taken = False
 
         def up() -> bool:
+            nonlocal taken
             assert self.proc is not None
             if self.proc.poll() is not None:
                 code, self.proc = self.proc.returncode, None
+                text = self.log_path.read_text(errors="replace")
+                if f"cannot bind 127.0.0.1:{self.port}" in text and "in use" in text:
+                    taken = True
+                    return True
                 pytest.fail(f"ugarl serve exited with {code}:\n{self.log()}")
-            return httpx.get(f"{self.url}/api/health", timeout=2).status_code == 200
+            # Another process on the port (its own test's server) may answer too: not up yet.
+            answer = httpx.get(f"{self.url}/api/health", timeout=2).status_code == 200
+            return answer and listens(self.proc.pid, self.port)
 
         try:
             wait_until(up, timeout, what=f"ugarl serve on {self.url}")
         except BaseException:
             self.kill()
             raise
-        return self
+        return not taken
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 30.0) -> int | None:
         """Signal the server (SIGTERM: workers get their grace period) and wait; its exit code."""
