@@ -296,18 +296,21 @@ def _run_row(
     budget: float,
 ) -> dict[str, Any]:
     """One run of a line: where its drawn curve first reaches each of :data:`RUN_LEVELS` (None:
-    not yet), and, once finished, its mean over the last tenth of the budget."""
+    not reached, which ``unreached`` words for the run: "never" once finished, else "not yet"),
+    and, once finished, its mean over the last tenth of the budget."""
     reached = {}
     for level in RUN_LEVELS:
         hit = np.nonzero(stats.reaches(drawn, level))[0]
         reached[str(level)] = float(x[hit[0]]) if len(hit) else None
-    last = stats.final(x, y, budget) if run["status"] == "succeeded" else None
+    finished = run["status"] == "succeeded"
+    last = stats.final(x, y, budget) if finished else None
     return {
         "seed": seed,
         "run_id": run["id"],
         "status": run["status"],
         "steps": float(x[-1]),
         "reached": reached,
+        "unreached": "never" if finished else "not yet",
         "last_tenth": last,
         "reading": reading(last),
     }

@@ -247,9 +247,8 @@ def _long_runs_md(fig: Mapping[str, Any]) -> list[str]:
     rows = []
     for p in fig.get("panels", []):
         for r in p.get("runs", []):
-            never = "never" if r["status"] == "succeeded" else "not yet"
             reached = " | ".join(
-                _steps(v) if v is not None else never for v in r["reached"].values()
+                _steps(v) if v is not None else r["unreached"] for v in r["reached"].values()
             )
             rows.append(
                 f"| {p['task']} | {r['line']} | {r['seed']} | #{r['run_id']} "

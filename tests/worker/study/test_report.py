@@ -198,6 +198,7 @@ def test_each_long_run_has_a_row_that_its_evaluations_give() -> None:
             hits = [x for (x, _), m in zip(pts, smooth, strict=True) if m >= float(level)]
             first = hits[0] if hits else None
             assert r["reached"][level] == first, (r["run_id"], level)
+        assert r["unreached"] == ("never" if r["status"] == "succeeded" else "not yet")
         tail = [y for x, y in pts if x > 0.9 * p["steps"]]
         want = sum(tail) / len(tail) if r["status"] == "succeeded" else None
         assert r["last_tenth"] == pytest.approx(want), r["run_id"]

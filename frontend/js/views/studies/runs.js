@@ -5,9 +5,8 @@ import { html } from "../../html.js";
 const steps = (v) => Number(v).toLocaleString("en");
 
 function rowHtml(p, r) {
-  const never = r.status === "succeeded" ? "never" : "not yet";
   const reached = Object.values(r.reached).map(
-    (v) => html`<td class="num">${v === null ? never : steps(v)}</td>`,
+    (v) => html`<td class="num">${v === null ? r.unreached : steps(v)}</td>`,
   );
   const last = r.last_tenth === null ? "–" : Number(r.last_tenth).toPrecision(3);
   return html`<tr data-run="${r.run_id}" data-reading="${r.reading}"><td>${p.task}</td>
