@@ -30,8 +30,16 @@ from backend.settings import is_loopback
 STARTUP_SECONDS = 20.0
 
 
+#: Starts of the viewer process before giving up, each on newly drawn ports.
+STARTS = 3
+
+
 class ViewerError(RuntimeError):
     """The viewer could not be started."""
+
+
+class PortTaken(ViewerError):
+    """The viewer's process exited while starting: its ports may have been taken meanwhile."""
 
 
 def _free_port(host: str) -> int:
@@ -39,6 +47,29 @@ def _free_port(host: str) -> int:
     with socket.socket(family, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def _listens(pid: int, port: int) -> bool:
+    """Whether process ``pid`` holds a listening TCP socket on ``port``: a web server that
+    answers on a port drawn free may be another process that took it first. Read from Linux's
+    ``/proc``; assumed elsewhere, where there is no portable way to tell."""
+    fds = Path(f"/proc/{pid}/fd")
+    if not fds.is_dir():
+        return True
+    listening = set()
+    for table in ("tcp", "tcp6"):
+        with contextlib.suppress(OSError):
+            for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+                fields = line.split()  # local address, ..., state (0A: LISTEN), ..., inode
+                if fields[3] == "0A" and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                    listening.add(fields[9])
+    owned = set()
+    for fd in fds.iterdir():
+        with contextlib.suppress(OSError):
+            target = os.readlink(fd)
+            if target.startswith("socket:["):
+                owned.add(target[len("socket:[") : -1])
+    return bool(listening & owned)
 
 
 def _die_with_parent() -> None:
@@ -73,6 +104,14 @@ class RerunViewer:
             return self.port
 
     def _start(self) -> int:
+        """Start the viewer on ports drawn free; again on new ones if they were taken meanwhile
+        (the process exits, or another process answers on the web port)."""
+        for _attempt in range(STARTS - 1):
+            with contextlib.suppress(PortTaken):
+                return self._launch()
+        return self._launch()
+
+    def _launch(self) -> int:
         connect = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
         web = _free_port(self.bind)
         cmd = [
@@ -102,9 +141,10 @@ class RerunViewer:
         deadline = time.monotonic() + STARTUP_SECONDS
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
-                raise ViewerError(f"rerun --serve-web exited with {self.process.returncode}")
+                raise PortTaken(f"rerun --serve-web exited with {self.process.returncode}")
             with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(f"http://{host}:{web}/", timeout=1.0).status_code == 200:
+                answer = httpx.get(f"http://{host}:{web}/", timeout=1.0).status_code == 200
+                if answer and _listens(self.process.pid, web):
                     return web
             time.sleep(0.1)
         self.stop()
