@@ -16,6 +16,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from fastapi import FastAPI
 
 from backend import viewer as viewer_module
 from backend.app import create_app
@@ -27,6 +28,17 @@ def _listening(pid: int) -> list[tuple[str, int]]:
     return [(c.laddr.ip, c.laddr.port) for c in conns if c.status == psutil.CONN_LISTEN]
 
 
+def _start_viewer(app: FastAPI) -> tuple[int, list[tuple[str, int]]]:
+    """Start the app's viewer, read where its process listens, stop it: (web port, sockets)."""
+    viewer = app.state.viewer
+    try:
+        web = viewer.ensure()
+        assert viewer.process is not None
+        return web, _listening(viewer.process.pid)
+    finally:
+        viewer.stop()
+
+
 def _loopback(ip: str) -> bool:
     return ipaddress.ip_address(ip).is_loopback
 
@@ -36,13 +48,7 @@ def test_the_viewer_stays_on_loopback_when_the_api_serves_every_interface(
     tmp_path: Path,
 ) -> None:
     app = create_app(settings_for(tmp_path, host="0.0.0.0", token="t"))
-    viewer = app.state.viewer
-    try:
-        web = viewer.ensure()
-        assert viewer.process is not None
-        listening = _listening(viewer.process.pid)
-    finally:
-        viewer.stop()
+    web, listening = _start_viewer(app)
     assert ("127.0.0.1", web) in listening
     assert len(listening) == 2  # the web port and the gRPC ingest port
     assert all(_loopback(ip) for ip, _ in listening), listening
@@ -51,13 +57,7 @@ def test_the_viewer_stays_on_loopback_when_the_api_serves_every_interface(
 @pytest.mark.single_store
 def test_its_own_setting_opens_the_web_port_only(tmp_path: Path) -> None:
     app = create_app(settings_for(tmp_path, viewer_host="0.0.0.0"))
-    viewer = app.state.viewer
-    try:
-        web = viewer.ensure()
-        assert viewer.process is not None
-        listening = _listening(viewer.process.pid)
-    finally:
-        viewer.stop()
+    web, listening = _start_viewer(app)
     beyond = [(ip, port) for ip, port in listening if not _loopback(ip)]
     assert beyond == [("0.0.0.0", web)], listening
 
@@ -75,13 +75,9 @@ def test_a_web_port_another_process_answers_on_is_given_up_for_a_new_one(
     real = viewer_module._free_port
     monkeypatch.setattr(viewer_module, "_free_port", lambda host: next(draws, None) or real(host))
     app = create_app(settings_for(tmp_path))
-    viewer = app.state.viewer
     try:
-        web = viewer.ensure()
-        assert viewer.process is not None
-        listening = _listening(viewer.process.pid)
+        web, listening = _start_viewer(app)
     finally:
-        viewer.stop()
         taker.shutdown()
         taker.server_close()
     assert _Answers.asked, "the taker was never asked: the test shows nothing"
