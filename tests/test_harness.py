@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import httpx
@@ -25,39 +21,13 @@ def test_ports_come_from_this_process_block_below_the_ephemeral_range() -> None:
     assert block.start >= 20_000  # above Ray's worker ports (10002-19999)
 
 
-@contextmanager
-def impostor(port: int) -> Iterator[list[str]]:
-    """Another process's server on ``port`` that answers every GET with 200 (like a health)."""
-    seen: list[str] = []
-
-    class Handler(BaseHTTPRequestHandler):
-        def do_GET(self) -> None:
-            seen.append(self.path)
-            self.send_response(200)
-            self.send_header("Content-Length", "2")
-            self.end_headers()
-            self.wfile.write(b"{}")
-
-        def log_message(self, *args: object) -> None:
-            pass
-
-    httpd = ThreadingHTTPServer(("127.0.0.1", port), Handler)
-    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
-    thread.start()
-    try:
-        yield seen
-    finally:
-        httpd.shutdown()
-        httpd.server_close()
-
-
 @pytest.mark.slow
 def test_a_server_whose_port_another_answers_on_starts_on_its_own(tmp_path: Path) -> None:
     """The CI failure of 318afbc: the port taken between the draw and the bind, the health
     check answered by the taker, and the test talking to another test's server."""
     server = LiveServer(tmp_path / "server")
     taken = server.port
-    with impostor(taken) as seen:
+    with ports.impostor(taken) as (_, seen):
         server.start()
         try:
             assert seen, "the impostor was never asked: the test shows nothing"

@@ -10,8 +10,6 @@ from __future__ import annotations
 import ipaddress
 import os
 import socket
-import threading
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import psutil
@@ -20,6 +18,7 @@ from fastapi import FastAPI
 
 from backend import viewer as viewer_module
 from backend.app import create_app
+from tests.support import ports
 from tests.support.app import settings_for
 
 
@@ -68,19 +67,14 @@ def test_a_web_port_another_process_answers_on_is_given_up_for_a_new_one(
 ) -> None:
     """The drawn web port taken before rerun binds it, by a server that answers 200: the viewer
     is started again on new ports, never handed out on the taker's."""
-    taker = ThreadingHTTPServer(("127.0.0.1", 0), _Answers)
-    taken = taker.server_address[1]
-    threading.Thread(target=taker.serve_forever, daemon=True).start()
-    draws = iter([taken])
-    real = viewer_module._free_port
-    monkeypatch.setattr(viewer_module, "_free_port", lambda host: next(draws, None) or real(host))
-    app = create_app(settings_for(tmp_path))
-    try:
-        web, listening = _start_viewer(app)
-    finally:
-        taker.shutdown()
-        taker.server_close()
-    assert _Answers.asked, "the taker was never asked: the test shows nothing"
+    with ports.impostor() as (taken, seen):
+        draws = iter([taken])
+        real = viewer_module._free_port
+        monkeypatch.setattr(
+            viewer_module, "_free_port", lambda host: next(draws, None) or real(host)
+        )
+        web, listening = _start_viewer(create_app(settings_for(tmp_path)))
+    assert seen, "the taker was never asked: the test shows nothing"
     assert web != taken and ("127.0.0.1", web) in listening
 
 
@@ -93,16 +87,3 @@ def test_listens_reads_the_sockets_a_process_holds() -> None:
         s.listen(1)
         assert viewer_module._listens(os.getpid(), port)
         assert not viewer_module._listens(os.getppid(), port)
-
-
-class _Answers(BaseHTTPRequestHandler):
-    asked = 0
-
-    def do_GET(self) -> None:
-        type(self).asked += 1
-        self.send_response(200)
-        self.send_header("Content-Length", "0")
-        self.end_headers()
-
-    def log_message(self, *args: object) -> None:
-        pass

@@ -15,6 +15,10 @@ import itertools
 import os
 import random
 import socket
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import psutil
 
@@ -65,3 +69,29 @@ def listens(pid: int, port: int) -> bool:
         if any(c.status == psutil.CONN_LISTEN and c.laddr.port == port for c in conns):
             return True
     return False
+
+
+@contextmanager
+def impostor(port: int = 0) -> Iterator[tuple[int, list[str]]]:
+    """Another server on ``port`` (0: one the kernel picks) that answers every GET with 200, as a
+    health check or a viewer page would: ``(its port, the paths it was asked for)``."""
+    seen: list[str] = []
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            seen.append(self.path)
+            self.send_response(200)
+            self.send_header("Content-Length", "2")
+            self.end_headers()
+            self.wfile.write(b"{}")
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    httpd = ThreadingHTTPServer(("127.0.0.1", port), Handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        yield httpd.server_address[1], seen
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
