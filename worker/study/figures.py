@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -74,19 +75,33 @@ def _views(panels: list[dict[str, Any]]) -> list[tuple[dict[str, Any], float, st
 
 #: A legend row's height as a share of a panel's (title rows count too).
 LEGEND_ROW = 0.065
+#: A character's width at the legend's font (10 px) as a share of a panel's width (445 px of
+#: the 1,150 px export), measured on fig. 4; an entry's sample line is about 5 characters.
+LEGEND_CHAR = 0.013
+LEGEND_SAMPLE_CHARS = 5
+#: The longest row of a legend title's list of lines without a run, in characters.
+LEGEND_ROW_CHARS = 32
+
+
+def _legend_rows(panel: dict[str, Any]) -> list[str]:
+    """The legend's rows as drawn: its title rows, then an entry per line with a run."""
+    entries = [" " * LEGEND_SAMPLE_CHARS + line["legend"] for line in panel["lines"] if line["x"]]
+    return legend_title(panel).split("<br>") + entries
 
 
 def legend_place(panel: dict[str, Any], x_end: float) -> float:
     """Where the legend sits on the panel's right edge (0 bottom, 0.5 middle, 1 top): the place
-    its box covers the fewest points of the mean curves in the right 45% of the panel."""
-    title_rows = legend_title(panel).count("<br>") + 1
-    drawn = [line for line in panel["lines"] if line["x"]]
-    height = min(1.0, LEGEND_ROW * (title_rows + len(drawn)) + 0.03)
+    its box covers the fewest points of the mean curves under it (its width is estimated
+    from its longest row)."""
+    rows = _legend_rows(panel)
+    height = min(1.0, LEGEND_ROW * len(rows) + 0.03)
+    width = min(1.0, LEGEND_CHAR * max(len(row) for row in rows))
     points = [
         y
-        for line in drawn
+        for line in panel["lines"]
+        if line["x"]
         for x, y in zip(line["x"], line["mean"], strict=True)
-        if y is not None and x >= 0.55 * x_end
+        if y is not None and x >= (1 - width) * x_end
     ]
 
     def covered(where: float) -> int:
@@ -96,14 +111,41 @@ def legend_place(panel: dict[str, Any], x_end: float) -> float:
     return min((0.0, 0.5, 1.0), key=covered)  # ties: the lowest place
 
 
+def _absent_words(labels: list[str]) -> list[str]:
+    """The labels as words to wrap, those that differ only after their last '=' written with
+    their prefix once: 'MC Dropout p=0.05', '0.1', '0.3'."""
+    groups: dict[str, list[str]] = {}
+    for label in labels:
+        head, eq, value = label.rpartition("=")
+        if eq and " " not in value:
+            groups.setdefault(head + eq, []).append(value)
+        else:
+            groups.setdefault(label, [])
+    words = []
+    for key, values in groups.items():
+        words += [key + values[0], *values[1:]] if values else [key]
+    return words
+
+
 def legend_title(panel: dict[str, Any]) -> str:
-    """The legend's title, naming the lines without a run here (their n is 0), two a row."""
+    """The legend's title, naming the lines without a run here (their n is 0) in rows of at most
+    :data:`LEGEND_ROW_CHARS` characters, so that the box stays narrow."""
     absent = [line["label"] for line in panel["lines"] if not line["x"]]
     title = "mean, 95% t-band; n = seeds"
-    if absent and len(absent) < len(panel["lines"]):
-        rows = [", ".join(absent[i : i + 2]) for i in range(0, len(absent), 2)]
-        title += "<br>no run here (n=0): " + ",<br>".join(rows)
-    return title
+    if not absent or len(absent) == len(panel["lines"]):
+        return title
+    rows = ["no run here (n=0):"]
+    words = _absent_words(absent)
+    row = ""
+    for i, word in enumerate(words):
+        word += "," if i < len(words) - 1 else ""
+        if row and len(row) + 1 + len(word) > LEGEND_ROW_CHARS:
+            rows.append(row)
+            row = word
+        else:
+            row = f"{row} {word}" if row else word
+    rows.append(row)
+    return "<br>".join([title, *rows])
 
 
 def _panel_title(p: dict[str, Any], suffix: str) -> str:
@@ -219,12 +261,24 @@ def curves_figure(fig: dict[str, Any]) -> go.Figure:
             }
         )
     out.update_annotations(font_size=12)
+    title = _wrap_title(fig["title"], _size(fig)[0])
     out.update_layout(
-        title={"text": fig["title"], "font": {"size": 14}},
+        title={"text": title, "font": {"size": 14}},
         template="plotly_white",
-        margin={"t": 110, "b": 60},
+        margin={"t": 110 + 20 * title.count("<br>"), "b": 60},
     )
     return out
+
+
+#: A figure title's character width at 14 px, in px (Open Sans averages about 0.55 em).
+TITLE_CHAR_PX = 7.7
+
+
+def _wrap_title(title: str, width_px: int) -> str:
+    """The title in rows that fit the figure's width (less its side margins), so a long one
+    is not cut off at the right edge."""
+    chars = int((width_px - 120) / TITLE_CHAR_PX)
+    return "<br>".join(textwrap.wrap(title, chars)) or title
 
 
 # --------------------------------------------------------------------------- heatmaps

@@ -64,7 +64,9 @@ def test_curves_have_a_legend_per_panel_with_n_and_an_early_panel_where_they_sat
     push_names = {t.name for t in out.data if t.legend == "legend3" and t.showlegend is not False}
     assert push_names == {"NN (n=1)"}  # the lines without a run are named in the title
     title = out.layout.legend3.title.text
-    assert "no run here (n=0): " in title and "MC Dropout p=0.2" in title and "NN" not in title
+    assert "no run here (n=0):" in title and "NN" not in title
+    assert "MC Dropout p=0.05, 0.1, 0.2,<br>0.3, 0.5" in title  # the rates' prefix once
+    assert max(len(row) for row in title.split("<br>")) <= figures.LEGEND_ROW_CHARS
     reach_names = {t.name for t in out.data if t.legend is None or t.legend == "legend"}
     assert "NN (n=5)" in reach_names
     assert out.layout.xaxis2.range == (0, 2500)
@@ -114,10 +116,10 @@ def test_a_legend_sits_where_it_covers_the_fewest_curve_points() -> None:
 
     def panel(*levels: float) -> dict[str, Any]:
         lines = [
-            {"label": f"L{i}", "x": xs, "mean": [y] * len(xs), "seeds": [0]}
+            {"label": f"L{i}", "legend": f"L{i} (n=1)", "x": xs, "mean": [y] * len(xs)}
             for i, y in enumerate(levels)
         ]
-        return {"lines": [*lines, {"label": "none", "x": [], "mean": [], "seeds": []}]}
+        return {"lines": [*lines, {"label": "none", "legend": "none (n=0)", "x": [], "mean": []}]}
 
     assert figures.legend_place(panel(1.0, 0.1), 1000) == 0.5  # learnt and at chance
     assert figures.legend_place(panel(0.7, 0.85), 1000) == 0.0  # the obstacle tasks
@@ -126,6 +128,41 @@ def test_a_legend_sits_where_it_covers_the_fewest_curve_points() -> None:
     dip = panel(1.0)
     dip["lines"][0]["mean"] = [0.1] * 5 + [1.0] * 6
     assert figures.legend_place(dip, 1000) == 0.0
+
+
+def test_a_wide_legend_counts_the_points_under_its_whole_width() -> None:
+    """Push: NN rises from 0.1 to 1 over the first 70% of the budget, MC stays at 0.1. A box as
+    wide as the panel covers a curve wherever it sits; the lines without a run, one row per
+    prefix, keep it narrow enough to sit in the middle, right of the rise."""
+    xs = [float(x) for x in range(0, 1001, 50)]
+    nn = [min(1.0, 0.1 + 0.9 * max(0.0, x - 200) / 400) for x in xs]
+    absent = ["Deep Ensemble", *(f"MC Dropout p={p}" for p in ("0.05", "0.1", "0.3", "0.5"))]
+    panel = {
+        "lines": [
+            {"label": "NN", "legend": "NN (n=3)", "x": xs, "mean": nn},
+            {
+                "label": "MC Dropout p=0.2",
+                "legend": "MC Dropout p=0.2 (n=3)",
+                "x": xs,
+                "mean": [0.1] * len(xs),
+            },
+            *({"label": a, "legend": f"{a} (n=0)", "x": [], "mean": []} for a in absent),
+        ]
+    }
+    title = figures.legend_title(panel)
+    assert title.split("<br>")[1:] == [
+        "no run here (n=0):",
+        "Deep Ensemble,",
+        "MC Dropout p=0.05, 0.1, 0.3, 0.5",
+    ]
+    assert figures.legend_place(panel, 1000) == 0.5
+    # A low early stretch counts only under a box wide enough to reach it.
+    early = [
+        {"label": "L", "legend": "L (n=1)", "x": xs, "mean": [0.1 if x < 500 else 1.0 for x in xs]}
+    ]
+    assert figures.legend_place({"lines": early}, 1000) == 0.0
+    wide = [{**early[0], "legend": "L (n=1)" + " " * 60}]
+    assert figures.legend_place({"lines": wide}, 1000) == 0.5
 
 
 def test_a_panel_without_runs_keeps_its_axes() -> None:
@@ -206,3 +243,16 @@ def test_each_long_run_has_a_row_that_its_evaluations_give() -> None:
     done = next(r for _, r in rows if r["status"] == "succeeded" and r["last_tenth"] >= 0.9)
     assert f"| {done['seed']} | #{done['run_id']} | 1,000,000 |" in text
     assert "| at the ceiling |" in text and done["reading"] == "at the ceiling"
+
+
+def test_a_long_title_wraps_to_the_figure_width() -> None:
+    """A one-panel figure is 800 px wide: a title of 118 characters would run off its edge."""
+    fig4 = _fig("fig4")
+    push = next(p for p in fig4["panels"] if p["task"] == "push")
+    long = "Deviation check: the learner's dropout masks, one sampled network per batch or a " * 2
+    out = figures.curves_figure({**fig4, "title": long.strip(), "panels": [push]})
+    rows = out.layout.title.text.split("<br>")
+    assert len(rows) > 1 and " ".join(rows) == long.strip()
+    assert max(len(r) for r in rows) * figures.TITLE_CHAR_PX <= 800 - 120
+    short = figures.curves_figure({**fig4, "title": "Push", "panels": [push]})
+    assert short.layout.title.text == "Push" and out.layout.margin.t > short.layout.margin.t
